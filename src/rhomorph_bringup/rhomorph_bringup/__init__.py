@@ -1,0 +1,1 @@
+"""Bringup of a RhoMorph fleet: configuration files, launch files, the process-based bringup, recording and analysis tools."""

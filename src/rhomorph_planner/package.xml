@@ -1,0 +1,24 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypens="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>rhomorph_planner</name>
+  <version>0.1.0</version>
+  <description>Reconfiguration planner for RhoMorph fleets: Algorithm 1 (morphpivoting) as an action server, and its client.</description>
+  <maintainer email="dev@rhomorph.invalid">RhoMorph developers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>std_msgs</exec_depend>
+  <exec_depend>sensor_msgs</exec_depend>
+  <exec_depend>rhomorph_msgs</exec_depend>
+  <exec_depend>rhomorph_kinematics</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+
+  <test_depend>python3-pytest</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>
