@@ -1,1 +1,1 @@
-"""Kinematic model of RhoMorph modules: geometry, kinematic tree, loop constraints, morph IK, mechanics; and the kinematics node."""
+"""RhoMorph kinematics: module geometry, kinematic tree, loop constraints, IK, mechanics (no rclpy)."""

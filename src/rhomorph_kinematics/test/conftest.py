@@ -1,0 +1,5 @@
+"""Test helpers of rhomorph_kinematics: make the independent reference construction importable."""
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
