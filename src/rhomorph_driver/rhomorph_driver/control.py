@@ -1,0 +1,204 @@
+"""θ calibration, nominal cable model and the closed θ loop on the AS5600 reading (pure, no rclpy).
+
+Angles in rad unless a name ends in _deg; lengths in mm; servo positions in servo counts
+(4096 per servo output turn, multi-turn). The servo winds the cable on a winch of radius r
+through the bevel pair (winch turns = servo turns * Z2 / Z1); winding shortens the diagonal
+through the θ vertex, L(θ) = 4a cos(θ/2), so θ grows with the servo count.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .errors import CalibrationError, CommandRejectedError
+
+A_MM = 140.0
+THETA_MIN = math.radians(45.0)
+THETA_MAX = math.radians(135.0)
+SERVO_COUNTS_PER_TURN = 4096
+WINCH_RADIUS_MM = 5.0
+GEAR_Z1 = 12  # output (winch) gear teeth
+GEAR_Z2 = 24  # input (servo) gear teeth
+DEFAULT_SLACK_COUNTS = 1500.0  # paper, Discussion: forward/reverse stroke offset
+
+
+def cable_length_mm(theta: float, a_mm: float = A_MM) -> float:
+    """Diagonal length through the θ vertex [mm] for θ [rad]."""
+    return 4.0 * a_mm * math.cos(theta / 2.0)
+
+
+@dataclass(frozen=True)
+class CableModel:
+    """Nominal servo-count <-> θ map (no slack); servo count 0 at θ = 90°."""
+
+    a_mm: float = A_MM
+    winch_radius_mm: float = WINCH_RADIUS_MM
+    z1: int = GEAR_Z1
+    z2: int = GEAR_Z2
+    counts_per_turn: int = SERVO_COUNTS_PER_TURN
+
+    @property
+    def mm_per_count(self) -> float:
+        """Cable wound per servo count [mm]."""
+        return 2.0 * math.pi * self.winch_radius_mm * (self.z2 / self.z1) / self.counts_per_turn
+
+    def counts(self, theta: float) -> float:
+        """Servo counts (relative to θ = 90°) that put the module at θ [rad] with a taut cable."""
+        return (cable_length_mm(math.pi / 2, self.a_mm) - cable_length_mm(theta, self.a_mm)) / self.mm_per_count
+
+    def theta(self, counts: float) -> float:
+        """Inverse of `counts`: θ [rad] (not clamped to the mechanical range)."""
+        length = cable_length_mm(math.pi / 2, self.a_mm) - counts * self.mm_per_count
+        return 2.0 * math.acos(max(-1.0, min(1.0, length / (4.0 * self.a_mm))))
+
+    def counts_per_rad(self, theta: float) -> float:
+        """d(servo counts)/dθ at θ [counts/rad] (= 2a sin(θ/2) / mm_per_count)."""
+        return 2.0 * self.a_mm * math.sin(theta / 2.0) / self.mm_per_count
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """AS5600 calibration: θ = direction * (raw - zero_offset_count) * 2π / counts_per_turn (mod 2π)."""
+
+    zero_offset_count: int = 0
+    direction: int = 1
+    counts_per_turn: int = 4096
+
+    def __post_init__(self) -> None:
+        if self.direction not in (1, -1):
+            raise CalibrationError(f"direction must be +1 or -1, got {self.direction}")
+        if self.counts_per_turn <= 0:
+            raise CalibrationError(f"counts_per_turn must be > 0, got {self.counts_per_turn}")
+        if not 0 <= self.zero_offset_count < self.counts_per_turn:
+            raise CalibrationError(
+                f"zero_offset_count must be in [0, {self.counts_per_turn}), got {self.zero_offset_count}")
+
+    def theta(self, raw: int) -> float:
+        """θ [rad] in [0, 2π) from a raw AS5600 count."""
+        steps = (self.direction * (raw - self.zero_offset_count)) % self.counts_per_turn
+        return steps * 2.0 * math.pi / self.counts_per_turn
+
+    def raw(self, theta: float) -> int:
+        """Raw count (0..counts_per_turn-1) the encoder reads at θ [rad] (inverse of `theta`)."""
+        steps = round(theta * self.counts_per_turn / (2.0 * math.pi))
+        return (self.zero_offset_count + self.direction * steps) % self.counts_per_turn
+
+
+def validate_theta_target(theta: float, max_speed: float = 0.0) -> None:
+    """Raise CommandRejectedError unless θ [rad] is finite and in [45°, 135°] and max_speed [rad/s] >= 0."""
+    if not math.isfinite(theta):
+        raise CommandRejectedError(f"θ target {theta} is not a finite number")
+    if not THETA_MIN - 1e-9 <= theta <= THETA_MAX + 1e-9:
+        raise CommandRejectedError(
+            f"θ target {math.degrees(theta):.2f}° is outside [45°, 135°]")
+    if not math.isfinite(max_speed) or max_speed < 0.0:
+        raise CommandRejectedError(f"max_speed {max_speed} rad/s must be finite and >= 0")
+
+
+@dataclass
+class ControllerConfig:
+    """Tuning of the θ loop: tolerance [rad], settle detection, slack estimate [servo counts], limits."""
+
+    tolerance: float = math.radians(0.5)
+    aim: float = math.radians(0.2)  # corrections stop once |error| <= aim (margin inside tolerance)
+    slack_counts: float = DEFAULT_SLACK_COUNTS
+    settle_counts: int = 30  # servo within this of its target counts as arrived
+    settle_samples: int = 3  # consecutive samples with θ still (within 1.5 encoder counts)
+    max_corrections: int = 12
+    timeout_s: float = 20.0
+    correction_gain: float = 0.9
+
+
+@dataclass
+class ThetaController:
+    """Closes the loop on measured θ: feed-forward through the cable model plus slack-aware corrections.
+
+    `start` and `update` return a servo target [counts] to send, or None when nothing changes.
+    """
+
+    model: CableModel = field(default_factory=CableModel)
+    config: ControllerConfig = field(default_factory=ControllerConfig)
+    target: float = math.nan
+    servo_command: int | None = None
+    reached: bool = False
+    failed: str = ""
+    corrections: int = 0
+    _last_dir: int = 0
+    _dir: int = 0
+    _started: float = 0.0
+    _history: list[float] = field(default_factory=list)
+
+    @property
+    def active(self) -> bool:
+        """A target is being tracked (reached or not)."""
+        return math.isfinite(self.target)
+
+    def start(self, target: float, theta: float, servo_position: int, now: float) -> int:
+        """Begin tracking θ target [rad] from the current θ [rad] / servo counts; returns the first servo target."""
+        validate_theta_target(target)
+        self.target = target
+        self.reached = abs(target - theta) <= self.config.tolerance
+        self.failed = ""
+        self.corrections = 0
+        self._started = now
+        self._history.clear()
+        offset = servo_position - self.model.counts(theta)
+        direction = 1 if target > theta else -1
+        if self._last_dir == 0:
+            offset += direction * self.config.slack_counts / 2.0
+        elif direction != self._last_dir:
+            offset += direction * self.config.slack_counts
+        self._dir = direction
+        self._last_dir = direction
+        self.servo_command = round(self.model.counts(target) + offset)
+        return self.servo_command
+
+    def stop(self) -> None:
+        """Stop tracking (idle)."""
+        self.target = math.nan
+        self.reached = False
+
+    def update(self, theta: float, servo_position: int, servo_target_echo: int, now: float) -> int | None:
+        """Feed one telemetry sample (θ [rad], servo counts, module's servo target); maybe return a new target."""
+        if not self.active or self.servo_command is None:
+            return None
+        cfg = self.config
+        error = self.target - theta
+        self.reached = abs(error) <= cfg.tolerance
+        self._history.append(theta)
+        del self._history[:-cfg.settle_samples]
+        if self.failed:
+            return None
+        if now - self._started > cfg.timeout_s and not self.reached:
+            self.failed = f"θ target not reached within {cfg.timeout_s:.0f} s (error {math.degrees(error):.2f}°)"
+            return None
+        if servo_target_echo != self.servo_command or abs(servo_position - self.servo_command) > cfg.settle_counts:
+            return None  # still travelling (or the command has not reached the module yet)
+        if len(self._history) < cfg.settle_samples:
+            return None
+        still = max(self._history) - min(self._history) <= 1.5 * 2 * math.pi / 4096
+        if not still:
+            return None
+        mean_theta = sum(self._history) / len(self._history)
+        error = self.target - mean_theta
+        if abs(error) <= cfg.aim:
+            return None
+        if self.corrections >= cfg.max_corrections:
+            if not self.reached:
+                self.failed = f"θ target not reached after {cfg.max_corrections} corrections"
+            return None
+        delta = cfg.correction_gain * error * self.model.counts_per_rad(mean_theta)
+        direction = 1 if delta > 0 else -1
+        if direction != self._last_dir:
+            delta += direction * cfg.slack_counts  # take up the cable slack on the other side first
+        self._last_dir = direction
+        self.corrections += 1
+        self._history.clear()
+        self.servo_command = round(self.servo_command + delta)
+        return self.servo_command
+
+    def speed_counts(self, max_speed: float, theta: float) -> int:
+        """Servo speed [counts/s, u16] for a θ speed limit [rad/s] at θ; 0 = module default."""
+        if max_speed <= 0.0:
+            return 0
+        return max(1, min(0xFFFF, round(max_speed * self.model.counts_per_rad(theta))))

@@ -1,0 +1,84 @@
+"""ROS message <-> driver model conversions (the only place that knows both sides)."""
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
+from sensor_msgs.msg import JointState
+
+from rhomorph_msgs.msg import LinkStats, MagnetCommand, ModuleTelemetry
+
+from . import protocol as p
+from .errors import CommandRejectedError
+
+
+def joint_name(module_id: int) -> str:
+    """Joint name of a module's θ in JointState."""
+    return f"module_{module_id}_theta"
+
+
+def joint_state(module_id: int, theta: float, stamp: Time) -> JointState:
+    """JointState with one joint, θ [rad]."""
+    msg = JointState()
+    msg.header.stamp = stamp
+    msg.header.frame_id = f"module_{module_id}"
+    msg.name = [joint_name(module_id)]
+    msg.position = [float(theta)]
+    return msg
+
+
+def link_stats(status: p.ModuleStatus | None, corrupt: int) -> LinkStats:
+    """LinkStats from the gateway's per-module radio counters and the link's dropped-frame count."""
+    msg = LinkStats(corrupt=min(corrupt, 2 ** 32 - 1))
+    if status is None:
+        msg.quality = math.nan
+        return msg
+    msg.sent, msg.acked, msg.retries = status.sent, status.acked, status.retries
+    msg.lost, msg.duplicates = status.lost, status.duplicates
+    attempts = status.sent + status.retries
+    msg.quality = float(status.acked / attempts) if attempts else math.nan
+    return msg
+
+
+def telemetry_msg(module_id: int, tel: p.Telemetry, theta: float, sequence: int, target: float,
+                  reached: bool, fault_flags: int, link: LinkStats, stamp: Time) -> ModuleTelemetry:
+    """ModuleTelemetry from a decoded telemetry frame and the driver's calibrated θ [rad]."""
+    msg = ModuleTelemetry()
+    msg.header.stamp = stamp
+    msg.header.frame_id = f"module_{module_id}"
+    msg.module_id = module_id
+    msg.sequence = sequence & 0xFFFFFFFF
+    msg.theta = float(theta)
+    msg.raw_count = tel.raw_count
+    msg.servo_position = tel.servo_position
+    msg.target_theta = float(target)
+    msg.target_reached = bool(reached)
+    msg.magnets = [ModuleTelemetry.MAGNET_HOLDING if tel.magnets & (1 << k) else ModuleTelemetry.MAGNET_RELEASED
+                   for k in range(4)]
+    msg.battery_voltage = tel.battery_mv / 1000.0
+    msg.link = link
+    msg.fault_flags = fault_flags & 0xFFFF
+    return msg
+
+
+def magnet_actions(msg: MagnetCommand) -> tuple[p.MagnetAction, p.MagnetAction, p.MagnetAction, p.MagnetAction]:
+    """Validated per-edge actions of a MagnetCommand; CommandRejectedError names the bad connector."""
+    edges = list(msg.edges)
+    if len(edges) != 4:
+        raise CommandRejectedError(f"magnet command needs 4 connector entries, got {len(edges)}")
+    acts = []
+    for k, v in enumerate(edges):
+        if v not in (MagnetCommand.KEEP, MagnetCommand.HOLD, MagnetCommand.RELEASE):
+            raise CommandRejectedError(f"connector P{k}: unknown magnet action {v} (KEEP=0, HOLD=1, RELEASE=2)")
+        acts.append(p.MagnetAction(v))
+    return (acts[0], acts[1], acts[2], acts[3])
+
+
+def diagnostic_status(name: str, hardware_id: str, level: bytes, message: str,
+                      values: dict[str, object]) -> DiagnosticStatus:
+    """A DiagnosticStatus with string key/values."""
+    st = DiagnosticStatus(name=name, hardware_id=hardware_id, message=message)
+    st.level = level
+    st.values = [KeyValue(key=k, value=str(v)) for k, v in values.items()]
+    return st

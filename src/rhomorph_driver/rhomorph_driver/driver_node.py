@@ -1,0 +1,373 @@
+"""Driver nodes: one ModuleDriver per module (namespace /rhomorph/module_N) on a shared GatewayLink.
+
+Executables: `driver` (one module, its own link) and `fleet` (every module of a fleet file,
+one link per gateway, all nodes in one process on a MultiThreadedExecutor).
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Sequence
+
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
+
+from . import conversions as cv
+from . import protocol as p
+from .control import Calibration, ControllerConfig, ThetaController
+from .errors import CommandRejectedError, DriverError, FleetConfigError
+from .fleet_config import DriverFleetConfig, GatewayConfig, load_driver_config, read_ports_file
+from .link import GatewayLink, LinkConfig
+from .params import LINK_PARAMS, MODULE_PARAMS, declare
+
+SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
+
+
+class ModuleDriver(Node):
+    """One module: θ / telemetry publisher, servo and magnet command subscriber, θ loop, diagnostics."""
+
+    def __init__(self, link: GatewayLink, module_id: int | None = None,
+                 parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
+                 context: rclpy.context.Context | None = None) -> None:
+        ns = f"/rhomorph/module_{module_id}" if module_id is not None else None
+        super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
+        self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
+        prm = declare(self, MODULE_PARAMS)
+        self.module_id = int(prm["module_id"])
+        self.calibration = Calibration(int(prm["zero_offset_count"]), int(prm["direction"]),
+                                       int(prm["counts_per_turn"]))
+        self.controller = ThetaController(config=ControllerConfig(
+            tolerance=math.radians(prm["tolerance_deg"]), aim=math.radians(min(0.2, 0.4 * prm["tolerance_deg"])),
+            slack_counts=float(prm["slack_counts"]), timeout_s=float(prm["control_timeout_s"])))
+        self._stale_timeout = float(prm["stale_timeout_s"])
+        self._low_battery = float(prm["low_battery_v"])
+        self._lock = threading.Lock()
+        self._link = link
+        self._tel: p.Telemetry | None = None
+        self._theta = math.nan
+        self._pending_target: tuple[float, float] | None = None
+        self._last_seq: int | None = None
+        self._brownout = False
+        self.refusals = 0
+        self.last_refusal = ""
+        self.commands_failed = 0
+        self._last_failure = ""
+        self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
+        self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS)
+        self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS)
+        self.create_timer(float(prm["diagnostics_period_s"]), self._on_timer)
+        self.get_logger().info(f"module {self.module_id} on gateway {link.name} "
+                               f"(calibration zero {self.calibration.zero_offset_count}, "
+                               f"direction {self.calibration.direction})")
+
+    # ------------------------------------------------------------ commands
+    def _refuse(self, why: str) -> None:
+        with self._lock:
+            self.refusals += 1
+            self.last_refusal = why
+        self.get_logger().error(f"module {self.module_id}: command refused: {why}")
+
+    def _on_servo(self, msg: ServoCommand) -> None:
+        t_in = time.monotonic()
+        try:
+            self.controller_validate(msg.target_theta, msg.max_speed)
+        except CommandRejectedError as err:
+            self._refuse(str(err))
+            return
+        with self._lock:
+            if self._tel is None:
+                self._pending_target = (msg.target_theta, msg.max_speed)
+                self.get_logger().info(f"module {self.module_id}: θ target {math.degrees(msg.target_theta):.2f}° "
+                                       "held until the first telemetry")
+                return
+            self._start_target(msg.target_theta, msg.max_speed, t_in)
+
+    @staticmethod
+    def controller_validate(target: float, max_speed: float) -> None:
+        """Raise CommandRejectedError for a bad θ target [rad] / speed [rad/s]."""
+        from .control import validate_theta_target
+        validate_theta_target(target, max_speed)
+
+    def _start_target(self, target: float, max_speed: float, t_in: float) -> None:
+        """Called with the lock held and telemetry known."""
+        assert self._tel is not None
+        servo = self.controller.start(target, self._theta, self._tel.servo_position, time.monotonic())
+        self._speed = self.controller.speed_counts(max_speed, self._theta)
+        self._link.send(self.module_id, p.ServoTarget(servo, self._speed), self._on_done, t_request=t_in)
+
+    def _on_done(self, ok: bool, why: str) -> None:
+        if not ok and not why.startswith("superseded"):
+            with self._lock:
+                self.commands_failed += 1
+                self._last_failure = why
+            self.get_logger().warning(f"module {self.module_id}: command failed: {why}")
+
+    def _on_magnet(self, msg: MagnetCommand) -> None:
+        t_in = time.monotonic()
+        try:
+            actions = cv.magnet_actions(msg)
+        except CommandRejectedError as err:
+            self._refuse(str(err))
+            return
+        if all(a == p.MagnetAction.KEEP for a in actions):
+            self.get_logger().info(f"module {self.module_id}: magnet command keeps every connector: nothing sent")
+            return
+        self._link.send(self.module_id, p.MagnetCmd(actions), self._on_done, t_request=t_in, supersede=False)
+
+    # ------------------------------------------------------------ telemetry
+    def on_telemetry(self, tel: p.Telemetry, t_rx: float) -> None:
+        """A new telemetry frame of this module (I/O thread): calibrate, close the θ loop, publish."""
+        theta = self.calibration.theta(tel.raw_count)
+        send: int | None = None
+        with self._lock:
+            if self._last_seq is not None and tel.sequence < self._last_seq and self._last_seq - tel.sequence < 2 ** 31:
+                self._brownout = True
+                self.get_logger().warning(f"module {self.module_id}: telemetry sequence went back "
+                                          f"({self._last_seq} -> {tel.sequence}): module reset")
+            self._last_seq = tel.sequence
+            self._tel = tel
+            self._theta = theta
+            if self._pending_target is not None:
+                target, speed = self._pending_target
+                self._pending_target = None
+                self._start_target(target, speed, time.monotonic())
+            else:
+                send = self.controller.update(theta, tel.servo_position, tel.servo_target, t_rx)
+            target = self.controller.target
+            reached = self.controller.reached
+            flags = tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0)
+            self._brownout = False
+        if send is not None:
+            self._link.send(self.module_id, p.ServoTarget(send, getattr(self, "_speed", 0)), self._on_done)
+        self._publish(tel, theta, target, reached, flags)
+
+    def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
+        stamp = self.get_clock().now().to_msg()
+        self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp))
+        status = self._link.module_status.get(self.module_id)
+        link = cv.link_stats(status, self._link.corrupt_frames)
+        if math.isfinite(link.quality) and link.quality < 0.5:
+            flags |= ModuleTelemetry.FAULT_RADIO
+        self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
+                                               flags, link, stamp))
+
+    # ------------------------------------------------------------ diagnostics
+    def _on_timer(self) -> None:
+        age = self._link.seconds_since_telemetry(self.module_id)
+        stale = age > self._stale_timeout
+        with self._lock:
+            tel, theta = self._tel, self._theta
+            target, reached, failed = self.controller.target, self.controller.reached, self.controller.failed
+            refusals, last_refusal = self.refusals, self.last_refusal
+            cmd_failed, last_failure = self.commands_failed, self._last_failure
+        if stale and tel is not None:
+            # keep consumers informed: last values, flagged stale
+            self._publish(tel, theta, target, reached, tel.flags | ModuleTelemetry.FAULT_STALE)
+        values: dict[str, object] = {
+            "theta_deg": f"{math.degrees(theta):.2f}" if math.isfinite(theta) else "nan",
+            "target_deg": f"{math.degrees(target):.2f}" if math.isfinite(target) else "idle",
+            "target_reached": reached, "telemetry_age_s": f"{age:.3f}", "gateway": self._link.name,
+            "port": self._link.port, "link_connected": self._link.connected.is_set(),
+            "refused_commands": refusals, "last_refusal": last_refusal,
+            "failed_commands": cmd_failed, "last_failure": last_failure,
+            "corrupt_frames": self._link.corrupt_frames,
+        }
+        if tel is not None:
+            values.update(raw_count=tel.raw_count, servo_position=tel.servo_position,
+                          battery_v=f"{tel.battery_mv / 1000:.2f}", fault_flags=tel.flags)
+        status = self._link.module_status.get(self.module_id)
+        quality = cv.link_stats(status, 0).quality
+        values["radio_quality"] = f"{quality:.3f}"
+        if not self._link.connected.is_set():
+            level, msg = ERROR, f"gateway {self._link.name} not connected: {self._link.last_error}"
+        elif tel is None or stale:
+            level, msg = STALE, f"no telemetry for {age:.2f} s"
+        elif tel.flags & (p.FLAG_ENCODER | p.FLAG_SERVO_STALL):
+            level, msg = ERROR, f"module fault flags 0x{tel.flags:x}"
+        elif failed:
+            level, msg = WARN, failed
+        elif tel.battery_mv / 1000.0 < self._low_battery or tel.flags & p.FLAG_LOW_BATTERY:
+            level, msg = WARN, f"battery low ({tel.battery_mv / 1000:.2f} V)"
+        elif math.isfinite(quality) and quality < 0.5:
+            level, msg = WARN, f"radio quality {quality:.2f}"
+        elif refusals:
+            level, msg = WARN, f"{refusals} command(s) refused; last: {last_refusal}"
+        else:
+            level, msg = OK, "ok"
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
+                                           f"module_{self.module_id}@{self._link.name}", level, msg, values)]
+        self._diag_pub.publish(arr)
+
+
+# ---------------------------------------------------------------- process wiring
+
+def _candidates(gw: GatewayConfig, ports_file: str, override: str) -> list[str] | object:
+    """A callable giving the port candidates of a gateway, re-evaluated on every reconnect."""
+    def resolve() -> list[str]:
+        if override:
+            return [c.strip() for c in override.split(",") if c.strip()]
+        if ports_file:
+            port = read_ports_file(ports_file).get(gw.name)
+            if port:
+                return [port]
+        return [c.strip() for c in gw.port.split(",") if c.strip()]
+    return resolve
+
+
+def _link_config(params: dict[str, object], baud: int) -> LinkConfig:
+    return LinkConfig(baud=baud, hello_timeout_s=float(params["hello_timeout_s"]),  # type: ignore[arg-type]
+                      ack_timeout_s=float(params["ack_timeout_s"]),  # type: ignore[arg-type]
+                      command_timeout_s=float(params["command_timeout_s"]),  # type: ignore[arg-type]
+                      telemetry_period_ms=int(params["telemetry_period_ms"]))  # type: ignore[call-overload]
+
+
+def _wait_ports_file(path: str, names: Sequence[str], timeout: float, node: Node) -> None:
+    """Wait (deadline) until the ports file lists every gateway; warn and continue otherwise."""
+    if not path:
+        return
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        ports = read_ports_file(path)
+        if all(n in ports for n in names):
+            return
+        time.sleep(0.05)
+    node.get_logger().warning(f"ports file {path} does not list {list(names)} after {timeout:.1f} s; "
+                              "the links keep retrying")
+
+
+def _calibration_overrides(cal: Calibration, module_id: int) -> list[Parameter]:
+    return [Parameter("module_id", value=module_id),
+            Parameter("zero_offset_count", value=cal.zero_offset_count),
+            Parameter("direction", value=cal.direction),
+            Parameter("counts_per_turn", value=cal.counts_per_turn)]
+
+
+class FleetProcess:
+    """Every module of a fleet file: one GatewayLink per gateway and one ModuleDriver per module."""
+
+    def __init__(self, context: rclpy.context.Context | None = None) -> None:
+        self.manager = Node("fleet", namespace="/rhomorph", context=context)
+        params = declare(self.manager, LINK_PARAMS)
+        fleet_file = str(params["fleet_file"])
+        if not fleet_file:
+            raise FleetConfigError("parameter fleet_file is required")
+        self.config: DriverFleetConfig = load_driver_config(fleet_file)
+        ports_file = str(params["ports_file"])
+        _wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),  # type: ignore[arg-type]
+                         self.manager)
+        self.links: dict[str, GatewayLink] = {}
+        self.drivers: dict[int, ModuleDriver] = {}
+        for gw in self.config.gateways:
+            link = GatewayLink(gw.name, _candidates(gw, ports_file, ""),  # type: ignore[arg-type]
+                               _link_config(params, gw.baud), logger=self.manager.get_logger())
+            self.links[gw.name] = link
+            for mid in gw.modules:
+                drv = ModuleDriver(link, mid, _calibration_overrides(self.config.calibration_of(mid), mid),
+                                   context=context)
+                self.drivers[mid] = drv
+            link.add_telemetry_callback(self._route)
+        for link in self.links.values():
+            link.start()
+
+    def _route(self, module: int, tel: p.Telemetry, t_rx: float) -> None:
+        drv = self.drivers.get(module)
+        if drv is not None:
+            drv.on_telemetry(tel, t_rx)
+
+    def nodes(self) -> list[Node]:
+        """All nodes of this process."""
+        return [self.manager, *self.drivers.values()]
+
+    def close(self) -> None:
+        """Stop the links and destroy the nodes."""
+        for link in self.links.values():
+            link.close()
+        for n in self.nodes():
+            n.destroy_node()
+
+
+def _spin(nodes: Sequence[Node], threads: int) -> None:
+    executor = MultiThreadedExecutor(num_threads=threads)
+    for n in nodes:
+        executor.add_node(n)
+    try:
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+
+
+def main_fleet(args: list[str] | None = None) -> None:
+    """`fleet --ros-args -p fleet_file:=F [-p ports_file:=P]`: every module of a fleet file in one process."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    fleet: FleetProcess | None = None
+    try:
+        fleet = FleetProcess()
+        _spin(fleet.nodes(), threads=4)
+    except DriverError as err:
+        rclpy.logging.get_logger("rhomorph_fleet").fatal(str(err))
+        sys.exit(1)
+    finally:
+        if fleet is not None:
+            fleet.close()
+        rclpy.try_shutdown()
+
+
+def main_driver(args: list[str] | None = None) -> None:
+    """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F) [-r __ns:=/rhomorph/module_N]`."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node: ModuleDriver | None = None
+    link: GatewayLink | None = None
+    try:
+        probe = Node("driver_setup")
+        lp = declare(probe, LINK_PARAMS)
+        mid = int(probe.declare_parameter("module_id", 1).value)
+        probe.destroy_node()
+        overrides: list[Parameter] = []
+        baud = int(lp["baud"])  # type: ignore[call-overload]
+        if lp["fleet_file"]:
+            cfg = load_driver_config(str(lp["fleet_file"]))
+            gw = cfg.gateway_of(mid)
+            baud = gw.baud
+            overrides = _calibration_overrides(cfg.calibration_of(mid), mid)
+        elif lp["port"]:
+            gw = GatewayConfig("gw", str(lp["port"]), baud, (mid,))
+        else:
+            raise FleetConfigError("set parameter port or fleet_file")
+        link = GatewayLink(gw.name, _candidates(gw, str(lp["ports_file"]), str(lp["port"])),  # type: ignore[arg-type]
+                           _link_config(lp, baud), logger=rclpy.logging.get_logger("rhomorph_driver.link"))
+        node = ModuleDriver(link, mid, overrides, declare_link_params=True)
+        drv = node
+        link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)
+        link.start()
+        _spin([node], threads=2)
+    except DriverError as err:
+        rclpy.logging.get_logger("rhomorph_driver").fatal(str(err))
+        sys.exit(1)
+    finally:
+        if link is not None:
+            link.close()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":  # pragma: no cover
+    main_fleet()

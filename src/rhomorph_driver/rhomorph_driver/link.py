@@ -1,0 +1,436 @@
+"""GatewayLink: the PC side of one radio gateway over pyserial (pure, no rclpy; thread-safe).
+
+Opens `serial.serial_for_url` (a device, a glob of devices, a pty path or socket://host:port),
+waits for the gateway's HELLO banner (sending PING if the open did not reset it), keeps at
+most `window` commands unacknowledged so the Nano's 64-byte RX buffer is never outrun,
+retries each command until acknowledged or its deadline passes, drops duplicate telemetry,
+and reconnects with exponential backoff when the port disappears (re-resolving candidates).
+"""
+from __future__ import annotations
+
+import glob
+import logging
+import threading
+import time
+import traceback
+from collections import deque
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import serial
+
+from . import protocol as p
+
+TelemetryCallback = Callable[[int, p.Telemetry, float], None]
+DoneCallback = Callable[[bool, str], None]
+
+
+@dataclass
+class LinkConfig:
+    """Timing of a link [s] and its baud rate."""
+
+    baud: int = 1000000
+    read_timeout_s: float = 0.005
+    hello_timeout_s: float = 5.0
+    ping_after_s: float = 1.0
+    ack_timeout_s: float = 0.25
+    command_timeout_s: float = 3.0
+    backoff_initial_s: float = 0.1
+    backoff_max_s: float = 2.0
+    telemetry_period_ms: int = 20
+
+
+@dataclass
+class _Pending:
+    seq: int
+    module: int
+    body: p.Body
+    frame: bytes
+    deadline: float
+    on_done: DoneCallback | None
+    t_request: float
+    sent_at: float = 0.0
+    attempts: int = 0
+    kind: str = ""
+
+
+@dataclass
+class LinkStatistics:
+    """Counters of a link since it was created."""
+
+    bytes_tx: int = 0
+    bytes_rx: int = 0
+    frames_rx: int = 0
+    telemetry_rx: int = 0
+    telemetry_duplicates: int = 0
+    commands_sent: int = 0
+    commands_acked: int = 0
+    commands_failed: int = 0
+    command_resends: int = 0
+    nacks: int = 0
+    ack_duplicates: int = 0
+    connects: int = 0
+    disconnects: int = 0
+    gateway_resets: int = 0
+    latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+
+
+class GatewayLink:
+    """One gateway: background I/O thread, telemetry callbacks, acknowledged command queue."""
+
+    def __init__(self, name: str, candidates: Callable[[], Sequence[str]] | Sequence[str],
+                 config: LinkConfig | None = None, logger: Any = None) -> None:
+        self.name = name
+        self.config = config or LinkConfig()
+        self._candidates = candidates
+        self._log = logger or logging.getLogger(f"rhomorph_driver.link.{name}")
+        self._lock = threading.RLock()
+        self._tx_lock = threading.Lock()
+        self._wake = threading.Event()
+        self._stop = threading.Event()
+        self._serial: serial.SerialBase | None = None
+        self._decoder = p.Decoder()
+        self._corrupt_base = 0
+        self._seq = 0
+        self._queue: deque[_Pending] = deque()
+        self._inflight: dict[int, _Pending] = {}
+        self._callbacks: list[TelemetryCallback] = []
+        self._dup = p.SequenceFilter(depth=64)
+        self._last_rx: dict[int, float] = {}
+        self._window = p.command_window()
+        self.hello: p.Hello | None = None
+        self.port: str = ""
+        self.connected = threading.Event()
+        self.stats = LinkStatistics()
+        self.module_status: dict[int, p.ModuleStatus] = {}
+        self.gateway_status: p.GatewayStatus | None = None
+        self.last_error = ""
+        self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
+
+    # ------------------------------------------------------------ public API
+    def start(self) -> None:
+        """Start the I/O thread (it connects, and reconnects, on its own)."""
+        self._thread.start()
+
+    def close(self, timeout: float = 2.0) -> None:
+        """Stop the I/O thread and close the port; pending commands fail."""
+        self._stop.set()
+        self._wake.set()
+        self._thread.join(timeout)
+        self._close_port()
+        with self._lock:
+            pend = list(self._inflight.values()) + list(self._queue)
+            self._inflight.clear()
+            self._queue.clear()
+        for c in pend:
+            self._finish(c, False, "link closed")
+
+    def add_telemetry_callback(self, cb: TelemetryCallback) -> None:
+        """Call `cb(module_id, telemetry, monotonic_rx_time)` from the I/O thread for every new telemetry."""
+        with self._lock:
+            self._callbacks.append(cb)
+
+    def wait_connected(self, timeout: float) -> bool:
+        """Block until the HELLO banner was received (or `timeout` s pass)."""
+        return self.connected.wait(timeout)
+
+    def seconds_since_telemetry(self, module: int, now: float | None = None) -> float:
+        """Age of the newest telemetry of `module` [s]; inf if none yet."""
+        t = self._last_rx.get(module)
+        return float("inf") if t is None else (now or time.monotonic()) - t
+
+    def is_stale(self, module: int, timeout_s: float) -> bool:
+        """True if `module` sent no telemetry within `timeout_s`."""
+        return self.seconds_since_telemetry(module) > timeout_s
+
+    def send(self, module: int, body: p.Body, on_done: DoneCallback | None = None,
+             t_request: float | None = None, supersede: bool = True) -> int:
+        """Queue a command for `module`; written at once if the window allows. Returns its seq.
+
+        `on_done(ok, reason)` is called from the I/O thread once acked, refused or timed out.
+        With `supersede`, a not-yet-written command of the same kind for the module is dropped.
+        """
+        now = time.monotonic()
+        with self._lock:
+            self._seq = (self._seq + 1) & 0xFFFF or 1
+            seq = self._seq
+            frame = p.encode_frame(seq, module, body)
+            cmd = _Pending(seq, module, body, frame, now + self.config.command_timeout_s, on_done,
+                           t_request if t_request is not None else now, kind=type(body).__name__)
+            if supersede:
+                for old in [c for c in self._queue if c.module == module and c.kind == cmd.kind]:
+                    self._queue.remove(old)
+                    self._finish(old, False, "superseded by a newer command")
+            self._queue.append(cmd)
+        self._pump()
+        return seq
+
+    def send_sync(self, module: int, body: p.Body, timeout: float) -> tuple[bool, str]:
+        """Send and wait for the outcome (at most `timeout` s)."""
+        done = threading.Event()
+        result: list[tuple[bool, str]] = []
+
+        def cb(ok: bool, why: str) -> None:
+            result.append((ok, why))
+            done.set()
+
+        self.send(module, body, cb, supersede=False)
+        if not done.wait(timeout):
+            return False, f"no outcome within {timeout:.1f} s"
+        return result[0]
+
+    @property
+    def window(self) -> int:
+        """Commands allowed unacknowledged at once."""
+        return self._window
+
+    def inflight(self) -> int:
+        """Commands written and not yet acknowledged."""
+        with self._lock:
+            return len(self._inflight)
+
+    # ------------------------------------------------------------ internals
+    def _resolve(self) -> list[str]:
+        cands = self._candidates() if callable(self._candidates) else self._candidates
+        out: list[str] = []
+        for c in cands:
+            if any(ch in c for ch in "*?[") and "://" not in c:
+                out.extend(sorted(glob.glob(c)))
+            elif c:
+                out.append(c)
+        return out
+
+    def _finish(self, cmd: _Pending, ok: bool, why: str) -> None:
+        if ok:
+            self.stats.commands_acked += 1
+        else:
+            self.stats.commands_failed += 1
+        if cmd.on_done is not None:
+            try:
+                cmd.on_done(ok, why)
+            except Exception:  # a user callback must not kill the link
+                self._log.error(f"command callback failed: {traceback.format_exc()}")
+
+    def _write(self, data: bytes) -> None:
+        ser = self._serial
+        if ser is None:
+            raise serial.SerialException("port closed")
+        with self._tx_lock:
+            ser.write(data)
+        self.stats.bytes_tx += len(data)
+
+    def _pump(self) -> None:
+        """Write queued commands while the window has room (caller: any thread)."""
+        if not self.connected.is_set():
+            return
+        try:
+            while True:
+                with self._lock:
+                    if not self._queue or len(self._inflight) >= self._window:
+                        return
+                    cmd = self._queue.popleft()
+                    self._inflight[cmd.seq] = cmd
+                    cmd.attempts += 1
+                    cmd.sent_at = time.monotonic()
+                    self.stats.commands_sent += 1
+                self._write(cmd.frame)
+                if cmd.attempts == 1:
+                    self.stats.latencies_s.append(time.monotonic() - cmd.t_request)
+        except (serial.SerialException, OSError) as err:
+            self.last_error = f"write failed: {err}"
+            self._wake.set()
+
+    def _close_port(self) -> None:
+        ser = self._serial
+        self._serial = None
+        if ser is not None:
+            try:
+                ser.close()
+            except (serial.SerialException, OSError):
+                pass
+
+    def _handshake(self, ser: serial.SerialBase) -> p.Hello | None:
+        """Wait for HELLO (PING after ping_after_s); None when hello_timeout_s passes."""
+        t0 = time.monotonic()
+        pinged = False
+        dec = p.Decoder()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - t0 > self.config.hello_timeout_s:
+                return None
+            if not pinged and now - t0 > self.config.ping_after_s:
+                with self._tx_lock:
+                    ser.write(b"\x00" + p.encode_frame(0, 0, p.Ping()))
+                pinged = True
+            data = ser.read(max(1, ser.in_waiting))
+            if not data:
+                continue
+            self.stats.bytes_rx += len(data)
+            for f in dec.feed(data):
+                if isinstance(f.body, p.Hello):
+                    return f.body
+        return None
+
+    def _connect(self) -> bool:
+        for url in self._resolve():
+            try:
+                ser = serial.serial_for_url(url, baudrate=self.config.baud, timeout=self.config.read_timeout_s,
+                                            write_timeout=1.0)
+            except (serial.SerialException, OSError, ValueError) as err:
+                self.last_error = f"cannot open {url}: {err}"
+                continue
+            try:
+                hello = self._handshake(ser)
+            except (serial.SerialException, OSError) as err:
+                self.last_error = f"{url}: {err}"
+                hello = None
+            if hello is None:
+                self.last_error = self.last_error or f"{url}: no HELLO within {self.config.hello_timeout_s:.1f} s"
+                try:
+                    ser.close()
+                except (serial.SerialException, OSError):
+                    pass
+                continue
+            if hello.protocol_version != p.PROTOCOL_VERSION:
+                self.last_error = f"{url}: gateway speaks protocol v{hello.protocol_version}, we speak v{p.PROTOCOL_VERSION}"
+                ser.close()
+                continue
+            self._serial = ser
+            self.port = url
+            self._on_hello(hello)
+            self.stats.connects += 1
+            self._log.info(f"gateway {self.name}: connected on {url} (firmware {hello.firmware_id}, "
+                           f"modules {list(hello.modules)}, window {self._window})")
+            return True
+        return False
+
+    def _on_hello(self, hello: p.Hello) -> None:
+        """(Re)initialise after a HELLO: the gateway forgot its queue and poll rates."""
+        self.hello = hello
+        self._corrupt_base += self._decoder.stats.dropped
+        self._decoder = p.Decoder()
+        with self._lock:
+            self._window = max(1, min(hello.window, p.command_window()))
+            # everything in flight is lost with the gateway's RAM: resend, oldest first
+            resend = sorted(self._inflight.values(), key=lambda c: c.sent_at)
+            self._inflight.clear()
+            for c in reversed(resend):
+                self._queue.appendleft(c)
+        self.connected.set()
+        self._write(b"\x00" + p.encode_frame(self._next_seq(), p.BROADCAST_MODULE,
+                                             p.TelemetryRate(self.config.telemetry_period_ms)))
+        self._pump()
+
+    def _next_seq(self) -> int:
+        with self._lock:
+            self._seq = (self._seq + 1) & 0xFFFF or 1
+            return self._seq
+
+    def _disconnect(self, why: str) -> None:
+        if self.connected.is_set():
+            self.stats.disconnects += 1
+            self._log.warning(f"gateway {self.name}: link lost ({why}); reconnecting")
+        self.connected.clear()
+        self.last_error = why
+        self._close_port()
+
+    def _run(self) -> None:
+        backoff = self.config.backoff_initial_s
+        while not self._stop.is_set():
+            if self._serial is None:
+                if self._connect():
+                    backoff = self.config.backoff_initial_s
+                else:
+                    self._expire(time.monotonic())
+                    self._stop.wait(backoff)
+                    backoff = min(backoff * 2.0, self.config.backoff_max_s)
+                    continue
+            ser = self._serial
+            try:
+                data = ser.read(max(1, ser.in_waiting)) if ser is not None else b""
+            except (serial.SerialException, OSError, TypeError, AttributeError) as err:
+                self._disconnect(f"read failed: {err}")
+                continue
+            if self.last_error.startswith("write failed"):
+                self._disconnect(self.last_error)
+                continue
+            now = time.monotonic()
+            if data:
+                self.stats.bytes_rx += len(data)
+                for frame in self._decoder.feed(data):
+                    self._dispatch(frame, now)
+            self._retransmit(now)
+            self._expire(now)
+            self._pump()
+
+    def _dispatch(self, frame: p.Frame, now: float) -> None:
+        self.stats.frames_rx += 1
+        body = frame.body
+        if isinstance(body, p.Telemetry):
+            if not self._dup.is_new(frame.module, body.sequence):
+                self.stats.telemetry_duplicates += 1
+                return
+            self.stats.telemetry_rx += 1
+            self._last_rx[frame.module] = now
+            with self._lock:
+                cbs = list(self._callbacks)
+            for cb in cbs:
+                try:
+                    cb(frame.module, body, now)
+                except Exception:
+                    self._log.error(f"telemetry callback failed: {traceback.format_exc()}")
+        elif isinstance(body, (p.Ack, p.Nack)):
+            with self._lock:
+                cmd = self._inflight.pop(frame.seq, None)
+            if cmd is None:
+                self.stats.ack_duplicates += 1
+                return
+            if isinstance(body, p.Ack):
+                self._finish(cmd, True, "acknowledged")
+                return
+            self.stats.nacks += 1
+            if body.reason in (p.NackReason.RADIO_LOST, p.NackReason.QUEUE_FULL) and now < cmd.deadline:
+                self.stats.command_resends += 1
+                with self._lock:
+                    self._queue.appendleft(cmd)
+            else:
+                self._finish(cmd, False, f"gateway refused: {body.reason.name}")
+        elif isinstance(body, p.ModuleStatus):
+            self.module_status[frame.module] = body
+        elif isinstance(body, p.GatewayStatus):
+            self.gateway_status = body
+        elif isinstance(body, p.Hello):
+            self.stats.gateway_resets += 1
+            self._log.warning(f"gateway {self.name}: unexpected HELLO (gateway reset); re-initialising")
+            self._on_hello(body)
+
+    def _retransmit(self, now: float) -> None:
+        with self._lock:
+            late = [c for c in self._inflight.values() if now - c.sent_at > self.config.ack_timeout_s]
+            for c in late:
+                del self._inflight[c.seq]
+                if now < c.deadline:
+                    self.stats.command_resends += 1
+                    self._queue.appendleft(c)
+                else:
+                    self._finish(c, False, f"not acknowledged within {self.config.command_timeout_s:.1f} s")
+
+    def _expire(self, now: float) -> None:
+        with self._lock:
+            dead = [c for c in self._queue if now >= c.deadline]
+            for c in dead:
+                self._queue.remove(c)
+        for c in dead:
+            self._finish(c, False, f"not delivered within {self.config.command_timeout_s:.1f} s "
+                                   f"({self.last_error or 'link busy'})")
+
+    @property
+    def decoder_stats(self) -> p.DecoderStats:
+        """Frames accepted / dropped by this link's decoder (current connection)."""
+        return self._decoder.stats
+
+    @property
+    def corrupt_frames(self) -> int:
+        """Serial frames dropped (bad CRC, framing, length, version) since the link was created."""
+        return self._corrupt_base + self._decoder.stats.dropped
