@@ -234,7 +234,7 @@ class GatewayLink:
                     cmd.attempts += 1
                     cmd.sent_at = time.monotonic()
                     self.stats.commands_sent += 1
-                self._write(cmd.frame)
+                self._write(b"\x00" + cmd.frame)  # leading delimiter: see docs/protocol.md, framing
                 if cmd.attempts == 1:
                     self.stats.latencies_s.append(time.monotonic() - cmd.t_request)
         except (serial.SerialException, OSError) as err:

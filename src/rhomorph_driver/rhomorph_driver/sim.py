@@ -200,10 +200,12 @@ class SimGateway:
         self.rng = rng
         self.is_open = False
         self.ready = False
+        self._rx_dropped_base = 0
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
         self._tx: deque[tuple[float, bytes]] = deque()
         self._tx_budget = 0.0
         self._tx_last = 0.0
+        self._garbage_debt = 0.0
         self._queue: deque[_Queued] = deque()
         self._done: OrderedDict[tuple[int, int], None] = OrderedDict()
         self._stats = {m: _RadioStats() for m in modules}
@@ -231,6 +233,7 @@ class SimGateway:
         self._boot_at = now + self.radio.reset_delay_s
         self._tx.clear()
         self._queue.clear()
+        self._rx_dropped_base += self._decoder.stats.dropped
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
         self._done.clear()
         self._start = now
@@ -299,20 +302,34 @@ class SimGateway:
         """Bytes the gateway's UART sends to the PC by `now` (paced at baud / 10 bytes per second)."""
         if not self.is_open:
             return b""
-        self._tx_budget = min(self._tx_budget + (now - self._tx_last) * self.radio.baud / 10.0, 4096.0)
+        dt = max(0.0, now - self._tx_last)
+        self._tx_budget = min(self._tx_budget + dt * self.radio.baud / 10.0, 4096.0)
         self._tx_last = now
         out = bytearray()
-        while self._tx and self._tx[0][0] <= now and len(self._tx[0][1]) <= self._tx_budget:
+        while self._tx and self._tx[0][0] <= now and len(self._tx[0][1]) + 1 <= self._tx_budget:
             _, chunk = self._tx.popleft()
+            if not out:
+                out.append(0)  # a delimiter opens every burst: noise on the idle line cannot merge into it
+                self._tx_budget -= 1
             self._tx_budget -= len(chunk)
             out += chunk
-        if self.radio.garbage_bytes_per_s > 0 and self.rng.random() < min(1.0, self.radio.garbage_bytes_per_s / 1000.0):
-            k = max(1, round(self.rng.expovariate(1.0) * 4))
-            out += bytes(self.rng.randrange(256) for _ in range(k))
+        if self.radio.garbage_bytes_per_s > 0:
+            # line noise: bursts of ~4 random bytes (Poisson in time), at a random place in the output
+            self._garbage_debt += dt * self.radio.garbage_bytes_per_s / 4.0
+            while self._garbage_debt >= 1.0 or (self._garbage_debt > 0 and self.rng.random() < self._garbage_debt):
+                self._garbage_debt -= 1.0
+                burst = bytes(self.rng.randrange(256) for _ in range(self.rng.randint(1, 7)))
+                at = self.rng.randint(0, len(out))
+                out[at:at] = burst
         if self.radio.corrupt_rate > 0:
             out = bytearray(_corrupt(bytes(out), self.radio.corrupt_rate, self.rng))
         self.tx_bytes += len(out)
         return bytes(out)
+
+    @property
+    def rx_dropped(self) -> int:
+        """Serial frames from the PC dropped by the gateway's decoder since creation."""
+        return self._rx_dropped_base + self._decoder.stats.dropped
 
     # ------------------------------------------------------------ radio side
     def utilisation(self, now: float) -> float:
@@ -410,8 +427,8 @@ class SimGateway:
         mod = self.modules[mid]
         st = self._stats[mid]
         period = self._period[mid]
-        nxt = self._next_poll[mid] + period
-        self._next_poll[mid] = nxt if nxt > s - period else s + period
+        # earliest-due first; at most one period of debt, so an overloaded radio is shared round robin
+        self._next_poll[mid] = max(self._next_poll[mid] + period, s - period)
         st.sent += 1
         for attempt in range(self.radio.poll_retries + 1):
             if attempt:

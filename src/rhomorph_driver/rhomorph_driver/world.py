@@ -56,6 +56,9 @@ class World:
 
     def __post_init__(self) -> None:
         self.connections: set[Connection] = set(self.config.connections)
+        # pairs that just came apart: not re-captured until their edges separated (the releasing
+        # module pulls away; a mate's magnet does not grab an edge that is being pulled off it)
+        self.separating: set[Connection] = set()
         self._components = [_Component(self.config.root, self.config.root_edge, np.eye(3))]
         self._thetas = self.config.thetas()
         self._e0: dict[int, int] = {}
@@ -120,12 +123,14 @@ class World:
                 continue
             if not hold_a and not hold_b:
                 self.connections.discard(c)
+                self.separating.add(c)
                 new.append(LatchEvent(t, "released", c, "both sides released"))
                 continue
             releaser = c.module_a if not hold_a else c.module_b
             th = self._thetas[releaser]
             if mechanics.release_allowed(th):
                 self.connections.discard(c)
+                self.separating.add(c)
                 new.append(LatchEvent(t, "released", c, f"module {releaser} pulled free at "
                                                         f"{math.degrees(th):.1f}° (M_d > M_f)"))
             elif c not in self.refused_release:
@@ -141,8 +146,13 @@ class World:
                 if r.position_mm > self.tear_tol_mm:
                     self.connections.discard(c)
                     new.append(LatchEvent(t, "torn", c, f"loop residual {r.position_mm:.1f} mm"))
+        for c in list(self.separating):
+            if self._edge_distance_mm(c) > 2.0 * self.capture_tol_mm:
+                self.separating.discard(c)
         # new latches: free edges that meet while at least one magnet holds
         for c in self._contacts():
+            if c in self.separating:
+                continue
             if magnets[c.module_a][c.edge_a] or magnets[c.module_b][c.edge_b]:
                 self.connections.add(c)
                 new.append(LatchEvent(t, "latched", c))
@@ -180,6 +190,15 @@ class World:
                         -math.cos(dirs[i] - dirs[j]) >= cos_tol - 1e-12:
                     out.add(Connection(keys[i][0], keys[i][1], keys[j][0], keys[j][1]))
         return sorted(out)
+
+    def _edge_mid(self, module: int, physical_edge: int) -> np.ndarray:
+        k = (physical_edge - self._e0[module]) % 4
+        v = self.vertices[module]
+        return (v[k] + v[(k + 1) % 4]) / 2.0
+
+    def _edge_distance_mm(self, c: Connection) -> float:
+        """Distance between the midpoints of a connection's two edges [mm]."""
+        return float(np.hypot(*(self._edge_mid(c.module_a, c.edge_a) - self._edge_mid(c.module_b, c.edge_b))))
 
     def centers(self) -> dict[int, np.ndarray]:
         """Module centres (x, y) in the base frame [mm]."""

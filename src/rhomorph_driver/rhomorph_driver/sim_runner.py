@@ -1,0 +1,276 @@
+"""Runs simulated gateways behind real ptys or TCP sockets in a thread (pure, no rclpy).
+
+SimRunner owns the endpoints (one per gateway), the SimGateways, the SimModules and the
+World, and steps them against the wall clock: physics every 4 ms, geometry every 50 ms,
+radio slots and serial bytes every loop (~1 ms). Used by the fake_hardware node, the
+link tests and the benchmark.
+"""
+from __future__ import annotations
+
+import os
+import random
+import select
+import socket
+import threading
+import time
+import tty
+from collections.abc import Callable
+
+from .errors import SimulationError
+from .fleet_config import write_ports_file
+from .sim import SimGateway, SimModule
+from .world import World
+
+
+class PtyEndpoint:
+    """A pseudo-terminal: the gateway side holds the master; the PC opens the slave path like a USB port."""
+
+    def __init__(self) -> None:
+        self.fd = -1
+        self.url = ""
+        self.plugged = False
+        self.dropped_tx = 0
+        self.plug()
+
+    def plug(self) -> None:
+        """Create a new pty (possibly under a new name)."""
+        master, slave = os.openpty()
+        tty.setraw(slave)
+        self.url = os.ttyname(slave)
+        os.close(slave)
+        os.set_blocking(master, False)
+        self.fd = master
+        self.plugged = True
+
+    def unplug(self) -> None:
+        """Close the master: the PC side sees the device vanish."""
+        if self.fd >= 0:
+            os.close(self.fd)
+        self.fd = -1
+        self.plugged = False
+
+    def peer_open(self) -> bool:
+        """True while the PC has the slave open (no POLLHUP on the master)."""
+        if self.fd < 0:
+            return False
+        p = select.poll()
+        p.register(self.fd, select.POLLHUP)
+        return not any(ev & select.POLLHUP for _, ev in p.poll(0))
+
+    def read(self) -> bytes:
+        """Bytes from the PC (empty if none)."""
+        try:
+            return os.read(self.fd, 4096)
+        except (BlockingIOError, OSError):
+            return b""
+
+    def write(self, data: bytes) -> None:
+        """Bytes to the PC; what does not fit the pty buffer is dropped (counted)."""
+        try:
+            n = os.write(self.fd, data)
+            self.dropped_tx += len(data) - n
+        except (BlockingIOError, OSError):
+            self.dropped_tx += len(data)
+
+    def fileno(self) -> int:
+        """For select()."""
+        return self.fd
+
+
+class TcpEndpoint:
+    """A TCP server standing in for a USB port: one client at a time; a connection is an 'open'."""
+
+    def __init__(self, port: int) -> None:
+        self._srv = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+        self._srv.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        self._srv.bind(("127.0.0.1", port))
+        self._srv.listen(1)
+        self._srv.setblocking(False)
+        self.url = f"socket://127.0.0.1:{self._srv.getsockname()[1]}"
+        self._cli: socket.socket | None = None
+        self.plugged = True
+        self.dropped_tx = 0
+
+    def plug(self) -> None:
+        """Accept connections again."""
+        self.plugged = True
+
+    def unplug(self) -> None:
+        """Drop the client; refuse new ones until plug()."""
+        self._drop()
+        self.plugged = False
+
+    def _drop(self) -> None:
+        if self._cli is not None:
+            self._cli.close()
+        self._cli = None
+
+    def peer_open(self) -> bool:
+        """Accept a pending client if plugged; True while one is connected."""
+        try:
+            cli, _ = self._srv.accept()
+            if self.plugged and self._cli is None:
+                cli.setblocking(False)
+                cli.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+                self._cli = cli
+            else:
+                cli.close()
+        except BlockingIOError:
+            pass
+        return self._cli is not None
+
+    def read(self) -> bytes:
+        """Bytes from the client; a closed connection counts as the port being closed."""
+        if self._cli is None:
+            return b""
+        try:
+            data = self._cli.recv(4096)
+        except BlockingIOError:
+            return b""
+        except OSError:
+            data = b""
+        if not data:
+            self._drop()
+        return data
+
+    def write(self, data: bytes) -> None:
+        """Bytes to the client (dropped if it cannot take them)."""
+        if self._cli is None:
+            return
+        try:
+            self._cli.sendall(data)
+        except (BlockingIOError, OSError):
+            self.dropped_tx += len(data)
+
+    def fileno(self) -> int:
+        """For select()."""
+        return self._cli.fileno() if self._cli is not None else self._srv.fileno()
+
+    def close(self) -> None:
+        """Close everything."""
+        self._drop()
+        self._srv.close()
+
+
+class SimRunner:
+    """The simulation loop over endpoints; `lock` guards modules/world/gateways for readers."""
+
+    PHYSICS_DT = 0.004
+    WORLD_DT = 0.05
+
+    def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
+                 transport: str = "pty", tcp_port: int = 0, ports_file: str = "",
+                 on_event: Callable[[str], None] | None = None) -> None:
+        self.modules = modules
+        self.gateways = gateways
+        self.world = world
+        self.ports_file = ports_file
+        self.lock = threading.RLock()
+        self.endpoints: dict[str, PtyEndpoint | TcpEndpoint] = {}
+        self.dropout: set[int] = set()
+        self.dropout_after_s = 0.0
+        self._on_event = on_event or (lambda s: None)
+        self._unplug_until = 0.0
+        self._stop = threading.Event()
+        self.t0 = time.monotonic()
+        for k, name in enumerate(gateways):
+            if transport == "pty":
+                self.endpoints[name] = PtyEndpoint()
+            elif transport == "tcp":
+                self.endpoints[name] = TcpEndpoint(tcp_port + k if tcp_port else 0)
+            else:
+                raise SimulationError(f"transport must be pty or tcp, got {transport!r}")
+        self.write_ports()
+        self._thread = threading.Thread(target=self._run, name="sim-runner", daemon=True)
+
+    def ports(self) -> dict[str, str]:
+        """Gateway name -> URL the PC opens."""
+        return {name: ep.url for name, ep in self.endpoints.items()}
+
+    def write_ports(self) -> None:
+        """Write the ports file (if configured) and report the URLs."""
+        for name, url in self.ports().items():
+            self._on_event(f"gateway {name}: {url}")
+        if self.ports_file:
+            write_ports_file(self.ports_file, self.ports())
+
+    def start(self) -> None:
+        """Start the simulation thread."""
+        self._thread.start()
+
+    def unplug(self, seconds: float) -> None:
+        """Pull every gateway's USB cable for `seconds` (pty closed, later a new pty; TCP client dropped)."""
+        with self.lock:
+            self._unplug_until = time.monotonic() + seconds
+            for name, ep in self.endpoints.items():
+                ep.unplug()
+                self.gateways[name].close()
+
+    def now(self) -> float:
+        """Simulation time [s] since start."""
+        return time.monotonic() - self.t0
+
+    def _run(self) -> None:
+        last_phys = time.monotonic()
+        last_world = last_phys
+        while not self._stop.is_set():
+            fds = [ep.fileno() for ep in self.endpoints.values() if ep.plugged and ep.fileno() >= 0]
+            try:
+                select.select(fds, [], [], 0.001)
+            except (OSError, ValueError):
+                time.sleep(0.001)
+            wall = time.monotonic()
+            now = wall - self.t0
+            with self.lock:
+                if self._unplug_until and wall >= self._unplug_until:
+                    self._unplug_until = 0.0
+                    for ep in self.endpoints.values():
+                        ep.plug()
+                    self.write_ports()
+                for m, mod in self.modules.items():
+                    silent = m in self.dropout and now >= self.dropout_after_s
+                    if mod.online == silent:
+                        mod.online = not silent
+                        self._on_event(f"module {m} {'dropped out (silent)' if silent else 'back online'}")
+                for name, ep in self.endpoints.items():
+                    gw = self.gateways[name]
+                    is_open = ep.plugged and ep.peer_open()
+                    if is_open and not gw.is_open:
+                        gw.open(now)
+                    elif not is_open and gw.is_open:
+                        gw.close()
+                    if gw.is_open:
+                        data = ep.read()
+                        if data:
+                            gw.receive(data, now)
+                steps = 0
+                while wall - last_phys >= self.PHYSICS_DT and steps < 50:
+                    last_phys += self.PHYSICS_DT
+                    steps += 1
+                    for mod in self.modules.values():
+                        mod.step(self.PHYSICS_DT)
+                if steps == 50:
+                    last_phys = wall  # fell behind (machine busy): do not try to catch up forever
+                if self.world is not None and wall - last_world >= self.WORLD_DT:
+                    last_world = wall
+                    events = self.world.step(now, {m: mod.theta for m, mod in self.modules.items()},
+                                             {m: mod.magnets for m, mod in self.modules.items()})
+                    for e in events:
+                        self._on_event(f"{e.kind} {e.connection} {e.detail}")
+                for name, ep in self.endpoints.items():
+                    gw = self.gateways[name]
+                    gw.advance(now)
+                    out = gw.transmit(now)
+                    if out and gw.is_open:
+                        ep.write(out)
+
+    def close(self) -> None:
+        """Stop the thread and close every endpoint."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=2.0)
+        for ep in self.endpoints.values():
+            ep.unplug()
+            if isinstance(ep, TcpEndpoint):
+                ep.close()
+

@@ -1,0 +1,98 @@
+"""Calibration, cable model and the θ loop, closed against the simulated module physics (no ROS)."""
+from __future__ import annotations
+
+import math
+import random
+
+import pytest
+
+from rhomorph_driver import protocol as p
+from rhomorph_driver.control import (THETA_MAX, THETA_MIN, CableModel, Calibration, ThetaController,
+                                     cable_length_mm, validate_theta_target)
+from rhomorph_driver.errors import CalibrationError, CommandRejectedError
+from rhomorph_driver.sim import PhysicsParams, SimModule
+
+D = math.radians
+
+
+def test_cable_model_matches_the_geometry_and_inverts() -> None:
+    m = CableModel()
+    assert cable_length_mm(math.pi / 2) == pytest.approx(4 * 140 * math.cos(math.pi / 4))
+    assert m.counts(math.pi / 2) == pytest.approx(0.0)
+    for deg in (45, 60, 90, 120, 135):
+        assert m.theta(m.counts(D(deg))) == pytest.approx(D(deg), abs=1e-9)
+    # full range of θ: the cable shortens by ~303 mm, ~19,800 servo counts (winch 5 mm, Z2/Z1 = 2)
+    span = m.counts(THETA_MAX) - m.counts(THETA_MIN)
+    assert 19000 < span < 20500
+    h = 1e-6
+    assert m.counts_per_rad(1.2) == pytest.approx((m.counts(1.2 + h) - m.counts(1.2 - h)) / (2 * h), rel=1e-5)
+
+
+def test_calibration_round_trips_in_both_directions() -> None:
+    for cal in (Calibration(), Calibration(1000, -1), Calibration(3900, 1)):
+        for deg in (45.0, 90.0, 135.0):
+            assert cal.theta(cal.raw(D(deg))) == pytest.approx(D(deg), abs=2 * math.pi / 4096)
+    assert Calibration(0, 1).raw(D(90)) == 1024
+    assert Calibration(1000, -1).raw(D(90)) == (1000 - 1024) % 4096
+
+
+def test_bad_calibration_is_refused() -> None:
+    with pytest.raises(CalibrationError, match="direction"):
+        Calibration(0, 0)
+    with pytest.raises(CalibrationError, match="zero_offset_count"):
+        Calibration(5000, 1)
+
+
+@pytest.mark.parametrize("theta", [D(44.9), D(135.1), math.nan, math.inf])
+def test_targets_outside_the_range_are_refused(theta: float) -> None:
+    with pytest.raises(CommandRejectedError):
+        validate_theta_target(theta)
+
+
+def _closed_loop(targets: list[float], slack: float = 1500.0, seed: int = 3, cal: Calibration = Calibration(),
+                 period: float = 0.02) -> list[tuple[float, float, float]]:
+    """Drive a simulated module through `targets`; return (target, true θ, measured θ) at each settle."""
+    mod = SimModule(1, D(90), cal, PhysicsParams(slack_counts=slack), random.Random(seed), servo_zero=12345.0)
+    ctl = ThetaController()
+    t = 0.0
+    results = []
+    seq = 0
+    for target in targets:
+        tel = mod.telemetry()
+        cmd = ctl.start(target, cal.theta(tel.raw_count), tel.servo_position, t)
+        seq += 1
+        mod.apply(p.MsgType.SERVO_TARGET, seq, p.ServoTarget(cmd))
+        settled_for = 0
+        for _ in range(int(15 / period)):
+            for _ in range(int(period / 0.004)):
+                mod.step(0.004)
+            t += period
+            tel = mod.telemetry()
+            new = ctl.update(cal.theta(tel.raw_count), tel.servo_position, tel.servo_target, t)
+            if new is not None:
+                seq += 1
+                mod.apply(p.MsgType.SERVO_TARGET, seq, p.ServoTarget(new))
+                settled_for = 0
+            settled_for = settled_for + 1 if ctl.reached and tel.servo_position == tel.servo_target else 0
+            if settled_for >= 10:
+                break
+        results.append((target, mod.theta, cal.theta(tel.raw_count)))
+        assert not ctl.failed, ctl.failed
+    return results
+
+
+def test_loop_reaches_targets_forward_and_reverse_despite_the_slack() -> None:
+    targets = [D(120), D(60), D(61), D(134.5), D(45.5), D(100), D(99.5)]
+    for target, true_theta, _ in _closed_loop(targets, cal=Calibration(1000, -1)):
+        assert abs(true_theta - target) <= D(0.5), (math.degrees(target), math.degrees(true_theta))
+
+
+def test_feed_forward_alone_misses_by_the_slack() -> None:
+    """Without corrections the servo position cannot give θ: reverse after forward is off by degrees."""
+    mod = SimModule(1, D(90), Calibration(), PhysicsParams(), random.Random(1), servo_zero=0.0)
+    model = CableModel()
+    for target in (D(120), D(80)):
+        mod.apply(p.MsgType.SERVO_TARGET, int(math.degrees(target)), p.ServoTarget(round(model.counts(target))))
+        for _ in range(2000):
+            mod.step(0.004)
+    assert abs(mod.theta - D(80)) > D(1.5)

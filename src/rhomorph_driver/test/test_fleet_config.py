@@ -1,0 +1,51 @@
+"""Fleet file: gateways / calibration sections."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from rhomorph_driver.control import Calibration
+from rhomorph_driver.errors import FleetConfigError
+from rhomorph_driver.fleet_config import load_driver_config, parse_driver_config, read_ports_file, write_ports_file
+
+DATA = Path(__file__).parent / "data"
+
+
+def _base() -> dict:
+    return {"modules": [{"id": 1}, {"id": 2}],
+            "gateways": [{"name": "gw0", "port": "/dev/ttyUSB*", "baud": 1000000, "modules": [1, 2]}]}
+
+
+def test_file_parses_with_calibration() -> None:
+    cfg = load_driver_config(DATA / "three_modules.yaml")
+    assert [g.name for g in cfg.gateways] == ["gw0"]
+    assert cfg.gateway_of(3).modules == (1, 2, 3)
+    assert cfg.calibration_of(2) == Calibration(1000, -1)
+    assert cfg.calibration_of(1) == Calibration()
+
+
+@pytest.mark.parametrize("mutate, match", [
+    (lambda d: d["gateways"][0].update(baud=115201), "baud"),
+    (lambda d: d["gateways"][0].update(modules=[1, 2, 7]), "unknown module 7"),
+    (lambda d: d["gateways"][0].update(modules=[1]), r"modules \[2\] are not served"),
+    (lambda d: d["gateways"].append({"name": "gw1", "port": "x", "modules": [2]}), "module 2 is on gateways"),
+    (lambda d: d.update(calibration={1: {"direction": 0}}), "direction"),
+    (lambda d: d.update(calibration={1: {"zero": 3}}), "unknown keys"),
+    (lambda d: d.update(calibration={9: {}}), "unknown module 9"),
+    (lambda d: d.pop("gateways"), "gateways"),
+])
+def test_bad_sections_are_refused_with_the_reason(mutate, match: str) -> None:  # type: ignore[no-untyped-def]
+    d = _base()
+    mutate(d)
+    with pytest.raises(FleetConfigError, match=match):
+        parse_driver_config(d)
+
+
+def test_ports_file_round_trip(tmp_path: Path) -> None:
+    f = tmp_path / "ports.json"
+    assert read_ports_file(f) == {}
+    write_ports_file(f, {"gw0": "/dev/pts/9"})
+    assert read_ports_file(f) == {"gw0": "/dev/pts/9"}
+    f.write_text("{half")
+    assert read_ports_file(f) == {}

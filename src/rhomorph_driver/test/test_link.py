@@ -1,0 +1,149 @@
+"""GatewayLink against the simulated gateway over a real pty and over TCP (pyserial's real code path)."""
+from __future__ import annotations
+
+import os
+import random
+import threading
+import time
+import tty
+from collections.abc import Iterator
+
+import pytest
+
+from rhomorph_driver import protocol as p
+from rhomorph_driver.link import GatewayLink, LinkConfig
+from rhomorph_driver.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.sim_runner import SimRunner
+from ros_testing import wait_for
+
+
+def _runner(n: int = 3, transport: str = "pty", ports_file: str = "", **radio: float) -> SimRunner:
+    mods = build_modules({i: 1.5707963 for i in range(1, n + 1)}, {}, PhysicsParams(), seed=4)
+    gw = SimGateway("gw0", mods, RadioParams(reset_delay_s=0.05, **radio), random.Random(3))  # type: ignore[arg-type]
+    return SimRunner(mods, {"gw0": gw}, None, transport=transport, ports_file=ports_file)
+
+
+@pytest.fixture
+def sim() -> Iterator[SimRunner]:
+    r = _runner()
+    r.start()
+    yield r
+    r.close()
+
+
+def _link(urls: list[str] | object, **kw: float) -> GatewayLink:
+    link = GatewayLink("gw0", urls, LinkConfig(**kw))  # type: ignore[arg-type]
+    link.start()
+    return link
+
+
+def test_handshake_then_telemetry_from_every_module(sim: SimRunner) -> None:
+    link = _link([sim.ports()["gw0"]])
+    got: dict[int, int] = {}
+    link.add_telemetry_callback(lambda m, t, r: got.__setitem__(m, got.get(m, 0) + 1))
+    try:
+        assert link.wait_connected(5.0)
+        assert link.hello is not None and link.hello.modules == (1, 2, 3)
+        assert link.hello.firmware_id == "SIMGW1.0"
+        wait_for(lambda: all(got.get(m, 0) >= 20 for m in (1, 2, 3)), 5.0, what="telemetry of modules 1..3")
+        assert not link.is_stale(2, 0.5)
+        wait_for(lambda: 2 in link.module_status, 3.0, what="gateway status")
+    finally:
+        link.close()
+
+
+def test_a_burst_of_commands_never_overruns_the_gateway(sim: SimRunner) -> None:
+    """90 commands at once: at most `window` in flight, none refused for a full queue, all acked."""
+    link = _link([sim.ports()["gw0"]])
+    results: list[bool] = []
+    lock = threading.Lock()
+    peak = [0]
+    try:
+        assert link.wait_connected(5.0)
+        for k in range(90):
+            link.send(1 + k % 3, p.MagnetCmd((p.MagnetAction.HOLD,) * 4),
+                      lambda ok, why: (lock.acquire(), results.append(ok), lock.release()), supersede=False)
+            peak[0] = max(peak[0], link.inflight())
+        wait_for(lambda: len(results) == 90, 10.0, what="90 outcomes")
+        assert all(results)
+        assert peak[0] <= link.window <= p.command_window()
+        gw = sim.gateways["gw0"]
+        assert gw.queue_overflows == 0
+        assert sum(m.commands_applied for m in sim.modules.values()) == 90
+    finally:
+        link.close()
+
+
+def test_corrupted_serial_frames_are_resent_until_acknowledged() -> None:
+    r = _runner(rx_corrupt_rate=0.02, corrupt_rate=0.01)
+    r.start()
+    link = _link([r.ports()["gw0"]], ack_timeout_s=0.05)
+    try:
+        assert link.wait_connected(5.0)
+        outcomes = [link.send_sync(1, p.ServoTarget(1000 + k, 0), 5.0) for k in range(30)]
+        assert all(ok for ok, _ in outcomes), outcomes
+        assert link.stats.command_resends > 0  # some frames were damaged and sent again
+        assert link.corrupt_frames > 0  # damaged frames towards the PC were dropped and counted
+        assert r.modules[1].servo_target == 1029
+    finally:
+        link.close()
+        r.close()
+
+
+def test_unplug_reconnects_under_a_new_name_and_telemetry_resumes(tmp_path: object) -> None:
+    ports = os.path.join(str(tmp_path), "ports.json")
+    r = _runner(ports_file=ports)
+    r.start()
+    from rhomorph_driver.fleet_config import read_ports_file
+    link = _link(lambda: [read_ports_file(ports).get("gw0", "")], backoff_initial_s=0.05, backoff_max_s=0.2)
+    try:
+        assert link.wait_connected(5.0)
+        first = link.port
+        r.unplug(1.0)
+        wait_for(lambda: not link.connected.is_set(), 3.0, what="the link noticing the unplug")
+        hold_m, hold_s = os.openpty()  # takes the freed pty number: the gateway comes back under a new name
+        wait_for(lambda: link.is_stale(1, 0.2), 2.0, what="telemetry going stale")
+        wait_for(lambda: link.connected.is_set(), 10.0, what="reconnect")
+        seen = link.stats.telemetry_rx
+        wait_for(lambda: link.stats.telemetry_rx > seen + 30, 5.0, what="telemetry after reconnect")
+        assert link.stats.disconnects == 1 and link.stats.connects == 2
+        assert link.port == read_ports_file(ports)["gw0"]
+        assert link.port != first
+        os.close(hold_m)
+        os.close(hold_s)
+    finally:
+        link.close()
+        r.close()
+
+
+def test_no_banner_means_no_connection_within_the_deadline(tmp_path: object) -> None:
+    """A pty with nobody behind it: HELLO never comes; the link keeps retrying and says why."""
+    master, slave = os.openpty()
+    tty.setraw(slave)
+    path = os.ttyname(slave)
+    link = _link([path], hello_timeout_s=0.3, ping_after_s=0.1, backoff_initial_s=0.05)
+    try:
+        time.sleep(1.0)
+        assert not link.connected.is_set()
+        assert "HELLO" in link.last_error
+        assert os.read(master, 4096).count(b"\x00") >= 2  # it PINGed (delimiter + frame)
+        ok, why = link.send_sync(1, p.ServoTarget(0, 0), 0.2)
+        assert not ok
+    finally:
+        link.close()
+        os.close(master)
+        os.close(slave)
+
+
+def test_tcp_transport_works_too() -> None:
+    r = _runner(transport="tcp")
+    r.start()
+    link = _link([r.ports()["gw0"]])
+    try:
+        assert r.ports()["gw0"].startswith("socket://127.0.0.1:")
+        assert link.wait_connected(5.0)
+        assert link.send_sync(2, p.ServoTarget(-500, 0), 3.0) == (True, "acknowledged")
+        assert r.modules[2].servo_target == -500
+    finally:
+        link.close()
+        r.close()

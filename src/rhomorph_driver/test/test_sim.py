@@ -1,0 +1,177 @@
+"""Fake hardware pieces without ROS: radio airtime, gateway command handling, geometric latching."""
+from __future__ import annotations
+
+import math
+import random
+from pathlib import Path
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rhomorph_kinematics import mechanics
+from rhomorph_kinematics.configuration import Connection, load_fleet_file
+
+from rhomorph_driver import protocol as p
+from rhomorph_driver.control import Calibration
+from rhomorph_driver.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.world import World
+
+DATA = Path(__file__).parent / "data"
+D = math.radians
+
+
+def _gateway(n: int, period_s: float, loss: float = 0.0, seed: int = 1) -> SimGateway:
+    mods = build_modules({i: D(90) for i in range(1, n + 1)}, {}, PhysicsParams(), seed=seed)
+    gw = SimGateway("gw", mods, RadioParams(telemetry_period_s=period_s, loss_rate=loss, reset_delay_s=0.0),
+                    random.Random(seed))
+    gw.open(0.0)
+    return gw
+
+
+_CLOCK: dict[int, float] = {}
+
+
+def _run(gw: SimGateway, seconds: float, dt: float = 0.001) -> list[p.Frame]:
+    """Advance the gateway's own clock by `seconds`; return the frames it sent meanwhile."""
+    dec = p.Decoder()
+    out: list[p.Frame] = []
+    t = _CLOCK.get(id(gw), 0.0)
+    end = t + seconds
+    while t < end:
+        t += dt
+        gw.advance(t)
+        out += dec.feed(gw.transmit(t))
+    _CLOCK[id(gw)] = t
+    return out
+
+
+def _now(gw: SimGateway) -> float:
+    return _CLOCK.get(id(gw), 0.0)
+
+
+def test_one_gateway_never_exceeds_the_radio_airtime() -> None:
+    """32 modules asking for 100 Hz each (3200 packets/s) get at most 1200 exchanges/s in total."""
+    gw = _gateway(32, 0.01)
+    frames = _run(gw, 2.0)
+    tel = [f for f in frames if f.type == p.MsgType.TELEMETRY]
+    assert gw.busy_slots_total <= 1200 * 2.0 + 1
+    assert len(tel) <= 1200 * 2.0
+    assert len(tel) > 0.9 * 1200 * 2.0  # and the radio is used, not idle
+    per_module = [gw.telemetry_sent[m] for m in gw.modules]
+    assert max(per_module) - min(per_module) <= 2  # round robin: nobody starves
+
+
+def test_within_capacity_every_module_gets_its_rate() -> None:
+    gw = _gateway(7, 0.02)
+    _run(gw, 2.0)
+    for m in gw.modules:
+        assert 95 <= gw.telemetry_sent[m] <= 101  # 50 Hz for 2 s
+
+
+def test_hello_first_then_commands_are_acked_and_applied_once() -> None:
+    gw = _gateway(2, 0.02)
+    frames = _run(gw, 0.01)
+    assert isinstance(frames[0].body, p.Hello) and frames[0].body.modules == (1, 2)
+    cmd = p.encode_frame(77, 2, p.ServoTarget(1234, 0))
+    gw.receive(cmd, _now(gw))
+    gw.receive(cmd, _now(gw))  # a resend of the same seq while queued is ignored
+    frames = _run(gw, 0.2)
+    acks = [f for f in frames if f.type == p.MsgType.ACK and f.seq == 77]
+    assert len(acks) == 1
+    assert gw.modules[2].commands_applied == 1 and gw.modules[2].servo_target == 1234
+    gw.receive(cmd, _now(gw))  # resent after the ACK was lost on the wire: ACKed again, not re-applied
+    frames = _run(gw, 0.1)
+    assert [f.seq for f in frames if f.type == p.MsgType.ACK] == [77]
+    assert gw.modules[2].commands_applied == 1
+
+
+def test_unknown_module_and_full_queue_are_nacked() -> None:
+    gw = _gateway(1, 0.02)
+    _run(gw, 0.01)
+    gw.receive(p.encode_frame(5, 9, p.ServoTarget(1, 0)), _now(gw))
+    for s in range(10, 15):
+        gw.receive(p.encode_frame(s, 1, p.MagnetCmd((p.MagnetAction.HOLD,) * 4)), _now(gw))
+    frames = [f for f in p.Decoder().feed(gw.transmit(_now(gw)))]
+    nacks = {f.seq: f.body.reason for f in frames if isinstance(f.body, p.Nack)}
+    assert nacks[5] == p.NackReason.UNKNOWN_MODULE
+    assert [s for s, r in nacks.items() if r == p.NackReason.QUEUE_FULL] == [13, 14]
+    assert gw.queue_overflows == 2
+
+
+def test_radio_loss_causes_retries_and_commands_still_arrive() -> None:
+    gw = _gateway(3, 0.02, loss=0.2, seed=5)
+    _run(gw, 0.01)
+    for s in range(1, 31):
+        gw.receive(p.encode_frame(s, 1 + s % 3, p.ServoTarget(s, 0)), _now(gw))
+        _run(gw, 0.05)
+    st_ = gw._stats
+    assert sum(s.retries for s in st_.values()) > 0
+    applied = sum(m.commands_applied for m in gw.modules.values())
+    assert applied >= 28  # ARC 5 at 20 % loss: a loss every ~5000 commands; queue-full NACKs possible
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.binary(max_size=2000))
+def test_random_bytes_into_the_gateway_never_command_a_module(data: bytes) -> None:
+    gw = _gateway(2, 0.02)
+    _run(gw, 0.01)
+    gw.receive(data, _now(gw))
+    _run(gw, 0.05)
+    assert all(m.commands_applied == 0 for m in gw.modules.values())
+
+
+def test_servo_speed_limit_and_slack() -> None:
+    mods = build_modules({1: D(90)}, {1: Calibration()}, PhysicsParams(servo_speed_counts_s=10000.0), seed=2)
+    m = mods[1]
+    start = m.servo
+    m.apply(p.MsgType.SERVO_TARGET, 1, p.ServoTarget(round(start + 8000), 0))
+    for _ in range(125):  # 0.5 s
+        m.step(0.004)
+    assert 5000 - 1500 < m.servo - start <= 5000  # speed limit (and the acceleration ramp)
+    for _ in range(250):
+        m.step(0.004)
+    assert m.servo == round(start + 8000)
+    theta_fwd = m.theta
+    m.apply(p.MsgType.SERVO_TARGET, 2, p.ServoTarget(round(m.servo - 1000), 0))
+    for _ in range(100):
+        m.step(0.004)
+    assert m.theta == theta_fwd  # reversing by less than the slack does not move θ
+
+
+def _world() -> World:
+    return World(load_fleet_file(DATA / "l_three.yaml"))
+
+
+def _magnets(released: dict[int, list[int]] | None = None) -> dict[int, list[bool]]:
+    mags = {m: [True] * 4 for m in (1, 2, 3)}
+    for m, edges in (released or {}).items():
+        for e in edges:
+            mags[m][e] = False
+    return mags
+
+
+def test_edges_that_meet_latch_when_a_magnet_holds() -> None:
+    w = _world()
+    c13 = Connection(1, 2, 3, 3)
+    ev = w.step(0.0, {1: D(120), 2: D(60), 3: D(120)}, _magnets())
+    assert c13 in w.connections and [e.kind for e in ev] == ["latched"]
+    w2 = _world()
+    w2.step(0.0, {1: D(120), 2: D(60), 3: D(120)}, _magnets({1: [2], 3: [3]}))
+    assert c13 not in w2.connections  # both magnets off: nothing holds the edges together
+    w3 = _world()
+    w3.step(0.0, {1: D(110), 2: D(60), 3: D(120)}, _magnets())
+    assert c13 not in w3.connections  # 10° off: the edges are apart
+
+
+def test_single_sided_release_needs_the_actuation_torque() -> None:
+    w = _world()
+    c12 = Connection(1, 1, 2, 3)
+    assert not mechanics.release_allowed(D(48))
+    ev = w.step(0.0, {1: D(48), 2: D(90), 3: D(90)}, _magnets({1: [1]}))
+    assert c12 in w.connections and ev[0].kind == "refused"  # M_d(48°) < M_f: module 1 cannot pull free
+    ev = w.step(0.1, {1: D(60), 2: D(90), 3: D(90)}, _magnets({1: [1]}))
+    assert c12 not in w.connections and ev[0].kind == "released"
+    # 2 and 3 rest where they were; re-holding does not re-grab an edge that is being pulled off
+    before = w.frames[3].copy()
+    w.step(0.2, {1: D(60), 2: D(90), 3: D(90)}, _magnets())
+    assert c12 not in w.connections
+    assert abs(w.frames[3] - before).max() < 1e-9
