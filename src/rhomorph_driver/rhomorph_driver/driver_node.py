@@ -59,6 +59,8 @@ class ModuleDriver(Node):
         self._theta = math.nan
         self._pending_target: tuple[float, float] | None = None
         self._last_seq: int | None = None
+        self._tel_count = 0
+        self._snap = (time.monotonic(), 0, 0, 0)
         self._brownout = False
         self.refusals = 0
         self.last_refusal = ""
@@ -139,6 +141,7 @@ class ModuleDriver(Node):
                 self.get_logger().warning(f"module {self.module_id}: telemetry sequence went back "
                                           f"({self._last_seq} -> {tel.sequence}): module reset")
             self._last_seq = tel.sequence
+            self._tel_count += 1
             self._tel = tel
             self._theta = theta
             if self._pending_target is not None:
@@ -192,6 +195,20 @@ class ModuleDriver(Node):
         status = self._link.module_status.get(self.module_id)
         quality = cv.link_stats(status, 0).quality
         values["radio_quality"] = f"{quality:.3f}"
+        now = time.monotonic()
+        st = self._link.stats
+        snap = (now, self._tel_count, st.bytes_rx, st.bytes_tx)
+        prev, self._snap = self._snap, snap
+        dt = max(1e-6, now - prev[0])
+        values["telemetry_hz"] = f"{(snap[1] - prev[1]) / dt:.2f}"
+        values["link_rx_Bps"] = f"{(snap[2] - prev[2]) / dt:.0f}"
+        values["link_tx_Bps"] = f"{(snap[3] - prev[3]) / dt:.0f}"
+        gws = self._link.gateway_status
+        values["radio_utilisation"] = f"{gws.radio_utilisation_permille / 1000:.3f}" if gws else "nan"
+        n_lat, p50, p99 = self._link.latency_summary()
+        values["cmd_latency_n"] = n_lat
+        values["cmd_latency_p50_ms"] = f"{p50 * 1e3:.3f}"
+        values["cmd_latency_p99_ms"] = f"{p99 * 1e3:.3f}"
         if not self._link.connected.is_set():
             level, msg = ERROR, f"gateway {self._link.name} not connected: {self._link.last_error}"
         elif tel is None or stale:
@@ -271,9 +288,17 @@ class FleetProcess:
         ports_file = str(params["ports_file"])
         _wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),  # type: ignore[arg-type]
                          self.manager)
+
         self.links: dict[str, GatewayLink] = {}
         self.drivers: dict[int, ModuleDriver] = {}
+        wanted = [g.strip() for g in str(params["gateways"]).split(",") if g.strip()]
+        known = [g.name for g in self.config.gateways]
+        unknown = sorted(set(wanted) - set(known))
+        if unknown:
+            raise FleetConfigError(f"parameter gateways names unknown gateways {unknown} (fleet file has {known})")
         for gw in self.config.gateways:
+            if wanted and gw.name not in wanted:
+                continue
             link = GatewayLink(gw.name, _candidates(gw, ports_file, ""),  # type: ignore[arg-type]
                                _link_config(params, gw.baud), logger=self.manager.get_logger())
             self.links[gw.name] = link
@@ -316,6 +341,7 @@ def _spin(nodes: Sequence[Node], threads: int) -> None:
 
 def main_fleet(args: list[str] | None = None) -> None:
     """`fleet --ros-args -p fleet_file:=F [-p ports_file:=P]`: every module of a fleet file in one process."""
+    sys.setswitchinterval(0.001)  # hand the GIL over sooner: lower command latency under telemetry load
     rclpy.init(args=args if args is not None else sys.argv)
     fleet: FleetProcess | None = None
     try:
@@ -331,7 +357,8 @@ def main_fleet(args: list[str] | None = None) -> None:
 
 
 def main_driver(args: list[str] | None = None) -> None:
-    """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F) [-r __ns:=/rhomorph/module_N]`."""
+    """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F)`: one module, its own link."""
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args if args is not None else sys.argv)
     node: ModuleDriver | None = None
     link: GatewayLink | None = None

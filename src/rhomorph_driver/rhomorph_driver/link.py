@@ -9,6 +9,7 @@ and reconnects with exponential backoff when the port disappears (re-resolving c
 from __future__ import annotations
 
 import glob
+import math
 import logging
 import threading
 import time
@@ -106,6 +107,7 @@ class GatewayLink:
         self.module_status: dict[int, p.ModuleStatus] = {}
         self.gateway_status: p.GatewayStatus | None = None
         self.last_error = ""
+        self._lat_cache: tuple[float, tuple[int, float, float]] | None = None
         self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
 
     # ------------------------------------------------------------ public API
@@ -148,6 +150,9 @@ class GatewayLink:
              t_request: float | None = None, supersede: bool = True) -> int:
         """Queue a command for `module`; written at once if the window allows. Returns its seq.
 
+        `t_request` (time.monotonic() when the request arrived) makes the link record the
+        request -> frame written latency in stats.latencies_s.
+
         `on_done(ok, reason)` is called from the I/O thread once acked, refused or timed out.
         With `supersede`, a not-yet-written command of the same kind for the module is dropped.
         """
@@ -157,7 +162,7 @@ class GatewayLink:
             seq = self._seq
             frame = p.encode_frame(seq, module, body)
             cmd = _Pending(seq, module, body, frame, now + self.config.command_timeout_s, on_done,
-                           t_request if t_request is not None else now, kind=type(body).__name__)
+                           t_request if t_request is not None else math.nan, kind=type(body).__name__)
             if supersede:
                 for old in [c for c in self._queue if c.module == module and c.kind == cmd.kind]:
                     self._queue.remove(old)
@@ -179,6 +184,20 @@ class GatewayLink:
         if not done.wait(timeout):
             return False, f"no outcome within {timeout:.1f} s"
         return result[0]
+
+    def latency_summary(self, max_age_s: float = 0.5) -> tuple[int, float, float]:
+        """(count, median, p99) of request -> frame written latencies [s]; recomputed at most every max_age_s."""
+        now = time.monotonic()
+        cached = self._lat_cache
+        if cached is not None and now - cached[0] < max_age_s:
+            return cached[1]
+        lat = sorted(self.stats.latencies_s)
+        if lat:
+            summary = (len(lat), lat[len(lat) // 2], lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)])
+        else:
+            summary = (0, math.nan, math.nan)
+        self._lat_cache = (now, summary)
+        return summary
 
     @property
     def window(self) -> int:
@@ -235,7 +254,7 @@ class GatewayLink:
                     cmd.sent_at = time.monotonic()
                     self.stats.commands_sent += 1
                 self._write(b"\x00" + cmd.frame)  # leading delimiter: see docs/protocol.md, framing
-                if cmd.attempts == 1:
+                if cmd.attempts == 1 and cmd.t_request == cmd.t_request:  # not NaN: timed request
                     self.stats.latencies_s.append(time.monotonic() - cmd.t_request)
         except (serial.SerialException, OSError) as err:
             self.last_error = f"write failed: {err}"

@@ -27,6 +27,8 @@ LINK_PARAMS = (
                                 "file's ports and is re-read on every reconnect (empty: unused)"),
     ParamSpec("port", "", "driver only: comma-separated port candidates (device, glob, pty, socket://h:p); "
                           "overrides the fleet file"),
+    ParamSpec("gateways", "", "fleet only: comma-separated gateway names this process serves (empty: all); "
+                              "run one fleet process per gateway group to spread the CPU load"),
     ParamSpec("baud", 1000000, "serial baud rate when not given by the fleet file", 9600, 4000000),
     ParamSpec("telemetry_period_ms", 20, "telemetry poll period asked of the gateway [ms] (20 = 50 Hz)", 1, 1000),
     ParamSpec("hello_timeout_s", 5.0, "deadline for the gateway's HELLO after opening the port [s]", 0.2, 60.0),

@@ -7,6 +7,7 @@ All multi-byte fields are little endian (the AVR's byte order).
 """
 from __future__ import annotations
 
+import binascii
 import enum
 import struct
 from collections import OrderedDict
@@ -80,24 +81,9 @@ PC_TO_GATEWAY = frozenset({MsgType.PING, MsgType.SERVO_TARGET, MsgType.MAGNET, M
 
 # ---------------------------------------------------------------- checksums and stuffing
 
-def _make_crc_table() -> list[int]:
-    table = []
-    for byte in range(256):
-        crc = byte << 8
-        for _ in range(8):
-            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
-        table.append(crc & 0xFFFF)
-    return table
-
-
-_CRC_TABLE = _make_crc_table()
-
-
 def crc16_ccitt(data: bytes, crc: int = 0xFFFF) -> int:
     """CRC-16/CCITT-FALSE of `data` (poly 0x1021, init 0xFFFF, no reflection, no xorout)."""
-    for b in data:
-        crc = ((crc << 8) & 0xFFFF) ^ _CRC_TABLE[((crc >> 8) ^ b) & 0xFF]
-    return crc
+    return binascii.crc_hqx(data, crc)
 
 
 def cobs_encode(data: bytes) -> bytes:

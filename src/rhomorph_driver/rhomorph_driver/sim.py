@@ -90,6 +90,8 @@ class SimModule:
         self.speed = self.physics.servo_speed_counts_s
         self.battery_v = self.physics.battery_full_v
         self.blocked: int = 0  # +1 / -1: θ may not move in this direction (loop constraint), 0 free
+        self._cable_lo = self.model.counts(THETA_MIN)
+        self._cable_hi = self.model.counts(THETA_MAX)
 
     # ------------------------------------------------------------ commands
     def apply(self, mtype: p.MsgType, seq: int, body: p.Body) -> bool:
@@ -116,6 +118,9 @@ class SimModule:
     def step(self, dt: float) -> None:
         """Advance servo, cable (with slack), θ and battery by dt [s]."""
         ph = self.physics
+        if self.servo == self.servo_target and self.servo_vel == 0.0 and not self.flags & p.FLAG_SERVO_STALL:
+            self._drain(dt, False)  # at rest: nothing moves, only the battery drains
+            return
         d = self.servo_target - self.servo
         vmax = self.speed
         v_des = math.copysign(min(vmax, math.sqrt(2.0 * ph.servo_accel_counts_s2 * abs(d))), d)
@@ -133,7 +138,7 @@ class SimModule:
             cable = rel - half
         elif cable - rel > half:
             cable = rel + half
-        lo, hi = self.model.counts(THETA_MIN), self.model.counts(THETA_MAX)
+        lo, hi = self._cable_lo, self._cable_hi
         if self.blocked > 0:
             hi = min(hi, self.cable)
         elif self.blocked < 0:
@@ -150,7 +155,11 @@ class SimModule:
         self.cable = cable
         self.theta = self.model.theta(cable)
         self.flags = (self.flags & ~p.FLAG_SERVO_STALL) | (p.FLAG_SERVO_STALL if stalled else 0)
-        current = ph.idle_current_a + (ph.servo_current_a if moving or stalled else 0.0)
+        self._drain(dt, moving or stalled)
+
+    def _drain(self, dt: float, servo_on: bool) -> None:
+        ph = self.physics
+        current = ph.idle_current_a + (ph.servo_current_a if servo_on else 0.0)
         current += ph.coil_current_a * sum(1 for m in self.magnets if not m)
         self._charge_as += current * dt
         frac = min(1.0, self._charge_as / (ph.battery_capacity_ah * 3600.0))

@@ -62,6 +62,7 @@ class World:
         self._components = [_Component(self.config.root, self.config.root_edge, np.eye(3))]
         self._thetas = self.config.thetas()
         self._e0: dict[int, int] = {}
+        self._trees: dict[object, KinematicTree] = {}
         self._poses: list[tuple[Configuration, KinematicTree, object, _Component]] = []
         self._recompute()
 
@@ -91,7 +92,11 @@ class World:
         self._poses = []
         for members, comp in zip(groups, comps):
             sub = self._sub(comp, members)
-            tree = KinematicTree.build(sub)
+            key = (comp.root, comp.root_edge, sub.connections)
+            tree = self._trees.get(key)
+            if tree is None:
+                tree = KinematicTree.build(sub)
+                self._trees[key] = tree
             poses = tree.forward(sub.thetas())
             self._poses.append((sub, tree, poses, comp))
             for mid in tree.order:
