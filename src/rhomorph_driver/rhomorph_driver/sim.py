@@ -244,6 +244,7 @@ class SimGateway:
         self._queue.clear()
         self._rx_dropped_base += self._decoder.stats.dropped
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
+        self._period = {m: self.radio.telemetry_period_s for m in self.modules}  # RAM is gone: defaults
         self._done.clear()
         self._start = now
 

@@ -147,3 +147,21 @@ def test_tcp_transport_works_too() -> None:
     finally:
         link.close()
         r.close()
+
+
+def test_gateway_reset_while_connected_reinitialises_the_link(sim: SimRunner) -> None:
+    """A brown-out resets the gateway (HELLO again): the link re-sends its setup; telemetry goes on."""
+    link = _link([sim.ports()["gw0"]])
+    try:
+        assert link.wait_connected(5.0)
+        wait_for(lambda: link.stats.telemetry_rx > 20, 5.0, what="telemetry")
+        with sim.lock:
+            gw = sim.gateways["gw0"]
+            gw.open(sim.now())  # what a reset looks like from the PC: silence, then HELLO
+            gw._period = {m: 0.0 for m in gw._period}  # and the poll rates are gone until the PC sets them
+        wait_for(lambda: link.stats.gateway_resets == 1, 5.0, what="the link noticing the reset")
+        n = link.stats.telemetry_rx
+        wait_for(lambda: link.stats.telemetry_rx > n + 20, 5.0, what="telemetry after the re-init")
+        assert link.stats.disconnects == 0
+    finally:
+        link.close()

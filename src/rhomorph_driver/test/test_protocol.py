@@ -51,6 +51,20 @@ def test_every_message_round_trips_with_a_known_layout() -> None:
     assert struct.unpack_from("<iH", raw, 7) == (-2, 300)
 
 
+@pytest.mark.parametrize("seq, module, body, wire", [
+    (0x0102, 7, p.ServoTarget(-2, 300), "07 01 10 06 02 01 07 09 FE FF FF FF 2C 01 A0 C5 00"),
+    (5, 3, p.MagnetCmd((p.MagnetAction.KEEP, p.MagnetAction.KEEP, p.MagnetAction.RELEASE, p.MagnetAction.HOLD)),
+     "05 01 11 01 05 02 03 04 60 F6 AA 00"),
+    (42, 2, p.Telemetry(1000, 1024, -31000, -31000, 0b1011, 11750, 0, 5),
+     "05 01 20 15 2A 02 02 03 E8 03 01 01 0D 04 E8 86 FF FF E8 86 FF FF 0B E6 2D 01 02 05 03 D0 75 00"),
+])
+def test_docs_protocol_md_test_vectors(seq: int, module: int, body: p.Body, wire: str) -> None:
+    """The test vectors printed in docs/protocol.md, section 9."""
+    data = bytes.fromhex(wire)
+    assert p.encode_frame(seq, module, body) == data
+    assert p.Decoder().feed(b"\x00" + data) == [p.Frame(p._type_of(body), seq, module, body)]
+
+
 def test_encode_rejects_out_of_range_fields() -> None:
     with pytest.raises(ProtocolError, match="out of u16"):
         p.encode_frame(70000, 1, p.Ping())
