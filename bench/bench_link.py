@@ -41,6 +41,15 @@ WARMUP_S = 4.0
 MEASURE_S = 8.0
 
 
+def cpu_s(pid: int) -> float:
+    """CPU time (user + system) of a process and its threads [s]."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def fleet_file(path: Path, n: int, gateways: int) -> None:
     """A line of n modules (no loops), split evenly over `gateways` gateways."""
     per = math.ceil(n / gateways)
@@ -137,6 +146,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
         with obs.lock:
             obs.samples.clear()
             obs.recording = True
+        cpu0 = [cpu_s(pr.pid) for pr in procs]
         t0 = time.monotonic()
         k = 0
         step = 1.0 / (cmd_hz_per_module * n)
@@ -145,6 +155,9 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             pubs[m].publish(ServoCommand(target_theta=math.radians(80.0 if (k // n) % 2 else 100.0)))
             k += 1
             time.sleep(max(0.0, t0 + k * step - time.monotonic()))
+        wall = time.monotonic() - t0
+        cpu = [(cpu_s(pr.pid) - c) / wall for pr, c in zip(procs, cpu0)]
+        load = os.getloadavg()[0]
         time.sleep(1.2)  # the last diagnostics (period 0.5 s) carry the latency of the last commands
         with obs.lock:
             samples = {m: list(v) for m, v in obs.samples.items()}
@@ -177,7 +190,9 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             "serial_Bps": max(serial_bps), "util": max(util),
             "lat_med": statistics.median(float(s["cmd_latency_p50_ms"]) for s in last.values()),
             "lat_p99": max(float(s["cmd_latency_p99_ms"]) for s in last.values()),
-            "cmds": sum(int(s["cmd_latency_n"]) for s in last.values()), "sent": k}
+            "cmds": sum(int(s["cmd_latency_n"]) for s in last.values()), "sent": k,
+            "cpu_sim": cpu[0], "cpu_fleet": sum(cpu[1:]), "load": load,
+            "fleet_us_per_tel": sum(cpu[1:]) / max(1e-9, sum(rates)) * 1e6}
 
 
 def main() -> int:
@@ -223,6 +238,11 @@ def main() -> int:
               f"{sb * 10 / 115200 * 100:5.0f} {r['util']:6.1f} {r['lat_med']:10.3f} {r['lat_p99']:7.3f} "
               f"{r['lat_p99'] / (base * 1e3):8.0f} {r['cmds']:5d}")
     print("serial B/s: busiest gateway, both directions; radio%: busiest gateway's airtime use.")
+    for r in results:
+        print(f"{r['name']:16} CPU: fake_hardware {r['cpu_sim'] * 100:.0f} %, fleet process(es) "
+              f"{r['cpu_fleet'] * 100:.0f} % ({r['fleet_us_per_tel']:.0f} µs CPU per telemetry message), "
+              f"machine load average {r['load']:.1f} on {os.cpu_count()} cores; "
+              f"{r['sent']} commands published, {r['cmds']} written")
     print("targets: serial < 60 % of 1 Mbaud at the radio's limit (B); command latency p99 < 2 ms")
     return 0
 

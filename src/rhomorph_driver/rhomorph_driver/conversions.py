@@ -18,9 +18,10 @@ def joint_name(module_id: int) -> str:
     return f"module_{module_id}_theta"
 
 
-def joint_state(module_id: int, theta: float, stamp: Time) -> JointState:
-    """JointState with one joint, θ [rad]."""
-    msg = JointState()
+def joint_state(module_id: int, theta: float, stamp: Time, msg: JointState | None = None) -> JointState:
+    """JointState with one joint, θ [rad] (fills `msg` if given)."""
+    if msg is None:
+        msg = JointState()
     msg.header.stamp = stamp
     msg.header.frame_id = f"module_{module_id}"
     msg.name = [joint_name(module_id)]
@@ -42,9 +43,11 @@ def link_stats(status: p.ModuleStatus | None, corrupt: int) -> LinkStats:
 
 
 def telemetry_msg(module_id: int, tel: p.Telemetry, theta: float, sequence: int, target: float,
-                  reached: bool, fault_flags: int, link: LinkStats, stamp: Time) -> ModuleTelemetry:
-    """ModuleTelemetry from a decoded telemetry frame and the driver's calibrated θ [rad]."""
-    msg = ModuleTelemetry()
+                  reached: bool, fault_flags: int, link: LinkStats, stamp: Time,
+                  msg: ModuleTelemetry | None = None) -> ModuleTelemetry:
+    """ModuleTelemetry from a decoded telemetry frame and the driver's calibrated θ [rad] (fills `msg` if given)."""
+    if msg is None:
+        msg = ModuleTelemetry()
     msg.header.stamp = stamp
     msg.header.frame_id = f"module_{module_id}"
     msg.module_id = module_id

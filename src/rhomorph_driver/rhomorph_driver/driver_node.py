@@ -40,7 +40,7 @@ class ModuleDriver(Node):
 
     def __init__(self, link: GatewayLink, module_id: int | None = None,
                  parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
-                 context: rclpy.context.Context | None = None) -> None:
+                 context: rclpy.context.Context | None = None, own_timer: bool = True) -> None:
         ns = f"/rhomorph/module_{module_id}" if module_id is not None else None
         super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
         self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
@@ -66,12 +66,19 @@ class ModuleDriver(Node):
         self.last_refusal = ""
         self.commands_failed = 0
         self._last_failure = ""
+        self._pub_lock = threading.Lock()
+        self._js_msg = JointState()
+        self._tel_msg = ModuleTelemetry()
+        self._link_key: tuple[object, int] = (object(), -1)
+        self._link_msg = cv.link_stats(None, 0)
         self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS)
         self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS)
-        self.create_timer(float(prm["diagnostics_period_s"]), self._on_timer)
+        self.diagnostics_period_s = float(prm["diagnostics_period_s"])
+        if own_timer:  # in `fleet` one timer serves every module (fewer executor wake-ups)
+            self.create_timer(self.diagnostics_period_s, self._on_timer)
         self.get_logger().info(f"module {self.module_id} on gateway {link.name} "
                                f"(calibration zero {self.calibration.zero_offset_count}, "
                                f"direction {self.calibration.direction})")
@@ -159,17 +166,30 @@ class ModuleDriver(Node):
         self._publish(tel, theta, target, reached, flags)
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
-        stamp = self.get_clock().now().to_msg()
-        self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp))
-        status = self._link.module_status.get(self.module_id)
-        link = cv.link_stats(status, self._link.corrupt_frames)
-        if math.isfinite(link.quality) and link.quality < 0.5:
-            flags |= ModuleTelemetry.FAULT_RADIO
-        self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
-                                               flags, link, stamp))
+        # the messages are reused (publish serialises at once): constructing rclpy messages is slow
+        with self._pub_lock:
+            stamp = self.get_clock().now().to_msg()
+            self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp, self._js_msg))
+            status = self._link.module_status.get(self.module_id)
+            corrupt = self._link.corrupt_frames
+            if status is not self._link_key[0] or corrupt != self._link_key[1]:
+                self._link_key = (status, corrupt)
+                self._link_msg = cv.link_stats(status, corrupt)
+            link = self._link_msg
+            if math.isfinite(link.quality) and link.quality < 0.5:
+                flags |= ModuleTelemetry.FAULT_RADIO
+            self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
+                                                   flags, link, stamp, self._tel_msg))
 
     # ------------------------------------------------------------ diagnostics
     def _on_timer(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [self.diagnostic_status()]
+        self._diag_pub.publish(arr)
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """This module's diagnostics; also republishes stale telemetry flagged FAULT_STALE."""
         age = self._link.seconds_since_telemetry(self.module_id)
         stale = age > self._stale_timeout
         with self._lock:
@@ -225,11 +245,8 @@ class ModuleDriver(Node):
             level, msg = WARN, f"{refusals} command(s) refused; last: {last_refusal}"
         else:
             level, msg = OK, "ok"
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
-                                           f"module_{self.module_id}@{self._link.name}", level, msg, values)]
-        self._diag_pub.publish(arr)
+        return cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
+                                    f"module_{self.module_id}@{self._link.name}", level, msg, values)
 
 
 # ---------------------------------------------------------------- process wiring
@@ -304,11 +321,21 @@ class FleetProcess:
             self.links[gw.name] = link
             for mid in gw.modules:
                 drv = ModuleDriver(link, mid, _calibration_overrides(self.config.calibration_of(mid), mid),
-                                   context=context)
+                                   context=context, own_timer=False)
                 self.drivers[mid] = drv
             link.add_telemetry_callback(self._route)
+        self._diag_pub = self.manager.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        period = min((d.diagnostics_period_s for d in self.drivers.values()), default=0.5)
+        self.manager.create_timer(period, self._on_timer)
         for link in self.links.values():
             link.start()
+
+    def _on_timer(self) -> None:
+        """One DiagnosticArray with a status per module."""
+        arr = DiagnosticArray()
+        arr.header.stamp = self.manager.get_clock().now().to_msg()
+        arr.status = [d.diagnostic_status() for d in self.drivers.values()]
+        self._diag_pub.publish(arr)
 
     def _route(self, module: int, tel: p.Telemetry, t_rx: float) -> None:
         drv = self.drivers.get(module)
