@@ -191,6 +191,8 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             "lat_med": statistics.median(float(s["cmd_latency_p50_ms"]) for s in last.values()),
             "lat_p99": max(float(s["cmd_latency_p99_ms"]) for s in last.values()),
             "cmds": sum(int(s["cmd_latency_n"]) for s in last.values()), "sent": k,
+            "deferred": sum(int(s["cmd_deferred"]) for s in last.values()),
+            "lat_p99_direct": max(float(s["cmd_latency_direct_p99_ms"]) for s in last.values()),
             "cpu_sim": cpu[0], "cpu_fleet": sum(cpu[1:]), "load": load,
             "fleet_us_per_tel": sum(cpu[1:]) / max(1e-9, sum(rates)) * 1e6}
 
@@ -242,7 +244,8 @@ def main() -> int:
         print(f"{r['name']:16} CPU: fake_hardware {r['cpu_sim'] * 100:.0f} %, fleet process(es) "
               f"{r['cpu_fleet'] * 100:.0f} % ({r['fleet_us_per_tel']:.0f} µs CPU per telemetry message), "
               f"machine load average {r['load']:.1f} on {os.cpu_count()} cores; "
-              f"{r['sent']} commands published, {r['cmds']} written")
+              f"{r['sent']} commands published, {r['cmds']} written, {r['deferred']} of them after waiting "
+              f"for a window slot; p99 of those written at once {r['lat_p99_direct']:.3f} ms")
     print("targets: serial < 60 % of 1 Mbaud at the radio's limit (B); command latency p99 < 2 ms")
     return 0
 

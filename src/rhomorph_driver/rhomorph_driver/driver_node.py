@@ -225,8 +225,10 @@ class ModuleDriver(Node):
         values["link_tx_Bps"] = f"{(snap[3] - prev[3]) / dt:.0f}"
         gws = self._link.gateway_status
         values["radio_utilisation"] = f"{gws.radio_utilisation_permille / 1000:.3f}" if gws else "nan"
-        n_lat, p50, p99 = self._link.latency_summary()
+        n_lat, p50, p99, p99_direct = self._link.latency_summary()
         values["cmd_latency_n"] = n_lat
+        values["cmd_deferred"] = self._link.stats.deferred_writes
+        values["cmd_latency_direct_p99_ms"] = f"{p99_direct * 1e3:.3f}"
         values["cmd_latency_p50_ms"] = f"{p50 * 1e3:.3f}"
         values["cmd_latency_p99_ms"] = f"{p99 * 1e3:.3f}"
         if not self._link.connected.is_set():

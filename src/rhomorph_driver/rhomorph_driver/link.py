@@ -75,6 +75,16 @@ class LinkStatistics:
     disconnects: int = 0
     gateway_resets: int = 0
     latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+    direct_latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
+    deferred_writes: int = 0
+
+
+def _quantiles(values: deque[float]) -> tuple[int, float, float]:
+    """(count, median, p99) of `values`."""
+    lat = sorted(values)
+    if not lat:
+        return 0, math.nan, math.nan
+    return len(lat), lat[len(lat) // 2], lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)]
 
 
 class GatewayLink:
@@ -107,7 +117,7 @@ class GatewayLink:
         self.module_status: dict[int, p.ModuleStatus] = {}
         self.gateway_status: p.GatewayStatus | None = None
         self.last_error = ""
-        self._lat_cache: tuple[float, tuple[int, float, float]] | None = None
+        self._lat_cache: tuple[float, tuple[int, float, float, float]] | None = None
         self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
 
     # ------------------------------------------------------------ public API
@@ -185,17 +195,17 @@ class GatewayLink:
             return False, f"no outcome within {timeout:.1f} s"
         return result[0]
 
-    def latency_summary(self, max_age_s: float = 0.5) -> tuple[int, float, float]:
-        """(count, median, p99) of request -> frame written latencies [s]; recomputed at most every max_age_s."""
+    def latency_summary(self, max_age_s: float = 0.5) -> tuple[int, float, float, float]:
+        """(count, median, p99, p99 of the commands written at once) of request -> frame written latencies [s].
+
+        Recomputed at most every max_age_s. "Written at once": the window had room, so the
+        caller's thread wrote the frame; the others waited for an acknowledgement first.
+        """
         now = time.monotonic()
         cached = self._lat_cache
         if cached is not None and now - cached[0] < max_age_s:
             return cached[1]
-        lat = sorted(self.stats.latencies_s)
-        if lat:
-            summary = (len(lat), lat[len(lat) // 2], lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)])
-        else:
-            summary = (0, math.nan, math.nan)
+        summary = (*_quantiles(self.stats.latencies_s), _quantiles(self.stats.direct_latencies_s)[2])
         self._lat_cache = (now, summary)
         return summary
 
@@ -255,7 +265,12 @@ class GatewayLink:
                     self.stats.commands_sent += 1
                 self._write(b"\x00" + cmd.frame)  # leading delimiter: see docs/protocol.md, framing
                 if cmd.attempts == 1 and cmd.t_request == cmd.t_request:  # not NaN: timed request
-                    self.stats.latencies_s.append(time.monotonic() - cmd.t_request)
+                    lat = time.monotonic() - cmd.t_request
+                    self.stats.latencies_s.append(lat)
+                    if threading.current_thread() is self._thread:
+                        self.stats.deferred_writes += 1  # waited for a window slot (or a reconnect)
+                    else:
+                        self.stats.direct_latencies_s.append(lat)
         except (serial.SerialException, OSError) as err:
             self.last_error = f"write failed: {err}"
             self._wake.set()
