@@ -35,7 +35,15 @@ class InvalidRootError(KinematicsError, ValueError):
 
 
 class UnreachableError(KinematicsError):
-    """A morph target that no θ inside the range limits can reach; the message says why."""
+    """A morph target that no θ inside the range limits can reach; the message says why.
+
+    `reason` is one of ik.RANGE_LIMITS, ik.CONFLICTING_LOOP, ik.CANNOT_MEET.
+    """
+
+    def __init__(self, message: str, reason: str = "") -> None:
+        """Keep the machine-readable reason next to the message."""
+        super().__init__(message)
+        self.reason = reason
 
 
 class CollisionError(KinematicsError):

@@ -1,0 +1,116 @@
+"""Collision checking of module outlines (convex rhombi) along a straight θ-space path.
+
+Two outlines collide when they overlap by more than tol_mm (separating-axis penetration
+depth); shared edges and touching vertices have zero penetration and do not count.
+Lengths in mm, θ in rad.
+"""
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from .configuration import Configuration, check_theta
+from .constants import EDGE_MM
+from .errors import CollisionError, UnknownModuleError
+from .tree import KinematicTree, Poses
+
+
+@dataclass(frozen=True)
+class Collision:
+    """First overlap on a path: the two modules (a < b) and the path fraction 0..1 where it starts."""
+
+    module_a: int
+    module_b: int
+    fraction: float
+    depth_mm: float
+
+
+def penetration_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> float:
+    """Return the overlap depth [mm] of two convex polygons (N,2), (M,2); ≤ 0 when separated/touching."""
+    best = np.inf
+    for poly in (p, q):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+        pp, qq = p @ normals.T, q @ normals.T
+        overlap = np.minimum(pp.max(axis=0), qq.max(axis=0)) - np.maximum(pp.min(axis=0), qq.min(axis=0))
+        best = min(best, float(overlap.min()))
+    return best
+
+
+def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
+    """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted."""
+    verts = poses.vertex_array
+    centres = poses.center_array
+    ids = poses.ids
+    reach = EDGE_MM * 2.0  # two circumradii, each ≤ half the long diagonal < 2a
+    out = []
+    n = len(ids)
+    for i in range(n - 1):
+        d = np.hypot(*(centres[i + 1:] - centres[i]).T)
+        for j in np.nonzero(d < reach)[0] + i + 1:
+            depth = penetration_mm(verts[i], verts[j])
+            if depth > tol_mm:
+                a, b = sorted((ids[i], ids[j]))
+                out.append((a, b, depth))
+    return sorted(out)
+
+
+def check_morph_path(
+    config: Configuration, thetas_from: Mapping[int, float], thetas_to: Mapping[int, float], *,
+    samples: int = 40, tol_mm: float = 0.5, tree: KinematicTree | None = None, refine: int = 20,
+) -> Collision | None:
+    """Return the first collision on the straight θ path from thetas_from to thetas_to, or None.
+
+    Modules missing from a mapping keep the configuration's θ. The fraction is refined by
+    bisection between the last free sample and the first colliding one.
+    """
+    if samples < 1:
+        raise ValueError(f"samples must be >= 1, got {samples}")
+    tree = tree if tree is not None else KinematicTree.build(config)
+    base = config.thetas()
+    start, end = dict(base), dict(base)
+    for src, dst in ((thetas_from, start), (thetas_to, end)):
+        for m, th in src.items():
+            if m not in base:
+                raise UnknownModuleError(f"module {m!r} is not in the configuration")
+            dst[m] = check_theta(m, th)
+    a = np.array([start[m] for m in tree.order])
+    b = np.array([end[m] for m in tree.order])
+
+    def hits(f: float) -> list[tuple[int, int, float]]:
+        return overlapping_pairs(tree.forward(a + f * (b - a)), tol_mm)
+
+    prev = 0.0
+    for s in range(samples + 1):
+        f = s / samples
+        found = hits(f)
+        if found:
+            if s == 0:
+                ma, mb, depth = found[0]
+                return Collision(ma, mb, 0.0, depth)
+            lo, hi = prev, f
+            for _ in range(refine):
+                mid = 0.5 * (lo + hi)
+                if hits(mid):
+                    hi = mid
+                else:
+                    lo = mid
+            ma, mb, depth = hits(hi)[0]
+            return Collision(ma, mb, hi, depth)
+        prev = f
+    return None
+
+
+def require_collision_free(config: Configuration, thetas_from: Mapping[int, float],
+                           thetas_to: Mapping[int, float], **kwargs: object) -> None:
+    """Raise CollisionError (naming the pair and fraction) if the path collides."""
+    hit = check_morph_path(config, thetas_from, thetas_to, **kwargs)  # type: ignore[arg-type]
+    if hit is not None:
+        raise CollisionError(
+            f"modules {hit.module_a} and {hit.module_b} overlap by {hit.depth_mm:.1f} mm "
+            f"at {hit.fraction:.3f} of the path"
+        )

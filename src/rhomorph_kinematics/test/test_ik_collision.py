@@ -1,0 +1,176 @@
+"""Morph IK (paper's 3-module experiment first), unreachable reasons, collision along θ paths."""
+import math
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from rhomorph_kinematics.collision import check_morph_path, penetration_mm, require_collision_free
+from rhomorph_kinematics.configuration import Connection
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.contacts import find_contacts
+from rhomorph_kinematics.errors import (
+    CollisionError,
+    EdgeAlreadyLatchedError,
+    ThetaOutOfRangeError,
+    UnknownModuleError,
+    UnreachableError,
+)
+from rhomorph_kinematics.ik import CANNOT_MEET, CONFLICTING_LOOP, NO_MOBILITY, RANGE_LIMITS, solve_morph
+from rhomorph_kinematics.lattice import cells_from_poses, configuration_from_lattice
+from rhomorph_kinematics.mechanics import check_release
+from rhomorph_kinematics.tree import KinematicTree, connection_residual
+
+D = math.radians
+
+
+def paper_l():
+    """M1 at the corner, M2 east, M3 north; orientations make θ the angle at the shared vertex."""
+    return configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {1: 0, 2: 1, 3: 1}, root=1)
+
+
+M23 = Connection(2, 1, 3, 0)  # M2's north face (P1 at o=1) to M3's east face (P0 at o=1)
+M13 = Connection(1, 2, 3, 3)
+
+
+def test_paper_three_module_experiment():
+    c = paper_l()
+    assert c.connections == frozenset({Connection(1, 1, 2, 2), M13})
+    sol = solve_morph(c, M23)
+    for m in (1, 2, 3):
+        assert math.degrees(sol.thetas[m]) == pytest.approx(120.0, abs=1e-5)
+    assert set(sol.moved) == {1, 2, 3}
+    assert sol.residual_mm < 0.1 and sol.residual_deg < 0.05
+    # the solved pose really brings the faces together, and the path there is free
+    c120 = c.with_thetas(sol.thetas)
+    poses = KinematicTree.build(c120).forward()
+    r = connection_residual(poses, M23)
+    assert r.position_mm < 1e-6 and r.angle_deg < 1e-6
+    assert find_contacts(c120, poses, tol_mm=0.1, tol_deg=0.05) == [M23]
+    assert check_morph_path(c, c.thetas(), sol.thetas) is None
+    # connect M2–M3, release M1–M3 (single-sided release allowed at 120°), back to 90°
+    closed = c120.connect(M23)
+    t_closed = KinematicTree.build(closed)
+    assert len(t_closed.cut_connections) == 1
+    (lr,) = t_closed.loop_residuals(t_closed.forward())
+    assert lr.position_mm < 1e-6
+    check_release(3, sol.thetas[3])
+    released = closed.disconnect(M13)
+    back = released.with_thetas({m: D(90) for m in (1, 2, 3)})
+    cells = cells_from_poses(back, KinematicTree.build(back).forward())
+    assert cells[1] == ((0, 0), 0) and cells[2] == ((1, 0), 1)
+    assert cells[3] == ((1, 1), 0)  # M3 pivoted about the shared vertex onto M2's north face
+
+
+def test_other_l_orientation_needs_unequal_angles():
+    # orientation 0 everywhere: θ1 (M1's NE corner) = θ2 + θ3 (π − θ at M2's NW, M3's SE)
+    c = configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, root=1)
+    sol = solve_morph(c, Connection(2, 2, 3, 1))
+    deg = {m: math.degrees(v) for m, v in sol.thetas.items()}
+    assert deg[1] == pytest.approx(120, abs=1e-5)
+    assert deg[2] == pytest.approx(60, abs=1e-5) and deg[3] == pytest.approx(60, abs=1e-5)
+
+
+def test_solution_is_closest_to_current():
+    c = paper_l().with_thetas({1: D(100), 2: D(90), 3: D(95)})
+    sol = solve_morph(c, M23)
+    th = np.array([sol.thetas[m] for m in (1, 2, 3)])
+    # closest point of {Σθ = 360°} to (100, 90, 95): equal shifts of (360 − 285)/3 = 25°
+    assert_allclose(np.degrees(th), [125, 115, 120], atol=1e-5)
+    assert np.all((th >= THETA_MIN) & (th <= THETA_MAX))
+
+
+def test_solution_at_range_limit_is_clamped_and_still_closes():
+    # M1 starts at 130: the unconstrained closest would put it at 150°, so it stops at 135°
+    c = paper_l().with_thetas({1: D(130), 2: D(70), 3: D(70)})
+    sol = solve_morph(c, M23)
+    deg = {m: math.degrees(v) for m, v in sol.thetas.items()}
+    assert deg[1] == pytest.approx(135, abs=1e-6)
+    assert deg[2] == pytest.approx(112.5, abs=1e-4) and deg[3] == pytest.approx(112.5, abs=1e-4)
+    assert sol.residual_mm < 0.1
+
+
+def test_unreachable_range_limits():
+    c = configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, root=1).with_thetas({2: D(70), 3: D(70)})
+    with pytest.raises(UnreachableError, match=r"module 1 would need θ = 140\.0°") as info:
+        solve_morph(c, Connection(2, 2, 3, 1), movable=[1])
+    assert info.value.reason == RANGE_LIMITS
+
+
+def two_blocks():
+    """2x2 block M0..M3 (latched loop) + M4 east of M3 and M5 east of M2; M4–M5 open, θ4 = 80°."""
+    full = configuration_from_lattice({0: (0, 0), 1: (0, 1), 2: (1, 1), 3: (1, 0), 4: (2, 0), 5: (2, 1)}, root=0)
+    m45 = next(c for c in full.connections if {c.module_a, c.module_b} == {4, 5})
+    return full.disconnect(m45).with_thetas({4: D(80)}), m45
+
+
+def test_unreachable_conflicting_loop():
+    c, m45 = two_blocks()
+    # around the vertex shared by M2, M3, M4, M5: θ3 − θ2 = θ4 − θ5 = −10°, but the latched
+    # block loop (θ0 + θ2 = θ1 + θ3) with M0, M1 held forces θ2 = θ3
+    with pytest.raises(UnreachableError, match="conflicting loop") as info:
+        solve_morph(c, m45, movable=[2, 3])
+    assert info.value.reason == CONFLICTING_LOOP
+    assert "M0.P" in str(info.value) or "M1.P" in str(info.value)
+
+
+def test_other_loops_stay_closed():
+    c, m45 = two_blocks()
+    sol = solve_morph(c, m45)
+    c2 = c.with_thetas(sol.thetas)
+    tree = KinematicTree.build(c2)
+    poses = tree.forward()
+    for lr in tree.loop_residuals(poses):
+        assert lr.position_mm < 0.1 and lr.angle_deg < 0.05, lr
+    r = connection_residual(poses, m45)
+    assert r.position_mm < 0.1 and r.angle_deg < 0.05
+
+
+def test_unreachable_cannot_meet_and_no_mobility():
+    c = configuration_from_lattice({1: (0, 0), 2: (1, 0)}, root=1)
+    with pytest.raises(UnreachableError) as info:
+        solve_morph(c, Connection(1, 2, 2, 2))  # would need θ1 − θ2 = 180°
+    assert info.value.reason == CANNOT_MEET and "M1.P2–M2.P2" in str(info.value)
+    with pytest.raises(UnreachableError) as info:
+        solve_morph(paper_l(), M23, movable=[])
+    assert info.value.reason == NO_MOBILITY
+
+
+def test_ik_bad_input():
+    c = paper_l()
+    with pytest.raises(EdgeAlreadyLatchedError, match="module 1 edge 1"):
+        solve_morph(c, Connection(1, 1, 3, 1))
+    with pytest.raises(UnknownModuleError, match="module 9"):
+        solve_morph(c, Connection(2, 1, 9, 0))
+    with pytest.raises(ThetaOutOfRangeError, match="module 2"):
+        solve_morph(c, M23, thetas={2: D(20)})
+    with pytest.raises(UnknownModuleError, match="module 7"):
+        solve_morph(c, M23, movable=[7])
+
+
+def test_penetration_of_shared_edge_and_vertex_is_zero():
+    sq = np.array([[0, 0], [1, 0], [1, 1], [0, 1]], float)
+    assert penetration_mm(sq, sq + [1, 0]) == pytest.approx(0.0)  # shared edge
+    assert penetration_mm(sq, sq + [1, 1]) == pytest.approx(0.0)  # touching vertex
+    assert penetration_mm(sq, sq + [0.75, 0]) == pytest.approx(0.25)
+
+
+def test_collision_first_pair_and_fraction():
+    c = paper_l()
+    # beyond 120° the vertex angles sum past 360°: M2 and M3 overlap from 2/3 of the 90→135 path on
+    hit = check_morph_path(c, c.thetas(), {m: D(135) for m in c.modules}, samples=20, tol_mm=0.5)
+    assert (hit.module_a, hit.module_b) == (2, 3)
+    assert hit.fraction == pytest.approx(2 / 3, abs=0.01) and hit.fraction > 2 / 3
+    with pytest.raises(CollisionError, match="modules 2 and 3"):
+        require_collision_free(c, c.thetas(), {m: D(135) for m in c.modules})
+    assert check_morph_path(c, c.thetas(), {m: D(120) for m in c.modules}) is None
+    with pytest.raises(ThetaOutOfRangeError, match="module 2"):
+        check_morph_path(c, c.thetas(), {2: D(150)})
+    with pytest.raises(UnknownModuleError, match="module 8"):
+        check_morph_path(c, c.thetas(), {8: D(90)})
+
+
+def test_collision_at_start():
+    c = paper_l().with_thetas({m: D(130) for m in (1, 2, 3)})
+    hit = check_morph_path(c, c.thetas(), c.thetas())
+    assert hit is not None and hit.fraction == 0.0 and hit.depth_mm > 10
