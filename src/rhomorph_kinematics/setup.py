@@ -20,7 +20,7 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            # "executable = rhomorph_kinematics.module:main",
+            "kinematics = rhomorph_kinematics.node:main",
         ],
     },
 )

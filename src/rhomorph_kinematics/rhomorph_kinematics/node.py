@@ -1,0 +1,207 @@
+"""The `kinematics` node: θ of every module + the configuration in, tree/poses/markers out.
+
+Subscribes /rhomorph/module_N/joint_states (joint `module_N_theta`, θ [rad]) for every
+module of the current configuration and /rhomorph/configuration (transient_local).
+Publishes at rate_hz /rhomorph/kinematic_tree, /rhomorph/module_poses (m) and
+/rhomorph/markers. A θ older than stale_timeout_s is flagged (TreeNode.theta_stale) and
+logged; until a module's first θ arrives the configuration's θ is used, flagged stale too.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import rclpy
+from geometry_msgs.msg import PoseArray
+from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.subscription import Subscription
+from rhomorph_msgs.msg import FleetConfiguration
+from rhomorph_msgs.msg import KinematicTree as KinematicTreeMsg
+from sensor_msgs.msg import JointState
+from visualization_msgs.msg import MarkerArray
+
+from . import conversions
+from .configuration import Configuration, load_fleet_file
+from .errors import KinematicsError
+from .tree import KinematicTree
+
+SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+CONFIG_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+@dataclass
+class _Theta:
+    """Latest θ of one module: value [rad] and monotonic arrival time [s] (None: never)."""
+
+    value: float
+    received: float | None = None
+    stale_logged: bool = False
+
+
+def _float_param(desc: str, lo: float, hi: float) -> ParameterDescriptor:
+    """Descriptor of a bounded float parameter."""
+    return ParameterDescriptor(description=desc, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
+
+
+class KinematicsNode(Node):
+    """Thin wrapper around rhomorph_kinematics: converts messages and delegates."""
+
+    # name -> (default, descriptor): the one place parameters are declared
+    PARAMETERS = {
+        "rate_hz": (10.0, _float_param("publish rate of tree, poses and markers [Hz]", 0.1, 200.0)),
+        "stale_timeout_s": (1.0, _float_param("θ older than this is flagged stale [s]", 0.01, 3600.0)),
+        "fleet_file": ("", ParameterDescriptor(description="fleet YAML to start from before a configuration arrives (empty: none)")),
+        "base_frame": ("rhomorph_base", ParameterDescriptor(description="frame id of the published poses when the configuration names none")),
+    }
+
+    def __init__(self) -> None:
+        """Declare parameters, load the optional fleet file, create publishers and timer."""
+        super().__init__("kinematics")
+        for name, (default, desc) in self.PARAMETERS.items():
+            self.declare_parameter(name, default, desc)
+        self._rate_hz = float(self.get_parameter("rate_hz").value)
+        self._stale_s = float(self.get_parameter("stale_timeout_s").value)
+        self._base_frame = str(self.get_parameter("base_frame").value)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._config: Configuration | None = None
+        self._tree: KinematicTree | None = None
+        self._thetas: dict[int, _Theta] = {}
+        self._joint_subs: dict[int, Subscription] = {}
+        self._markers_reset = True
+        self._bad_joint_msgs = 0
+        self._tree_pub = self.create_publisher(KinematicTreeMsg, "/rhomorph/kinematic_tree", SENSOR_QOS)
+        self._pose_pub = self.create_publisher(PoseArray, "/rhomorph/module_poses", SENSOR_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, "/rhomorph/markers", SENSOR_QOS)
+        self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, CONFIG_QOS)
+        fleet_file = str(self.get_parameter("fleet_file").value)
+        if fleet_file:
+            try:
+                self._set_configuration(load_fleet_file(fleet_file), f"fleet file {fleet_file}")
+            except KinematicsError as err:
+                self.get_logger().error(f"fleet_file ignored: {err}")
+        self._timer = self.create_timer(1.0 / self._rate_hz, self._publish)
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Accept run-time changes of rate_hz / stale_timeout_s (ranges enforced by the descriptors)."""
+        for p in params:
+            if p.name == "rate_hz":
+                self._rate_hz = float(p.value)
+                self._timer.cancel()
+                self._timer = self.create_timer(1.0 / self._rate_hz, self._publish)
+            elif p.name == "stale_timeout_s":
+                self._stale_s = float(p.value)
+            elif p.name in ("fleet_file", "base_frame"):
+                return SetParametersResult(successful=False, reason=f"{p.name} is read at start only")
+        return SetParametersResult(successful=True)
+
+    # -- inputs --------------------------------------------------------------------
+    def _on_configuration(self, msg: FleetConfiguration) -> None:
+        """Adopt a new configuration; a bad one is logged and the previous one kept."""
+        try:
+            config = conversions.configuration_from_msg(msg)
+        except KinematicsError as err:
+            self.get_logger().error(f"configuration rejected, keeping the previous one: {err}")
+            return
+        self._set_configuration(config, "/rhomorph/configuration")
+
+    def _set_configuration(self, config: Configuration, source: str) -> None:
+        """Build the tree (all or nothing) and (un)subscribe module θ topics."""
+        tree = KinematicTree.build(config)
+        self._config, self._tree = config, tree
+        for mid in list(self._joint_subs):
+            if mid not in config.modules:
+                self.destroy_subscription(self._joint_subs.pop(mid))
+                self._thetas.pop(mid, None)
+        for mid, spec in config.modules.items():
+            if mid not in self._joint_subs:
+                self._thetas[mid] = _Theta(spec.theta)
+                self._joint_subs[mid] = self.create_subscription(
+                    JointState, f"/rhomorph/module_{mid}/joint_states",
+                    lambda m, mid=mid: self._on_joint_state(mid, m), SENSOR_QOS)
+        self._markers_reset = True
+        self.get_logger().info(
+            f"configuration from {source}: {len(config.modules)} modules, root {config.root}, "
+            f"{len(config.connections)} connections, {len(tree.cut_connections)} loops")
+
+    def _on_joint_state(self, module_id: int, msg: JointState) -> None:
+        """Store θ of `module_N_theta`; malformed messages are counted and dropped."""
+        name = f"module_{module_id}_theta"
+        try:
+            theta = float(msg.position[list(msg.name).index(name)])
+        except (ValueError, IndexError):
+            theta = math.nan
+        if not math.isfinite(theta):
+            self._bad_joint_msgs += 1
+            self.get_logger().warning(f"dropped joint_states without a finite {name} ({self._bad_joint_msgs} so far)",
+                                      throttle_duration_sec=5.0)
+            return
+        entry = self._thetas.get(module_id)
+        if entry is None:
+            return
+        if entry.stale_logged:
+            self.get_logger().info(f"module {module_id}: θ is fresh again")
+        entry.value, entry.received, entry.stale_logged = theta, time.monotonic(), False
+
+    # -- output --------------------------------------------------------------------
+    def _stale_flags(self) -> dict[int, bool]:
+        """Return id -> stale, logging each module once when it goes stale."""
+        now = time.monotonic()
+        flags = {}
+        for mid, entry in self._thetas.items():
+            stale = entry.received is None or now - entry.received > self._stale_s
+            if stale and not entry.stale_logged and entry.received is not None:
+                self.get_logger().warning(
+                    f"module {mid}: no θ for {now - entry.received:.2f} s (> {self._stale_s} s): pose flagged stale")
+                entry.stale_logged = True
+            flags[mid] = stale
+        return flags
+
+    def _publish(self) -> None:
+        """Compute FK from the latest θ and publish tree, poses and markers."""
+        if self._tree is None or self._config is None:
+            return
+        stale = self._stale_flags()
+        thetas = {mid: e.value for mid, e in self._thetas.items()}
+        try:
+            poses = self._tree.forward(thetas)
+        except KinematicsError as err:
+            self.get_logger().error(f"forward kinematics failed: {err}", throttle_duration_sec=5.0)
+            return
+        stamp = self.get_clock().now().to_msg()
+        frame = self._config.base_frame or self._base_frame
+        self._tree_pub.publish(conversions.tree_to_msg(self._tree, poses, stale, stamp, frame))
+        self._pose_pub.publish(conversions.pose_array(self._tree, poses, stamp, frame))
+        self._marker_pub.publish(conversions.markers(self._config, self._tree, poses, stale, stamp, frame,
+                                                     delete_all=self._markers_reset))
+        self._markers_reset = False
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the kinematics node until SIGINT / shutdown; exit 2 on an invalid parameter."""
+    rclpy.init(args=args)
+    executor = SingleThreadedExecutor()
+    node: KinematicsNode | None = None
+    try:
+        node = KinematicsNode()
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except InvalidParameterValueException as err:
+        rclpy.logging.get_logger("kinematics").fatal(f"invalid parameter: {err}")
+        raise SystemExit(2) from err
+    finally:
+        executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
