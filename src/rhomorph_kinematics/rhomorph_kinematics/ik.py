@@ -112,39 +112,91 @@ def _step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], e: npt.NDArr
     return d
 
 
-def _solve(problem: _Problem, theta0: npt.NDArray[np.float64], bounded: bool, max_iter: int,
-           ) -> tuple[npt.NDArray[np.float64], float]:
-    """Run the projection iteration (active set re-chosen every step); return (θ in BFS order, |r|)."""
+_MAX_STEP = math.radians(15.0)  # per Gauss–Newton step, keeps the linearisation honest
+_FEASIBLE = 1e-8  # |r| [mm] counted as on the constraint manifold
+
+
+def _bounded_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], e: npt.NDArray[np.float64],
+                  cur: npt.NDArray[np.float64], fixed: npt.NDArray[np.bool_], bounded: bool) -> npt.NDArray[np.float64]:
+    """Return _step's d, fixing (at the bound) every variable the step would push out of range."""
+    fixed = fixed.copy()
+    to_bound = np.zeros_like(cur)
+    d = _step(jac, r, e, to_bound, fixed)
+    if bounded:
+        for _guard in range(cur.size):
+            nxt = cur + d
+            out = ((nxt < THETA_MIN - 1e-12) | (nxt > THETA_MAX + 1e-12)) & ~fixed
+            if not out.any():
+                break
+            fixed |= out
+            to_bound = np.where(fixed, np.clip(nxt, THETA_MIN, THETA_MAX) - cur, 0.0)
+            d = _step(jac, r, e, to_bound, fixed)
+    return d
+
+
+def _restore(problem: _Problem, th: npt.NDArray[np.float64], bounded: bool, iters: int = 30,
+             ) -> tuple[npt.NDArray[np.float64], bool]:
+    """Return θ pulled onto r = 0 by min-norm Gauss–Newton steps, and whether it got there."""
     var = problem.var_idx
-    all_cols = np.arange(var.size)
-    th = theta0.copy()
-    max_step = math.radians(15.0)
-    for _ in range(max_iter):
+    cols = np.arange(var.size)
+    th = th.copy()
+    for _ in range(iters):
         r = problem.residual(th)
-        rn = float(np.linalg.norm(r))
-        jac = problem.jacobian(th, r, all_cols)
+        if float(np.linalg.norm(r)) < _FEASIBLE:
+            return th, True
+        jac = problem.jacobian(th, r, cols)
         cur = th[var]
-        e = theta0[var] - cur
-        fixed = np.zeros(var.size, dtype=bool)
-        to_bound = np.zeros(var.size)
-        d = _step(jac, r, e, None, fixed)
-        if bounded:
-            for _guard in range(var.size):
-                nxt = cur + d
-                out = ((nxt < THETA_MIN) | (nxt > THETA_MAX)) & ~fixed
-                if not out.any():
-                    break
-                fixed |= out
-                to_bound = np.clip(nxt, THETA_MIN, THETA_MAX) - cur
-                d = _step(jac, r, e, to_bound, fixed)
+        d = _bounded_step(jac, r, np.zeros_like(cur), cur, np.zeros(var.size, dtype=bool), bounded)
         big = float(np.max(np.abs(d))) if d.size else 0.0
-        if big > max_step:
-            d *= max_step / big
-        th = th.copy()
+        if big > _MAX_STEP:
+            d *= _MAX_STEP / big
         th[var] = cur + d
         if bounded:
             th[var] = np.clip(th[var], THETA_MIN, THETA_MAX)
-        if rn < 1e-7 and big < 1e-7:  # mm, rad: far below the 0.1 mm / 0.05° targets
+        if big < 1e-13:
+            break
+    return th, float(np.linalg.norm(problem.residual(th))) < _FEASIBLE
+
+
+def _solve(problem: _Problem, theta0: npt.NDArray[np.float64], bounded: bool, max_iter: int,
+           ) -> tuple[npt.NDArray[np.float64], float]:
+    """Return (θ in BFS order, |r|): feasibility by Gauss–Newton, then tangent steps toward θ0.
+
+    Each tangent step (the part of θ0 − θ in the null space of the constraint Jacobian,
+    range-limited) is followed by a restoration onto r = 0 and accepted only if it brings θ
+    closer to θ0 (step halving otherwise): the first-order optimality of the closest point.
+    """
+    var = problem.var_idx
+    cols = np.arange(var.size)
+    th, ok = _restore(problem, theta0, bounded)
+    if not ok:
+        return th, float(np.linalg.norm(problem.residual(th)))
+    dist = float(np.linalg.norm(th[var] - theta0[var]))
+    for _ in range(max_iter):
+        r = problem.residual(th)
+        jac = problem.jacobian(th, r, cols)
+        cur = th[var]
+        e = theta0[var] - cur
+        fixed = np.zeros(var.size, dtype=bool)
+        if bounded:
+            fixed = ((cur <= THETA_MIN + 1e-12) & (e < 0)) | ((cur >= THETA_MAX - 1e-12) & (e > 0))
+        t = _bounded_step(jac, np.zeros_like(r), e, cur, fixed, bounded)
+        t[fixed] = 0.0
+        if float(np.max(np.abs(t))) < 1e-9:
+            break
+        alpha, accepted = 1.0, False
+        for _halving in range(12):
+            cand = th.copy()
+            cand[var] = cur + alpha * t
+            if bounded:
+                cand[var] = np.clip(cand[var], THETA_MIN, THETA_MAX)
+            cand, ok = _restore(problem, cand, bounded, iters=10)
+            new_dist = float(np.linalg.norm(cand[var] - theta0[var]))
+            if ok and new_dist < dist - 1e-12:
+                th, dist, accepted = cand, new_dist, True
+                break
+            alpha *= 0.5
+        if not accepted:
             break
     return th, float(np.linalg.norm(problem.residual(th)))
 

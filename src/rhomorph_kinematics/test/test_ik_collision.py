@@ -174,3 +174,44 @@ def test_collision_at_start():
     c = paper_l().with_thetas({m: D(130) for m in (1, 2, 3)})
     hit = check_morph_path(c, c.thetas(), c.thetas())
     assert hit is not None and hit.fraction == 0.0 and hit.depth_mm > 10
+
+
+def closest_on_plane(theta0_deg, total=360.0, lo=45.0, hi=135.0):
+    """Analytic closest point of {Σθ = total} ∩ box to θ0: θ = clip(θ0 + λ), λ by bisection."""
+    a, b = -200.0, 200.0
+    for _ in range(200):
+        lam = 0.5 * (a + b)
+        if np.clip(np.array(theta0_deg) + lam, lo, hi).sum() < total:
+            a = lam
+        else:
+            b = lam
+    return np.clip(np.array(theta0_deg) + 0.5 * (a + b), lo, hi)
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.floats(60.0, 130.0), min_size=3, max_size=3))
+def test_ik_matches_analytic_closest_point(start_deg):
+    c = paper_l().with_thetas({m: D(v) for m, v in zip((1, 2, 3), start_deg)})
+    sol = solve_morph(c, M23)
+    got = np.degrees([sol.thetas[m] for m in (1, 2, 3)])
+    assert_allclose(got, closest_on_plane(start_deg), atol=1e-4)
+    assert sol.residual_mm < 0.1 and sol.residual_deg < 0.05
+
+
+@pytest.mark.parametrize("n", [4, 5, 6])
+def test_vertex_ring_closes_at_equal_angles(n):
+    """n modules chained around one θ-vertex close when nθ = 360°; closest to 90° is equal angles."""
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    mods = {i: ModuleSpec(i, D(90)) for i in range(1, n + 1)}
+    chain = frozenset(Connection(i, 1, i + 1, 2) for i in range(1, n))
+    c = Configuration(mods, chain, 1)
+    sol = solve_morph(c, Connection(n, 1, 1, 2))
+    assert_allclose(np.degrees([sol.thetas[m] for m in range(1, n + 1)]), 360.0 / n, atol=1e-4)
+    closed = c.with_thetas(sol.thetas).connect(Connection(n, 1, 1, 2))
+    tree = KinematicTree.build(closed)
+    (lr,) = tree.loop_residuals(tree.forward())
+    assert lr.position_mm < 1e-6 and lr.angle_deg < 1e-6

@@ -1,0 +1,131 @@
+#!/usr/bin/env python3
+"""Benchmark of rhomorph_kinematics: vectorised FK vs a naive per-module 3x3 loop, and morph IK.
+
+Prints medians (of repeats) measured in this run; targets: FK of 1000 modules < 1 ms and
+>= 20x the naive loop; 3-module IK < 5 ms.
+"""
+from __future__ import annotations
+
+import math
+import random
+import statistics
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
+from rhomorph_kinematics.geometry import edge_transform, sigma_from_theta
+from rhomorph_kinematics.ik import solve_morph
+from rhomorph_kinematics.lattice import configuration_from_lattice
+from rhomorph_kinematics.tree import KinematicTree
+
+
+def median_time(fn: Callable[[], object], repeats: int, inner: int = 1) -> float:
+    """Median wall time of fn() [s] over `repeats` runs of `inner` calls each."""
+    samples = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(inner):
+            fn()
+        samples.append((time.perf_counter() - t0) / inner)
+    return statistics.median(samples)
+
+
+def random_tree(n: int, seed: int) -> Configuration:
+    """A random tree of n modules (random parents and edges; overlaps do not matter for FK)."""
+    rng = random.Random(seed)
+    free = {0: [0, 1, 2, 3]}
+    conns = []
+    open_ids = [0]
+    for i in range(1, n):
+        p = rng.choice(open_ids)
+        pe = free[p].pop(rng.randrange(len(free[p])))
+        if not free[p]:
+            open_ids.remove(p)
+        ce = rng.randrange(4)
+        free[i] = [e for e in range(4) if e != ce]
+        open_ids.append(i)
+        conns.append(Connection(p, pe, i, ce))
+    mods = {i: ModuleSpec(i, math.radians(rng.uniform(45, 135))) for i in range(n)}
+    return Configuration(mods, frozenset(conns), 0)
+
+
+def naive_fk(tree: KinematicTree, thetas: dict[int, float]) -> dict[int, np.ndarray]:
+    """Baseline: one 3x3 matmul per module in BFS order (Python loop)."""
+    frames: dict[int, np.ndarray] = {}
+    for m in tree.order:
+        c = tree.parent[m]
+        if c is None:
+            frames[m] = np.eye(3)
+            continue
+        p = tree.parent_id[m]
+        k = (c.edge_of(p) - tree.e0_edge[p]) % 4
+        frames[m] = frames[p] @ edge_transform(k, sigma_from_theta(thetas[p], tree.e0_edge[p]))
+    return frames
+
+
+def vertex_ring(n: int) -> tuple[Configuration, Connection]:
+    """n modules chained around one shared vertex (θ-vertex of each), open; closes at θ = 360°/n."""
+    mods = {i: ModuleSpec(i, math.radians(90.0)) for i in range(1, n + 1)}
+    chain = frozenset(Connection(i, 1, i + 1, 2) for i in range(1, n))
+    return Configuration(mods, chain, 1), Connection(n, 1, 1, 2)
+
+
+def lattice_ring(cols: int) -> tuple[Configuration, Connection]:
+    """2 x cols lattice cells latched as a closed snake minus one face, one θ perturbed to 100°."""
+    cells = {}
+    for x in range(cols):
+        cells[x] = (x, 0)
+        cells[2 * cols - 1 - x] = (x, 1)
+    full = configuration_from_lattice(cells, root=0)
+    ids = sorted(cells)
+
+    def face(a: int, b: int) -> Connection:
+        return next(c for c in full.connections if {c.module_a, c.module_b} == {a, b})
+
+    snake = Configuration(full.modules, frozenset(face(a, b) for a, b in zip(ids, ids[1:])), 0)
+    return snake.with_thetas({1: math.radians(100)}), face(ids[-1], ids[0])
+
+
+def ring(n: int) -> tuple[Configuration, Connection]:
+    """The IK benchmark loops: the paper's 3-module L, a 5-module vertex ring, a 2x5 lattice ring."""
+    if n == 3:
+        c = configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {1: 0, 2: 1, 3: 1}, root=1)
+        return c, Connection(2, 1, 3, 0)
+    if n <= 8:
+        return vertex_ring(n)
+    return lattice_ring(n // 2)
+
+
+def main() -> None:
+    """Run and print the figures."""
+    print("FK (median of repeats; vectorised pointer-jumping vs naive 3x3 loop, same trees)")
+    print(f"{'modules':>8} {'vectorised':>12} {'naive':>12} {'ratio':>8}")
+    for n in (10, 100, 1000, 10000):
+        config = random_tree(n, seed=n)
+        tree = KinematicTree.build(config)
+        th_map = config.thetas()
+        th_arr = np.array([th_map[m] for m in tree.order])
+        check = tree.forward(th_arr)
+        ref = naive_fk(tree, th_map)
+        worst = max(float(np.abs(check.frame(m) - ref[m]).max()) for m in tree.order[:: max(1, n // 50)])
+        assert worst < 1e-6, worst
+        inner = max(1, 2000 // n)
+        fast = median_time(lambda: tree.forward(th_arr), repeats=25, inner=inner)
+        fast_map = median_time(lambda: tree.forward(th_map), repeats=15, inner=inner)
+        slow = median_time(lambda: naive_fk(tree, th_map), repeats=7 if n < 10000 else 3)
+        print(f"{n:>8} {fast * 1e3:>9.3f} ms {slow * 1e3:>9.3f} ms {slow / fast:>7.1f}x"
+              f"   (θ as dict: {fast_map * 1e3:.3f} ms; depth {max(tree.depth.values())})")
+    print()
+    print("IK: solve_morph closing a loop (median of repeats)")
+    for n in (3, 5, 10):
+        config, conn = ring(n)
+        sol = solve_morph(config, conn)
+        t = median_time(lambda: solve_morph(config, conn), repeats=15)
+        print(f"{n:>3}-module loop: {t * 1e3:7.3f} ms  moved {len(sol.moved)} modules, "
+              f"residual {sol.residual_mm:.2e} mm / {sol.residual_deg:.2e}°")
+
+
+if __name__ == "__main__":
+    main()
