@@ -24,6 +24,7 @@ RANGE_LIMITS = "range limits"
 CONFLICTING_LOOP = "conflicting loop"
 CANNOT_MEET = "edges cannot meet"
 NO_MOBILITY = "not in one loop"
+OVERLAP = "closure overlaps"
 
 
 @dataclass(frozen=True)
@@ -205,12 +206,14 @@ def solve_morph(
     config: Configuration, connect: Connection, thetas: Mapping[int, float] | None = None, *,
     tol_mm: float = 0.1, tol_deg: float = 0.05, max_iter: int = 60,
     tree: KinematicTree | None = None, movable: Iterable[int] | None = None,
+    allow_overlap: bool = False, overlap_tol_mm: float = 0.5,
 ) -> MorphSolution:
     """Return θ [rad] (in range, closest to the current ones) that bring connect's two edges together.
 
     Every latched loop through a moving module stays closed. thetas: current θ (default:
     the configuration's). movable: only these modules may change θ (default: every module
-    on the loops involved). Raises UnreachableError with the reason (`.reason`), or the
+    on the loops involved). A solution whose outlines overlap (deeper than overlap_tol_mm)
+    is refused unless allow_overlap. Raises UnreachableError with the reason (`.reason`), or the
     configuration's typed errors for bad input (unknown module/edge, edge already latched).
     """
     config.validate()
@@ -256,6 +259,16 @@ def solve_morph(
     result = dict(current)
     for m, v in zip(tree.order, th):
         result[m] = float(min(max(v, THETA_MIN), THETA_MAX))
+    if not allow_overlap:
+        # a loop can also close winding twice around a vertex (e.g. 6 x 120°): not a real pose
+        from .collision import overlapping_pairs
+
+        hits = overlapping_pairs(tree.forward(result), overlap_tol_mm)
+        if hits:
+            a, b, depth = hits[0]
+            raise UnreachableError(
+                f"{connect}: {OVERLAP}: the closest closure puts modules {a} and {b} "
+                f"{depth:.1f} mm into each other", reason=OVERLAP)
     moved = tuple(m for m in tree.order if abs(result[m] - current[m]) > 1e-9)
     return MorphSolution(result, moved, err_mm, err_deg)
 

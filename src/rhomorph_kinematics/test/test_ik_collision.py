@@ -16,7 +16,7 @@ from rhomorph_kinematics.errors import (
     UnknownModuleError,
     UnreachableError,
 )
-from rhomorph_kinematics.ik import CANNOT_MEET, CONFLICTING_LOOP, NO_MOBILITY, RANGE_LIMITS, solve_morph
+from rhomorph_kinematics.ik import CANNOT_MEET, CONFLICTING_LOOP, NO_MOBILITY, OVERLAP, RANGE_LIMITS, solve_morph
 from rhomorph_kinematics.lattice import cells_from_poses, configuration_from_lattice
 from rhomorph_kinematics.mechanics import check_release
 from rhomorph_kinematics.tree import KinematicTree, connection_residual
@@ -202,11 +202,31 @@ def test_ik_matches_analytic_closest_point(start_deg):
     assert sol.residual_mm < 0.1 and sol.residual_deg < 0.05
 
 
+def vertex_ring(n, start_deg):
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    mods = {i: ModuleSpec(i, D(start_deg)) for i in range(1, n + 1)}
+    chain = frozenset(Connection(i, 1, i + 1, 2) for i in range(1, n))
+    return Configuration(mods, chain, 1)
+
+
+def test_overlapping_closure_is_refused():
+    # 6 modules from 100°: the closest closure is 6 x 120° = 720°, twice around the vertex
+    c = vertex_ring(6, 100.0)
+    sol = solve_morph(c, Connection(6, 1, 1, 2), allow_overlap=True)
+    assert_allclose(np.degrees([sol.thetas[m] for m in range(1, 7)]), 120.0, atol=1e-4)
+    with pytest.raises(UnreachableError, match="modules .* into each other") as info:
+        solve_morph(c, Connection(6, 1, 1, 2))
+    assert info.value.reason == OVERLAP
+    # from 70° the once-around closure (60°) is closest and is accepted
+    sol = solve_morph(vertex_ring(6, 70.0), Connection(6, 1, 1, 2))
+    assert_allclose(np.degrees([sol.thetas[m] for m in range(1, 7)]), 60.0, atol=1e-4)
+
+
 @pytest.mark.parametrize("n", [4, 5, 6])
 def test_vertex_ring_closes_at_equal_angles(n):
-    """n modules chained around one θ-vertex close when nθ = 360°; closest to 90° is equal angles."""
+    """n modules chained around one θ-vertex close when nθ = 360°; from 360°/n + 10° it is the closest."""
     from rhomorph_kinematics.configuration import Configuration, ModuleSpec
-    mods = {i: ModuleSpec(i, D(90)) for i in range(1, n + 1)}
+    mods = {i: ModuleSpec(i, D(360.0 / n + 10.0)) for i in range(1, n + 1)}
     chain = frozenset(Connection(i, 1, i + 1, 2) for i in range(1, n))
     c = Configuration(mods, chain, 1)
     sol = solve_morph(c, Connection(n, 1, 1, 2))
