@@ -163,10 +163,11 @@ class Configuration:
             mods[spec.id] = spec
         mods = dict(sorted(mods.items()))
         conns = frozenset(self.connections)
-        used: dict[tuple[int, int], Connection] = {}
-        for c in sorted(conns):
+        for c in conns:
             if not isinstance(c, Connection):
                 raise UnknownEdgeError(f"{c!r} is not a Connection")
+        used: dict[tuple[int, int], Connection] = {}
+        for c in sorted(conns):
             for module, edge in c.ends():
                 if module not in mods:
                     raise UnknownModuleError(f"connection {c} names unknown module {module}")

@@ -40,6 +40,7 @@ class _Theta:
     """Latest θ of one module: value [rad] and monotonic arrival time [s] (None: never)."""
 
     value: float
+    since: float
     received: float | None = None
     stale_logged: bool = False
 
@@ -120,7 +121,7 @@ class KinematicsNode(Node):
                 self._thetas.pop(mid, None)
         for mid, spec in config.modules.items():
             if mid not in self._joint_subs:
-                self._thetas[mid] = _Theta(spec.theta)
+                self._thetas[mid] = _Theta(spec.theta, time.monotonic())
                 self._joint_subs[mid] = self.create_subscription(
                     JointState, f"/rhomorph/module_{mid}/joint_states",
                     lambda m, mid=mid: self._on_joint_state(mid, m), SENSOR_QOS)
@@ -155,10 +156,15 @@ class KinematicsNode(Node):
         flags = {}
         for mid, entry in self._thetas.items():
             stale = entry.received is None or now - entry.received > self._stale_s
-            if stale and not entry.stale_logged and entry.received is not None:
-                self.get_logger().warning(
-                    f"module {mid}: no θ for {now - entry.received:.2f} s (> {self._stale_s} s): pose flagged stale")
-                entry.stale_logged = True
+            if stale and not entry.stale_logged:
+                if entry.received is not None:
+                    self.get_logger().warning(
+                        f"module {mid}: no θ for {now - entry.received:.2f} s (> {self._stale_s} s): pose flagged stale")
+                    entry.stale_logged = True
+                elif now - entry.since > self._stale_s:
+                    self.get_logger().warning(
+                        f"module {mid}: no θ received yet: using the configuration's θ, flagged stale")
+                    entry.stale_logged = True
             flags[mid] = stale
         return flags
 

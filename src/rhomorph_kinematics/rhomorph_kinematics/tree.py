@@ -333,9 +333,10 @@ class KinematicTree:
             frames[m] = frames[p] @ edge_transform(k, sigma_from_theta(th[p], self.e0_edge[p]))
         return frames
 
-    def edge_segment(self, poses: Poses, module: int, physical_edge: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Return (start, end) of a module's physical edge in the base frame [mm]."""
-        return poses.edge_segment(module, physical_edge)
+    def edge_segment(self, module: int, physical_edge: int, poses: Poses | None = None,
+                     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Return (start, end) of a module's physical edge in the base frame [mm] (poses: default FK at config θ)."""
+        return (poses if poses is not None else self.forward()).edge_segment(module, physical_edge)
 
     def loop_residuals(self, poses: Poses) -> list[LoopResidual]:
         """Return, per cut connection, the midpoint distance [mm] and antiparallel error [deg]."""

@@ -154,6 +154,8 @@ def test_node_starts_from_fleet_file(processes, ros_node, tmp_path):
     assert msg.modules[0].theta == pytest.approx(D(80))
     wait_for(lambda: inbox.get("/rhomorph/module_poses") is not None, timeout=10.0, what="poses")
     assert matches_library(inbox.get("/rhomorph/module_poses"), config, config.thetas())
+    wait_for(lambda: "module 5: no θ received yet" in processes.log_text("kinematics"), timeout=10.0,
+             what="the never-received θ to be logged")
     log = processes.log_text("kinematics")
     processes.stop("kinematics")  # SIGINT: clean exit
     assert proc.returncode == 0, log

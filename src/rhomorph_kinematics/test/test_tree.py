@@ -74,8 +74,11 @@ def test_root_frame_is_base_and_root_edge_relabels():
     assert_allclose(p.frames[1], np.eye(3), atol=1e-12)
     assert p.sigma[1] == pytest.approx(D(110))  # odd E0: σ = π − θ
     s, e = p.edge_segment(1, 1)
-    assert_allclose(s, [-A_MM, 0], atol=1e-12) and None
+    assert_allclose(s, [-A_MM, 0], atol=1e-12)
     assert_allclose(e, [A_MM, 0], atol=1e-12)
+    s2, e2 = KinematicTree.build(c).edge_segment(1, 2)  # P2 = tree E1: V1 -> V2
+    assert_allclose(s2, [A_MM, 0], atol=1e-12)
+    assert_allclose(e2, [A_MM + 2 * A_MM * math.cos(D(110)), 2 * A_MM * math.sin(D(110))], atol=1e-9)
 
 
 def test_serial_chain_paper_fig_a():
