@@ -58,23 +58,24 @@ class _Problem:
         self.odd = tree._odd_e0
 
     def edges(self, theta_all: npt.NDArray[np.float64]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Return (mid_a, dir_a, mid_b, dir_b) as complex numbers in the base frame."""
+        """Return (mid_a, dir_a, mid_b, dir_b) as complex numbers in the base frame; θ (N,) or (batch, N)."""
         sigma = np.where(self.odd, np.pi - theta_all, theta_all)
         u, z = self.tree._compose(sigma)
         w = np.exp(1j * sigma)
-        wa, wb = w[self.ia], w[self.ib]
-        mid_a = z[self.ia] + u[self.ia] * (self.c0a + self.c1a * A_MM * wa)
-        mid_b = z[self.ib] + u[self.ib] * (self.c0b + self.c1b * A_MM * wb)
-        dir_a = u[self.ia] * self.da * np.where(self.oa, wa, 1.0)
-        dir_b = u[self.ib] * self.db * np.where(self.ob, wb, 1.0)
+        wa, wb = w[..., self.ia], w[..., self.ib]
+        mid_a = z[..., self.ia] + u[..., self.ia] * (self.c0a + self.c1a * A_MM * wa)
+        mid_b = z[..., self.ib] + u[..., self.ib] * (self.c0b + self.c1b * A_MM * wb)
+        dir_a = u[..., self.ia] * self.da * np.where(self.oa, wa, 1.0)
+        dir_b = u[..., self.ib] * self.db * np.where(self.ob, wb, 1.0)
         return mid_a, dir_a, mid_b, dir_b
 
     def residual(self, theta_all: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-        """Return the stacked residual [dx, dy, a·dφ] per constraint [mm]."""
+        """Return the stacked residual [dx, dy, a·dφ] per constraint [mm]; θ (N,) or (batch, N)."""
         mid_a, dir_a, mid_b, dir_b = self.edges(theta_all)
         dpos = mid_a - mid_b
         dang = np.angle(dir_a / (-dir_b))
-        return np.stack([dpos.real, dpos.imag, A_MM * dang], axis=1).ravel()
+        out = np.stack([dpos.real, dpos.imag, A_MM * dang], axis=-1)
+        return out.reshape(out.shape[:-2] + (-1,))
 
     def errors(self, theta_all: npt.NDArray[np.float64]) -> tuple[float, float]:
         """Return the worst midpoint distance [mm] and antiparallel error [deg]."""
@@ -82,14 +83,11 @@ class _Problem:
         return float(np.max(np.abs(mid_a - mid_b))), float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b))))))
 
     def jacobian(self, theta_all: npt.NDArray[np.float64], r0: npt.NDArray[np.float64], cols: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
-        """Return dr/dθ for the variable columns `cols` (indices into var_idx), forward differences."""
+        """Return dr/dθ for the variable columns `cols` (indices into var_idx): forward differences, one batch."""
         h = 1e-7
-        jac = np.empty((r0.size, cols.size))
-        for n, col in enumerate(cols):
-            th = theta_all.copy()
-            th[self.var_idx[col]] += h
-            jac[:, n] = (self.residual(th) - r0) / h
-        return jac
+        batch = np.repeat(theta_all[None, :], cols.size, axis=0)
+        batch[np.arange(cols.size), self.var_idx[cols]] += h
+        return ((self.residual(batch) - r0) / h).T
 
 
 def _influencing_modules(tree: KinematicTree, c: Connection) -> set[int]:

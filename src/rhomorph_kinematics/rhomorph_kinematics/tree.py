@@ -302,17 +302,20 @@ class KinematicTree:
         return Poses(self, u, z, sigma, th)
 
     def _compose(self, sigma: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.complex128], npt.NDArray[np.complex128]]:
-        """Return (u, z) of every module frame in the base frame, by pointer jumping."""
+        """Return (u, z) of every module frame in the base frame, by pointer jumping.
+
+        sigma has shape (N,) or (batch, N) in BFS order; the outputs have the same shape.
+        """
         w = np.exp(1j * sigma)
-        wp = w[self._parent_idx]
+        wp = w[..., self._parent_idx]
         # child frame = (midpoint of parent's Ek, direction(Ek) + π)
         z = self._c0 + self._c1 * (A_MM * wp)
         u = -self._dir * np.where(self._k_odd, wp, 1.0)
-        u[self._is_root] = 1.0
-        z[self._is_root] = 0.0
+        u[..., self._is_root] = 1.0
+        z[..., self._is_root] = 0.0
         for anc in self._jumps:
-            ua = u[anc]
-            z = z[anc] + ua * z
+            ua = u[..., anc]
+            z = z[..., anc] + ua * z
             u = ua * u
         return u, z
 
