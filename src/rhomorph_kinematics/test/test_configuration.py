@@ -81,8 +81,10 @@ def test_derived_configurations_leave_original_unchanged():
     c3 = c.connect(new)
     assert new in c3.connections and new not in c.connections
     assert c3.disconnect(new) == c
+    before = (dict(c.modules), c.connections)
     with pytest.raises(EdgeAlreadyLatchedError, match="module 1 edge 1"):
         c.connect(Connection(1, 1, 3, 1))
+    assert (dict(c.modules), c.connections) == before  # nothing changed
     with pytest.raises(ConnectionNotLatchedError):
         c.disconnect(new)
     with pytest.raises(ThetaOutOfRangeError, match="module 3"):

@@ -235,3 +235,13 @@ def test_vertex_ring_closes_at_equal_angles(n):
     tree = KinematicTree.build(closed)
     (lr,) = tree.loop_residuals(tree.forward())
     assert lr.position_mm < 1e-6 and lr.angle_deg < 1e-6
+
+
+def test_shared_edges_and_vertex_contacts_are_not_collisions():
+    block = configuration_from_lattice({0: (0, 0), 1: (0, 1), 2: (1, 1), 3: (1, 0)}, root=0)
+    from rhomorph_kinematics.collision import overlapping_pairs
+    # neighbours share edges, M0/M2 and M1/M3 touch only at the centre vertex
+    assert overlapping_pairs(KinematicTree.build(block).forward(), tol_mm=1e-6) == []
+    # closing the block's loop consistently (θ0 + θ2 = θ1 + θ3) stays collision-free all the way
+    target = {0: D(100), 1: D(110), 2: D(120), 3: D(110)}
+    assert check_morph_path(block, block.thetas(), target, tol_mm=0.5) is None
