@@ -100,6 +100,7 @@ def ring(n: int) -> tuple[Configuration, Connection]:
 
 def main() -> None:
     """Run and print the figures."""
+    results: dict[str, float] = {}
     print("FK (median of repeats; vectorised pointer-jumping vs naive 3x3 loop, same trees)")
     print(f"{'modules':>8} {'vectorised':>12} {'naive':>12} {'ratio':>8}")
     for n in (10, 100, 1000, 10000):
@@ -115,6 +116,7 @@ def main() -> None:
         fast = median_time(lambda: tree.forward(th_arr), repeats=25, inner=inner)
         fast_map = median_time(lambda: tree.forward(th_map), repeats=15, inner=inner)
         slow = median_time(lambda: naive_fk(tree, th_map), repeats=7 if n < 10000 else 3)
+        results[f"fk{n}"], results[f"ratio{n}"] = fast, slow / fast
         print(f"{n:>8} {fast * 1e3:>9.3f} ms {slow * 1e3:>9.3f} ms {slow / fast:>7.1f}x"
               f"   (θ as dict: {fast_map * 1e3:.3f} ms; depth {max(tree.depth.values())})")
     print()
@@ -123,8 +125,13 @@ def main() -> None:
         config, conn = ring(n)
         sol = solve_morph(config, conn)
         t = median_time(lambda: solve_morph(config, conn), repeats=15)
+        results[f"ik{n}"] = t
         print(f"{n:>3}-module loop: {t * 1e3:7.3f} ms  moved {len(sol.moved)} modules, "
               f"residual {sol.residual_mm:.2e} mm / {sol.residual_deg:.2e}°")
+    print()
+    print(f"target FK(1000) < 1 ms: {results['fk1000'] * 1e3:.3f} ms -> {'met' if results['fk1000'] < 1e-3 else 'MISSED'}")
+    print(f"target FK(1000) >= 20x naive: {results['ratio1000']:.1f}x -> {'met' if results['ratio1000'] >= 20 else 'MISSED'}")
+    print(f"target IK(3) < 5 ms: {results['ik3'] * 1e3:.3f} ms -> {'met' if results['ik3'] < 5e-3 else 'MISSED'}")
 
 
 if __name__ == "__main__":

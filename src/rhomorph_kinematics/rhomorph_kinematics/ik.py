@@ -181,7 +181,7 @@ def _solve(problem: _Problem, theta0: npt.NDArray[np.float64], bounded: bool, ma
             fixed = ((cur <= THETA_MIN + 1e-12) & (e < 0)) | ((cur >= THETA_MAX - 1e-12) & (e > 0))
         t = _bounded_step(jac, np.zeros_like(r), e, cur, fixed, bounded)
         t[fixed] = 0.0
-        if float(np.max(np.abs(t))) < 1e-9:
+        if float(np.max(np.abs(t))) < 1e-7:  # rad (6e-6°): closer than the FD Jacobian can tell
             break
         alpha, accepted = 1.0, False
         for _halving in range(12):

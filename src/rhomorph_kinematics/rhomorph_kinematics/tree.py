@@ -307,6 +307,17 @@ class KinematicTree:
         sigma has shape (N,) or (batch, N) in BFS order; the outputs have the same shape.
         """
         w = np.exp(1j * sigma)
+        if w.ndim == 1:  # the hot path: plain fancy indexing is ~30 % faster than [..., idx]
+            wp = w[self._parent_idx]
+            z = self._c0 + self._c1 * (A_MM * wp)
+            u = -self._dir * np.where(self._k_odd, wp, 1.0)
+            u[self._is_root] = 1.0
+            z[self._is_root] = 0.0
+            for anc in self._jumps:
+                ua = u[anc]
+                z = z[anc] + ua * z
+                u = ua * u
+            return u, z
         wp = w[..., self._parent_idx]
         # child frame = (midpoint of parent's Ek, direction(Ek) + π)
         z = self._c0 + self._c1 * (A_MM * wp)
