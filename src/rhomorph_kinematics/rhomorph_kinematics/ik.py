@@ -258,10 +258,18 @@ def solve_morph(
     for m, v in zip(tree.order, th):
         result[m] = float(min(max(v, THETA_MIN), THETA_MAX))
     if not allow_overlap:
-        # a loop can also close winding twice around a vertex (e.g. 6 x 120°): not a real pose
+        # a loop can also close winding twice around a vertex (e.g. 6 x 120°): not a real pose;
+        # pairs that keep their relative pose (overlapping or not already) are not the morph's doing
         from .collision import overlapping_pairs
 
-        hits = overlapping_pairs(tree.forward(result), overlap_tol_mm)
+        p_now, p_new = tree.forward(current), tree.forward(result)
+
+        def moved_apart(a: int, b: int) -> bool:
+            rel_now = np.linalg.inv(p_now.frame(a)) @ p_now.frame(b)
+            rel_new = np.linalg.inv(p_new.frame(a)) @ p_new.frame(b)
+            return not np.allclose(rel_now, rel_new, atol=1e-6)
+
+        hits = [h for h in overlapping_pairs(p_new, overlap_tol_mm) if moved_apart(h[0], h[1])]
         if hits:
             a, b, depth = hits[0]
             raise UnreachableError(

@@ -222,6 +222,23 @@ def test_overlapping_closure_is_refused():
     assert_allclose(np.degrees([sol.thetas[m] for m in range(1, 7)]), 60.0, atol=1e-4)
 
 
+def test_overlap_the_morph_does_not_change_is_not_held_against_it():
+    from rhomorph_kinematics.collision import overlapping_pairs
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    base = paper_l()
+    mods = dict(base.modules)
+    for i in (9, 10, 11, 12):
+        mods[i] = ModuleSpec(i, D(135))
+    # a 4-module fan hanging off M2, curled 4 x 135° = 540° around one vertex: it overlaps itself
+    fan = {Connection(2, 0, 9, 0), Connection(9, 1, 10, 2), Connection(10, 1, 11, 2), Connection(11, 1, 12, 2)}
+    c = Configuration(mods, base.connections | fan, 1)
+    before = overlapping_pairs(KinematicTree.build(c).forward())
+    assert {(a, b) for a, b, _ in before} == {(9, 11), (9, 12), (10, 12)}
+    sol = solve_morph(c, M23)  # the fan moves rigidly with M2: not the morph's overlap
+    assert sol.moved == (1, 2, 3)
+    assert_allclose(np.degrees([sol.thetas[m] for m in (1, 2, 3)]), 120.0, atol=1e-4)
+
+
 @pytest.mark.parametrize("n", [4, 5, 6])
 def test_vertex_ring_closes_at_equal_angles(n):
     """n modules chained around one θ-vertex close when nθ = 360°; from 360°/n + 10° it is the closest."""
