@@ -82,10 +82,8 @@ class KinematicsNode(Node):
         self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, CONFIG_QOS)
         fleet_file = str(self.get_parameter("fleet_file").value)
         if fleet_file:
-            try:
-                self._set_configuration(load_fleet_file(fleet_file), f"fleet file {fleet_file}")
-            except KinematicsError as err:
-                self.get_logger().error(f"fleet_file ignored: {err}")
+            # a bad file is a start-up error (fail fast, main() exits 2): raises KinematicsError
+            self._set_configuration(load_fleet_file(fleet_file), f"fleet file {fleet_file}")
         self._timer = self.create_timer(1.0 / self._rate_hz, self._publish)
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
@@ -189,19 +187,23 @@ class KinematicsNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Run the kinematics node until SIGINT / shutdown; exit 2 on an invalid parameter."""
+    """Run the kinematics node until SIGINT / shutdown; exit 2 on an invalid parameter or fleet file."""
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
     node: KinematicsNode | None = None
     try:
-        node = KinematicsNode()
+        try:
+            node = KinematicsNode()
+        except InvalidParameterValueException as err:
+            rclpy.logging.get_logger("kinematics").fatal(f"invalid parameter: {err}")
+            raise SystemExit(2) from err
+        except KinematicsError as err:
+            rclpy.logging.get_logger("kinematics").fatal(f"fleet_file: {err}")
+            raise SystemExit(2) from err
         executor.add_node(node)
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except InvalidParameterValueException as err:
-        rclpy.logging.get_logger("kinematics").fatal(f"invalid parameter: {err}")
-        raise SystemExit(2) from err
     finally:
         executor.shutdown()
         if node is not None:

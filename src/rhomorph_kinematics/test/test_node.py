@@ -169,3 +169,14 @@ def test_node_rejects_bad_parameter(processes):
     assert proc.returncode == 2
     log = processes.log_text("kinematics")
     assert "invalid parameter" in log and "rate_hz" in log and "Traceback" not in log
+
+
+def test_node_refuses_bad_fleet_file(processes, tmp_path):
+    bad = tmp_path / "bad_fleet.yaml"
+    bad.write_text("modules: [{id: 1}, {id: 2}]\nconnections: [[1, 1, 3, 3]]\n")
+    proc = processes.start("kinematics", [executable("rhomorph_kinematics", "kinematics"), "--ros-args",
+                                          "-p", f"fleet_file:={bad}"])
+    wait_for(lambda: proc.poll() is not None, timeout=30.0, what="the node to refuse the fleet file")
+    assert proc.returncode == 2
+    log = processes.log_text("kinematics")
+    assert "bad_fleet.yaml" in log and "unknown module 3" in log and "Traceback" not in log
