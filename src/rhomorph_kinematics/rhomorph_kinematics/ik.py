@@ -262,14 +262,17 @@ def solve_morph(
         # pairs that keep their relative pose (overlapping or not already) are not the morph's doing
         from .collision import overlapping_pairs
 
-        p_now, p_new = tree.forward(current), tree.forward(result)
+        p_new = tree.forward(result)
+        hits = overlapping_pairs(p_new, overlap_tol_mm)
+        if hits:
+            p_now = tree.forward(current)
 
-        def moved_apart(a: int, b: int) -> bool:
-            rel_now = np.linalg.inv(p_now.frame(a)) @ p_now.frame(b)
-            rel_new = np.linalg.inv(p_new.frame(a)) @ p_new.frame(b)
-            return not np.allclose(rel_now, rel_new, atol=1e-6)
+            def moved_apart(a: int, b: int) -> bool:
+                rel_now = np.linalg.inv(p_now.frame(a)) @ p_now.frame(b)
+                rel_new = np.linalg.inv(p_new.frame(a)) @ p_new.frame(b)
+                return not np.allclose(rel_now, rel_new, atol=1e-6)
 
-        hits = [h for h in overlapping_pairs(p_new, overlap_tol_mm) if moved_apart(h[0], h[1])]
+            hits = [h for h in hits if moved_apart(h[0], h[1])]
         if hits:
             a, b, depth = hits[0]
             raise UnreachableError(
