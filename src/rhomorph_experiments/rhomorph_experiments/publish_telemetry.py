@@ -22,6 +22,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--rate", type=float, default=50.0, help="messages per second per module (0.1..1000)")
     p.add_argument("--duration", type=float, default=5.0, help="seconds of publishing (> 0)")
     p.add_argument("--wait-subscribers", type=int, default=1, help="matched subscriptions per topic to wait for")
+    p.add_argument("--wait-modules", default="", help="comma-separated module ids whose topics must be matched "
+                   "(default: all)")
     p.add_argument("--timeout", type=float, default=30.0, help="deadline for the subscribers to appear [s]")
     p.add_argument("--linger", type=float, default=1.0, help="seconds to keep the publishers after the last message")
     return p
@@ -44,10 +46,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         ids = list(range(1, args.modules + 1))
         pubs = {i: node.create_publisher(ModuleTelemetry, f"/rhomorph/module_{i}/telemetry", qos) for i in ids}
+        waited = {i: pubs[i] for i in (map(int, args.wait_modules.split(",")) if args.wait_modules else ids)}
         deadline = time.monotonic() + args.timeout
-        while any(p.get_subscription_count() < args.wait_subscribers for p in pubs.values()):
+        while any(p.get_subscription_count() < args.wait_subscribers for p in waited.values()):
             if time.monotonic() > deadline:
-                missing = [i for i, p in pubs.items() if p.get_subscription_count() < args.wait_subscribers]
+                missing = [i for i, p in waited.items() if p.get_subscription_count() < args.wait_subscribers]
                 print(json.dumps({"error": f"no subscriber within {args.timeout} s", "modules": missing}))
                 return 1
             time.sleep(0.05)
