@@ -1,0 +1,1 @@
+"""Pure analyses of recorded bags (no rclpy): the paper's Section V experiments and cable figure."""
