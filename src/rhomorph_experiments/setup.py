@@ -22,6 +22,8 @@ setup(
         "console_scripts": [
             "record = rhomorph_experiments.record:main",
             "publish_telemetry = rhomorph_experiments.publish_telemetry:main",
+            "analyze = rhomorph_experiments.analyze:main",
+            "scenario = rhomorph_experiments.scenario:main",
         ],
     },
 )

@@ -1,0 +1,341 @@
+"""`scenario`: run the paper's experiments on fake hardware, record them, regenerate the figures.
+
+    scenario [chain|docking|all] -o OUT [--trials 7] [--hold 2.0] [--camera-noise-mm 1.0]
+             [--seed 1] [--no-analyze]
+
+Starts fake_hardware, the fleet drivers and `record` as processes, drives the modules with
+servo and magnet commands (the morphpivoting steps are sent directly to the drivers, not
+through the planner's action), stops everything cleanly and runs `analyze` on each bag:
+  chain   -> OUT/chain/bag    (chain swings + cable sweep: accuracy, cable figures)
+  docking -> OUT/docking/bag  (7 pivots observed at 119°: docking, frames figures)
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import yaml
+
+from .errors import ExperimentsError, ScenarioError
+from .scenarios import CHAIN_FLEET, CHAIN_SWINGS, DOCKING_FLEET, Step, chain_steps, docking_steps
+
+RECORD_REGEX = r"^/rhomorph/|^/diagnostics$"
+
+
+def _exe(package: str, name: str) -> str:
+    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
+
+    try:
+        path = Path(get_package_prefix(package)) / "lib" / package / name
+    except PackageNotFoundError as err:
+        raise ScenarioError(f"package {package} is not installed (run `make build`)") from err
+    if not path.exists():
+        raise ScenarioError(f"{path} is missing (run `make build`)")
+    return str(path)
+
+
+class Processes:
+    """Child processes of a run, each logging to <dir>/<name>.log; always stopped."""
+
+    def __init__(self, log_dir: Path) -> None:
+        """Log into `log_dir`."""
+        self.log_dir = log_dir
+        self.procs: list[tuple[str, subprocess.Popen[bytes]]] = []
+
+    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
+        """Start one process in its own process group."""
+        log = (self.log_dir / f"{name}.log").open("wb")
+        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        log.close()
+        self.procs.append((name, proc))
+        return proc
+
+    def log(self, name: str) -> str:
+        """What process `name` printed so far."""
+        return (self.log_dir / f"{name}.log").read_text(errors="replace")
+
+    def stop(self, name: str, timeout_s: float = 15.0) -> int:
+        """SIGINT, then SIGKILL after `timeout_s`; returns the exit code."""
+        for pname, proc in self.procs:
+            if pname == name:
+                if proc.poll() is None:
+                    try:
+                        os.killpg(proc.pid, signal.SIGINT)
+                        proc.wait(timeout=timeout_s)
+                    except subprocess.TimeoutExpired:
+                        os.killpg(proc.pid, signal.SIGKILL)
+                        proc.wait(timeout=5)
+                    except ProcessLookupError:
+                        pass
+                return int(proc.returncode)
+        raise ScenarioError(f"no process {name}")
+
+    def stop_all(self) -> None:
+        """Stop every process still running, newest first."""
+        for name, proc in reversed(self.procs):
+            if proc.poll() is None:
+                self.stop(name)
+
+    def check_alive(self) -> None:
+        """ScenarioError naming a process that died."""
+        for name, proc in self.procs:
+            if proc.poll() is not None:
+                raise ScenarioError(f"{name} exited with {proc.returncode}; its log ends:\n{self.log(name)[-1500:]}")
+
+
+class FleetClient:
+    """rclpy node sending servo/magnet commands and watching telemetry and latches (own context)."""
+
+    def __init__(self, modules: list[int]) -> None:
+        """Create the node and spin it in a thread."""
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+        from rhomorph_msgs.msg import FleetConfiguration, MagnetCommand, ModuleTelemetry, ServoCommand
+
+        self._ServoCommand, self._MagnetCommand = ServoCommand, MagnetCommand
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
+        self.node = rclpy.create_node("rhomorph_scenario", context=self.context)
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.modules = modules
+        self.published: dict[str, int] = {}
+        self._lock = threading.Lock()
+        self.telemetry: dict[int, object] = {}
+        self.latches: set[tuple[int, int, int, int]] | None = None
+        self.servo = {m: self.node.create_publisher(ServoCommand, f"/rhomorph/module_{m}/servo_command", qos)
+                      for m in modules}
+        self.magnet = {m: self.node.create_publisher(MagnetCommand, f"/rhomorph/module_{m}/magnet_command", qos)
+                       for m in modules}
+        for m in modules:
+            self.node.create_subscription(ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+                                          lambda msg, m=m: self._on_tel(m, msg), qos)
+        self.node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches, latched)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
+        self._thread.start()
+
+    def _on_tel(self, module: int, msg: object) -> None:
+        with self._lock:
+            self.telemetry[module] = msg
+
+    def _on_latches(self, msg: object) -> None:
+        with self._lock:
+            self.latches = {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}  # type: ignore[attr-defined]
+
+    def wait(self, pred, timeout_s: float, what: str, procs: Processes) -> None:  # type: ignore[no-untyped-def]
+        """Poll `pred` until true; ScenarioError after `timeout_s` or if a process died."""
+        deadline = time.monotonic() + timeout_s
+        while not pred():
+            procs.check_alive()
+            if time.monotonic() > deadline:
+                raise ScenarioError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            time.sleep(0.02)
+
+    def send_thetas(self, thetas_deg: dict[int, float], speed_deg_s: float = 0.0) -> dict[int, float]:
+        """Publish θ targets (deg in, rad on the topic); returns the targets in rad."""
+        targets = {}
+        for m, deg in thetas_deg.items():
+            msg = self._ServoCommand()
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            msg.target_theta = math.radians(deg)
+            msg.max_speed = math.radians(speed_deg_s)
+            self.servo[m].publish(msg)
+            self._count(self.servo[m].topic_name)
+            targets[m] = msg.target_theta
+        return targets
+
+    def reached(self, targets: dict[int, float]) -> bool:
+        """Every module reports the given target and that it reached it."""
+        with self._lock:
+            for m, tgt in targets.items():
+                tel = self.telemetry.get(m)
+                if tel is None or not abs(tel.target_theta - tgt) < 1e-6 or not tel.target_reached:  # type: ignore[attr-defined]
+                    return False
+        return True
+
+    def send_magnets(self, magnets: dict[int, dict[int, str]]) -> None:
+        """Publish HOLD/RELEASE for the named physical edges (others KEEP)."""
+        for m, edges in magnets.items():
+            msg = self._MagnetCommand()
+            msg.header.stamp = self.node.get_clock().now().to_msg()
+            arr = [self._MagnetCommand.KEEP] * 4
+            for e, state in edges.items():
+                arr[e] = self._MagnetCommand.HOLD if state == "hold" else self._MagnetCommand.RELEASE
+            msg.edges = arr
+            self.magnet[m].publish(msg)
+            self._count(self.magnet[m].topic_name)
+
+    def _count(self, topic: str) -> None:
+        self.published[topic] = self.published.get(topic, 0) + 1
+
+    def magnets_are(self, magnets: dict[int, dict[int, str]]) -> bool:
+        """Telemetry shows each named edge in the commanded state."""
+        with self._lock:
+            for m, edges in magnets.items():
+                tel = self.telemetry.get(m)
+                if tel is None:
+                    return False
+                for e, state in edges.items():
+                    if bool(tel.magnets[e]) != (state == "hold"):  # type: ignore[attr-defined]
+                        return False
+        return True
+
+    def latched(self, conn: tuple[int, int, int, int]) -> bool | None:
+        """Whether the simulator reports `conn` latched (None before its first message)."""
+        with self._lock:
+            return None if self.latches is None else conn in self.latches
+
+    def close(self) -> None:
+        """Shut the executor down before the context."""
+        self.executor.shutdown(timeout_sec=2.0)
+        self._thread.join(timeout=5)
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def run_steps(client: FleetClient, steps: list[Step], procs: Processes, log) -> None:  # type: ignore[no-untyped-def]
+    """Execute the steps with a deadline on every wait."""
+    for st in steps:
+        if st.label:
+            log(st.label)
+        if st.kind == "theta":
+            targets = client.send_thetas(st.thetas, st.speed_deg_s)
+            span = max(abs(math.degrees(t)) for t in targets.values())
+            client.wait(lambda: client.reached(targets), 30.0 + span / max(st.speed_deg_s, 10.0),
+                        f"θ targets {st.thetas} (deg)", procs)
+        elif st.kind == "magnet":
+            client.send_magnets(st.magnets)
+            client.wait(lambda: client.magnets_are(st.magnets), 10.0, f"magnets {st.magnets}", procs)
+        elif st.kind == "hold":
+            end = time.monotonic() + st.seconds
+            while time.monotonic() < end:
+                procs.check_alive()
+                time.sleep(0.05)
+        elif st.kind in ("await_latch", "await_release"):
+            c = st.connection
+            assert c is not None
+            key = (c.module_a, c.edge_a, c.module_b, c.edge_b)
+            want = st.kind == "await_latch"
+            client.wait(lambda: client.latched(key) is want, st.seconds,
+                        f"connection {c} {'latched' if want else 'released'}", procs)
+        else:
+            raise ScenarioError(f"unknown step kind {st.kind!r}")
+
+
+def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: float, seed: int,
+            log) -> Path:  # type: ignore[no-untyped-def]
+    """One recorded run on fake hardware; returns the bag directory."""
+    run_dir = out / name
+    (run_dir / "logs").mkdir(parents=True, exist_ok=False)
+    fleet_file = run_dir / "fleet.yaml"
+    fleet_file.write_text(yaml.safe_dump(fleet, sort_keys=False), encoding="utf-8")
+    ports = run_dir / "ports.json"
+    bag = run_dir / "bag"
+    modules = [m["id"] for m in fleet["modules"]]
+    procs = Processes(run_dir / "logs")
+    client: FleetClient | None = None
+    try:
+        procs.start("fake_hardware", [_exe("rhomorph_driver", "fake_hardware"), "--ros-args",
+                                      "-p", f"fleet_file:={fleet_file}", "-p", f"ports_file:={ports}",
+                                      "-p", f"camera_noise_mm:={noise_mm}", "-p", f"seed:={seed}"])
+        procs.start("fleet", [_exe("rhomorph_driver", "fleet"), "--ros-args", "-p", f"fleet_file:={fleet_file}",
+                              "-p", f"ports_file:={ports}"])
+        procs.start("record", [_exe("rhomorph_experiments", "record"), "--regex", RECORD_REGEX, "-o", str(bag)])
+        client = FleetClient(modules)
+        need = [f"/rhomorph/module_{m}/{t}" for m in modules
+                for t in ("telemetry", "servo_command", "magnet_command")]
+        need += ["/rhomorph/ground_truth", "/rhomorph/ground_truth_latches"]
+        client.wait(lambda: all(f"recording {t} " in procs.log("record") for t in need), 60.0,
+                    "the recorder to subscribe to telemetry and ground truth", procs)
+        client.wait(lambda: len(client.telemetry) == len(modules) and client.latches is not None, 30.0,
+                    "telemetry from every module", procs)
+        run_steps(client, steps, procs, log)
+        # the commands this run published, for a count-for-count check against the bag
+        (run_dir / "published.json").write_text(json.dumps(client.published, indent=1, sort_keys=True))
+        time.sleep(0.5)   # let the last commands reach the recorder
+        rc = procs.stop("record", timeout_s=30.0)
+        if rc != 0:
+            raise ScenarioError(f"record exited with {rc}:\n{procs.log('record')[-1500:]}")
+    finally:
+        if client is not None:
+            client.close()
+        procs.stop_all()
+    log(f"{name}: bag at {bag}")
+    return bag
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Options of `scenario`."""
+    p = argparse.ArgumentParser(prog="scenario", description=__doc__.split("\n")[0],
+                                formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("which", nargs="?", choices=("chain", "docking", "all"), default="all")
+    p.add_argument("-o", "--output", type=Path, required=True, help="output directory (must not exist)")
+    p.add_argument("--trials", type=int, default=7, help="docking trials (1..20)")
+    p.add_argument("--swings", type=int, default=len(CHAIN_SWINGS), help=f"chain configurations (2..{len(CHAIN_SWINGS)})")
+    p.add_argument("--hold", type=float, default=2.0, help="seconds each observed configuration is held (0.5..30)")
+    p.add_argument("--cable-sweeps", type=int, default=2, help="full down/up sweeps of the end module (1..10)")
+    p.add_argument("--camera-noise-mm", type=float, default=1.0, help="σ of the fake camera's position noise [mm]")
+    p.add_argument("--seed", type=int, default=1, help="fake hardware random seed")
+    p.add_argument("--no-analyze", action="store_true", help="record only")
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of `scenario`."""
+    args = build_parser().parse_args(argv)
+    if not (1 <= args.trials <= 20 and 2 <= args.swings <= len(CHAIN_SWINGS) and 0.5 <= args.hold <= 30
+            and 1 <= args.cable_sweeps <= 10 and 0.0 <= args.camera_noise_mm <= 100.0):
+        print("scenario: --trials 1..20, --swings 2..8, --hold 0.5..30, --cable-sweeps 1..10, "
+              "--camera-noise-mm 0..100", file=sys.stderr)
+        return 2
+    out: Path = args.output.resolve()
+    if out.exists():
+        print(f"scenario: {out} exists already", file=sys.stderr)
+        return 2
+
+    def log(text: str) -> None:
+        print(f"[scenario {time.strftime('%H:%M:%S')}] {text}", flush=True)
+    from . import analyze
+    try:
+        out.mkdir(parents=True)
+        runs = []
+        if args.which in ("chain", "all"):
+            steps = chain_steps(CHAIN_SWINGS[: args.swings], args.hold, args.cable_sweeps)
+            runs.append(("chain", run_one("chain", CHAIN_FLEET, steps, out, args.camera_noise_mm, args.seed, log),
+                         "accuracy,cable"))
+        if args.which in ("docking", "all"):
+            steps = docking_steps(args.trials, args.hold)
+            runs.append(("docking", run_one("docking", DOCKING_FLEET, steps, out, args.camera_noise_mm,
+                                            args.seed, log), "docking,frames"))
+        if args.no_analyze:
+            return 0
+        index = ["# RhoMorph experiments on fake hardware", ""]
+        for name, bag, only in runs:
+            rc = analyze.main([str(bag), "-o", str(out / name / "analysis"), "--only", only, "--require"])
+            if rc != 0:
+                raise ScenarioError(f"analyze failed on {bag} (exit {rc})")
+            index.append(f"- [{name}]({name}/analysis/report.md): bag `{name}/bag`")
+        (out / "README.md").write_text("\n".join(index) + "\n", encoding="utf-8")
+        log(f"figures and report: {out}/README.md")
+        return 0
+    except ExperimentsError as err:
+        print(f"scenario: {err}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
