@@ -4,6 +4,7 @@ from __future__ import annotations
 import json
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import yaml
@@ -151,3 +152,56 @@ def test_bad_arguments_exit_2_and_create_nothing(tmp_path: Path) -> None:
     out = subprocess.run([rec, "--all", "-o", str(tmp_path / "bag")], capture_output=True, text=True,
                          timeout=30, check=False)
     assert out.returncode == 2 and "exists already" in out.stderr
+
+
+def test_action_feedback_and_status_are_recorded(processes: ProcessGroup, ros_node: RosTestNode,
+                                                 tmp_path: Path) -> None:
+    from rclpy.action import ActionClient, ActionServer
+
+    from rhomorph_msgs.action import Reconfigure
+
+    def execute(goal_handle):  # type: ignore[no-untyped-def]
+        for step in range(3):
+            fb = Reconfigure.Feedback(step=step, steps_total=3, phase=Reconfigure.Feedback.PHASE_MORPH,
+                                      module_ids=[1, 3], target_theta=[2.0, 2.1], progress=(step + 1) / 3)
+            goal_handle.publish_feedback(fb)
+        goal_handle.succeed()
+        return Reconfigure.Result(success=True, steps_executed=3, steps_total=3)
+    server = ActionServer(ros_node.node, Reconfigure, "/rhomorph/reconfigure", execute_callback=execute)
+    client = ActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
+    bag = tmp_path / "bag"
+    _start_recorder(processes, ["--regex", r"^/rhomorph/reconfigure/_action/(feedback|status)$", "-o", str(bag)])
+    wait_for(lambda: "recording /rhomorph/reconfigure/_action/feedback" in processes.log_text("record")
+             and "recording /rhomorph/reconfigure/_action/status" in processes.log_text("record"), 30,
+             what="the recorder to subscribe to the action topics")
+    assert client.wait_for_server(timeout_sec=10)
+    fut = client.send_goal_async(Reconfigure.Goal(dry_run=True))
+    wait_for(lambda: fut.done(), 10, what="goal acceptance")
+    res = fut.result().get_result_async()
+    wait_for(lambda: res.done(), 10, what="the result")
+    assert res.result().result.success
+    time.sleep(0.5)                                    # the last status update is still in flight
+    processes.stop("record", sig=signal.SIGINT, timeout=30)
+    server.destroy()
+    client.destroy()
+    _meta, msgs = _decode_all(bag)
+    fb = msgs["/rhomorph/reconfigure/_action/feedback"]
+    assert [m.feedback.step for m in fb] == [0, 1, 2]
+    assert list(fb[2].feedback.module_ids) == [1, 3] and fb[2].feedback.progress == 1.0
+    assert len(set(bytes(m.goal_id.uuid) for m in fb)) == 1
+    statuses = [s.status for arr in msgs["/rhomorph/reconfigure/_action/status"] for s in arr.status_list]
+    assert 4 in statuses                               # GoalStatus.STATUS_SUCCEEDED
+
+
+def test_demo_recording_helper(processes: ProcessGroup, tmp_path: Path) -> None:
+    from rhomorph_experiments.demo_recording import Recording
+
+    bag = tmp_path / "demo_bag"
+    pub = None
+    with Recording(bag, wait_topics=()) as rec:
+        pub = _publish(processes, modules=2, rate=50, duration=1)
+        published = _published(processes, pub)["published"]
+    assert rec.bag == bag.resolve()
+    meta, msgs = _decode_all(bag)
+    assert {t: len(v) for t, v in msgs.items()} == published
+    assert "bag closed" in rec.log_path.read_text()
