@@ -39,9 +39,8 @@ _INFINITE_NS = 0x7FFFFFFFFFFFFFFF
 
 
 def _qtime(duration: Any) -> QosTime:
-    ns = int(duration.nanoseconds)
-    if ns >= _INFINITE_NS:
-        return QosTime(sec=2147483647, nsec=4294967295)  # rmw's "infinite" as rosbag2 writes it
+    """rclpy Duration as (sec, nsec); "infinite" is INT64_MAX ns = (9223372036, 854775807), as rosbag2 writes it."""
+    ns = min(int(duration.nanoseconds), _INFINITE_NS)
     return QosTime(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
 
 

@@ -51,3 +51,21 @@ def test_adapt_qos() -> None:
     assert adapt_qos([(False, False), (True, True)]) == QosChoice(False, False)
     with pytest.raises(TopicSelectionError, match="no publisher"):
         adapt_qos([])
+
+
+def test_qos_to_bag_matches_rosbag2_spelling() -> None:
+    from rclpy.duration import Duration
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rhomorph_experiments.conversions import qos_to_bag, subscription_qos
+    from rosbags.interfaces import QosDurability, QosReliability
+
+    prof = QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    prof.deadline = Duration(nanoseconds=2**63 - 1)
+    prof.lifespan = Duration(seconds=3, nanoseconds=5)
+    q = qos_to_bag(prof)
+    assert q.reliability == QosReliability.BEST_EFFORT and q.durability == QosDurability.TRANSIENT_LOCAL
+    assert (q.deadline.sec, q.deadline.nsec) == (9223372036, 854775807)
+    assert (q.lifespan.sec, q.lifespan.nsec) == (3, 5) and q.depth == 1
+    sub = subscription_qos(QosChoice(reliable=False, transient_local=True), depth=1000)
+    assert sub.reliability == ReliabilityPolicy.BEST_EFFORT and sub.durability == DurabilityPolicy.TRANSIENT_LOCAL
+    assert sub.depth == 1000
