@@ -20,7 +20,8 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            # "executable = rhomorph_planner.module:main",
+            "planner = rhomorph_planner.planner_node:main",
+            "reconfigure = rhomorph_planner.client:entry",
         ],
     },
 )

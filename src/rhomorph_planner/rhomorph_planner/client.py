@@ -1,0 +1,235 @@
+"""`reconfigure`: send a goal of connect/disconnect pairs to /rhomorph/reconfigure.
+
+    reconfigure PAIRS.yaml [--dry-run] [--max-speed RAD_S] [--timeout S]
+
+Shows the phase, the step and a progress bar while it runs, prints the result, exits 0 on
+success and with the result's error code otherwise (100: no server, 101: no result in
+time). Ctrl-C cancels the goal and waits for the planner's safe stop. `ReconfigureClient`
+is the same thing as a small blocking API for scripts (the demo and the bench use it).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import rclpy
+from rclpy.action import ActionClient
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+
+from rhomorph_msgs.action import Reconfigure
+
+from .conversions import pairs_to_goal
+from .errors import ErrorCode, GoalFileError
+from .goalfile import load_goal
+
+EXIT_NO_SERVER = 100
+EXIT_NO_RESULT = 101
+PHASES = {0: "planning", 1: "morph", 2: "connect", 3: "disconnect", 4: "morph back", 5: "done"}
+
+
+class ClientError(RuntimeError):
+    """The server did not answer within a deadline."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+@dataclass
+class Outcome:
+    """Result of one goal plus the wall time from sending to the result [s]."""
+
+    result: Reconfigure.Result
+    status: int
+    wall_s: float
+
+
+class ReconfigureClient:
+    """Blocking client of /rhomorph/reconfigure in its own rclpy context and thread."""
+
+    def __init__(self, name: str = "rhomorph_reconfigure_client",
+                 context: rclpy.context.Context | None = None) -> None:
+        self._own_context = context is None
+        self.context = context or rclpy.Context()
+        if self._own_context:
+            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node(name, context=self.context)
+        self._client = ActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
+        self._executor = MultiThreadedExecutor(num_threads=2, context=self.context)
+        self._executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
+        self._thread.start()
+        self._goal_handle = None
+
+    def close(self) -> None:
+        """Stop spinning and release the context."""
+        self._executor.shutdown(timeout_sec=2.0)
+        self._thread.join(timeout=5.0)
+        self._client.destroy()
+        self.node.destroy_node()
+        if self._own_context:
+            self.context.try_shutdown()
+
+    def wait_for_server(self, timeout: float) -> None:
+        """Raise ClientError if the action server does not appear within `timeout` s."""
+        if not self._client.wait_for_server(timeout_sec=timeout):
+            raise ClientError(f"no action server /rhomorph/reconfigure within {timeout:.0f} s",
+                              EXIT_NO_SERVER)
+
+    def send(self, goal: Reconfigure.Goal, timeout: float,
+             on_feedback: Callable[[Reconfigure.Feedback], None] | None = None,
+             cancel_event: threading.Event | None = None) -> Outcome:
+        """Send `goal` and block until its result (cancel when `cancel_event` is set)."""
+        t0 = time.monotonic()
+        fb_cb = (lambda m: on_feedback(m.feedback)) if on_feedback else None
+        send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
+        deadline = t0 + 10.0
+        while not send_future.done():
+            if time.monotonic() > deadline:
+                raise ClientError("the planner did not answer the goal within 10 s",
+                                  EXIT_NO_RESULT)
+            time.sleep(0.005)
+        handle = send_future.result()
+        if handle is None or not handle.accepted:
+            raise ClientError("the planner rejected the goal", EXIT_NO_RESULT)
+        self._goal_handle = handle
+        result_future = handle.get_result_async()
+        deadline = t0 + timeout
+        canceled = False
+        while not result_future.done():
+            if cancel_event is not None and cancel_event.is_set() and not canceled:
+                handle.cancel_goal_async()
+                canceled = True
+                deadline = time.monotonic() + 30.0  # the safe stop is quick; bounded wait
+            if time.monotonic() > deadline:
+                raise ClientError(f"no result within {timeout:.0f} s", EXIT_NO_RESULT)
+            time.sleep(0.005)
+        res = result_future.result()
+        return Outcome(res.result, res.status, time.monotonic() - t0)
+
+
+def _bar(progress: float, width: int = 30) -> str:
+    n = int(round(max(0.0, min(1.0, progress)) * width))
+    return "[" + "#" * n + "." * (width - n) + "]"
+
+
+def format_feedback(fb: Reconfigure.Feedback) -> str:
+    """One status line: progress bar, step, phase, moving modules with measured/target θ [deg]."""
+    parts = [f"{_bar(fb.progress)} {100.0 * fb.progress:5.1f}%",
+             f"step {fb.step + 1}/{fb.steps_total}" if fb.steps_total else "step -",
+             f"{PHASES.get(fb.phase, fb.phase):<10}"]
+    mods = []
+    for m, t, th in zip(fb.module_ids, fb.target_theta, fb.measured_theta):
+        meas = "?" if math.isnan(th) else f"{math.degrees(th):.1f}"
+        mods.append(f"M{m} {meas}/{math.degrees(t):.1f}°")
+    if mods:
+        parts.append(" ".join(mods))
+    return "  ".join(parts)
+
+
+def format_result(result: Reconfigure.Result) -> str:
+    """The result for people: verdict, code, message, steps, final connections."""
+    try:
+        code = ErrorCode(result.error_code).name
+    except ValueError:
+        code = str(result.error_code)
+    head = "SUCCESS" if result.success else f"FAILED ({code} = {result.error_code})"
+    cfg = result.final_configuration
+    conns = ", ".join(f"M{c.module_a}.P{c.edge_a}–M{c.module_b}.P{c.edge_b}"
+                      for c in cfg.connections)
+    cells = ", ".join(f"M{m.id}@({m.cell_x},{m.cell_y})/o{m.orientation} "
+                      f"θ={math.degrees(m.theta):.1f}°" for m in cfg.modules)
+    return (f"{head}: {result.error_msg}\n  steps executed: {result.steps_executed}/"
+            f"{result.steps_total}\n  connections: {conns}\n  modules: {cells}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """CLI entry point; returns the process exit code."""
+    ap = argparse.ArgumentParser(prog="reconfigure", description=__doc__.split("\n\n")[0])
+    ap.add_argument("pairs_file", help="YAML file with a 'pairs' list (connect/disconnect)")
+    ap.add_argument("--dry-run", action="store_true", help="plan and validate only")
+    ap.add_argument("--max-speed", type=float, default=None, help="θ speed limit [rad/s]")
+    ap.add_argument("--timeout", type=float, default=600.0, help="wait for the result [s]")
+    ap.add_argument("--server-timeout", type=float, default=15.0, help="wait for the server [s]")
+    args = ap.parse_args(argv)
+    try:
+        goal_file = load_goal(args.pairs_file)
+    except GoalFileError as err:
+        print(f"reconfigure: {err}", file=sys.stderr)
+        return int(ErrorCode.INVALID_GOAL)
+    speed = args.max_speed if args.max_speed is not None else goal_file.max_speed
+    goal = pairs_to_goal(goal_file.pairs, speed, args.dry_run)
+    client = ReconfigureClient()
+    cancel = threading.Event()
+    tty = sys.stdout.isatty()
+    last = [""]
+
+    def show(fb: Reconfigure.Feedback) -> None:
+        line = format_feedback(fb)
+        if tty:
+            sys.stdout.write("\r" + line[:160].ljust(len(last[0])))
+            sys.stdout.flush()
+        elif line.split("  ")[1:3] != last[0].split("  ")[1:3]:
+            print(line, flush=True)  # pipes and logs: one line per phase change
+        last[0] = line
+
+    try:
+        client.wait_for_server(args.server_timeout)
+        print(f"reconfigure: {len(goal.pairs)} pairs from {args.pairs_file}"
+              + (" (dry run)" if args.dry_run else ""), flush=True)
+        while True:
+            try:
+                outcome = client.send(goal, args.timeout, show, cancel)
+                break
+            except KeyboardInterrupt:
+                if cancel.is_set():
+                    raise
+                print("\nreconfigure: Ctrl-C, canceling the goal and waiting for the safe stop",
+                      flush=True)
+                cancel.set()
+                outcome = _wait_canceled(client)
+                break
+        if tty:
+            print()
+        print(format_result(outcome.result), flush=True)
+        print(f"  wall time: {outcome.wall_s:.2f} s", flush=True)
+        return 0 if outcome.result.success else int(outcome.result.error_code) or 1
+    except ClientError as err:
+        print(f"\nreconfigure: {err}", file=sys.stderr)
+        return err.exit_code
+    except KeyboardInterrupt:
+        print("\nreconfigure: interrupted again; the planner keeps its safe stop", file=sys.stderr)
+        return int(ErrorCode.CANCELED)
+    finally:
+        client.close()
+
+
+def _wait_canceled(client: ReconfigureClient) -> Outcome:
+    """After Ctrl-C: cancel the active goal and wait (bounded) for its result."""
+    handle = client._goal_handle  # noqa: SLF001 - same module
+    if handle is None:
+        raise ClientError("canceled before the goal was accepted", int(ErrorCode.CANCELED))
+    t0 = time.monotonic()
+    handle.cancel_goal_async()
+    fut = handle.get_result_async()
+    while not fut.done():
+        if time.monotonic() - t0 > 30.0:
+            raise ClientError("no result within 30 s after the cancel", EXIT_NO_RESULT)
+        time.sleep(0.01)
+    res = fut.result()
+    return Outcome(res.result, res.status, time.monotonic() - t0)
+
+
+def entry() -> None:
+    """console_scripts entry."""
+    sys.exit(main())
+
+
+if __name__ == "__main__":
+    entry()

@@ -1,0 +1,117 @@
+"""Message <-> model conversions of the planner (the only module that touches both)."""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Sequence
+
+from rhomorph_kinematics import errors as kerr
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_msgs import msg as rm
+from rhomorph_msgs.action import Reconfigure
+
+from .algorithm import Pair
+from .errors import ErrorCode, PlanningError
+from .executor import Feedback
+
+
+def connection_to_msg(c: Connection) -> rm.Connection:
+    """Model connection -> rhomorph_msgs/Connection (physical edges)."""
+    return rm.Connection(module_a=c.module_a, edge_a=c.edge_a, module_b=c.module_b,
+                         edge_b=c.edge_b)
+
+
+def connection_from_msg(m: rm.Connection, what: str = "connection") -> Connection:
+    """rhomorph_msgs/Connection -> model; PlanningError(UNKNOWN_EDGE / UNKNOWN_MODULE) if bad."""
+    try:
+        return Connection(int(m.module_a), int(m.edge_a), int(m.module_b), int(m.edge_b))
+    except kerr.UnknownModuleError as err:
+        raise PlanningError(f"{what}: {err}", None, ErrorCode.UNKNOWN_MODULE) from err
+    except kerr.KinematicsError as err:
+        raise PlanningError(f"{what} M{m.module_a} P{m.edge_a} – M{m.module_b} P{m.edge_b}: {err}",
+                            None, ErrorCode.UNKNOWN_EDGE) from err
+
+
+def pairs_from_goal(goal: Reconfigure.Goal, known: Iterable[int]) -> list[Pair]:
+    """Goal -> pairs; unknown modules / edges and malformed goals raise PlanningError."""
+    if goal.target_shape.modules or goal.target_shape.connections:
+        raise PlanningError("target_shape is reserved for a target-shape planner and must be "
+                            "empty", None, ErrorCode.INVALID_GOAL)
+    if not math.isfinite(goal.max_speed) or goal.max_speed < 0.0:
+        raise PlanningError(f"max_speed {goal.max_speed} rad/s must be finite and >= 0", None,
+                            ErrorCode.INVALID_GOAL)
+    if not goal.pairs:
+        raise PlanningError("the goal has no connect/disconnect pairs", None,
+                            ErrorCode.INVALID_GOAL)
+    ids = set(known)
+    pairs = []
+    for n, p in enumerate(goal.pairs):
+        for label, m in (("connect", p.connect), ("disconnect", p.disconnect)):
+            for mid in (m.module_a, m.module_b):
+                if mid not in ids:
+                    raise PlanningError(f"step {n + 1}: {label} names unknown module M{mid}", n,
+                                        ErrorCode.UNKNOWN_MODULE)
+        try:
+            pairs.append(Pair(connection_from_msg(p.connect, f"step {n + 1}: connect"),
+                              connection_from_msg(p.disconnect, f"step {n + 1}: disconnect")))
+        except PlanningError as err:
+            err.step = n
+            raise
+    return pairs
+
+
+def pair_to_msg(pair: Pair) -> rm.ConnectDisconnectPair:
+    """Model pair -> rhomorph_msgs/ConnectDisconnectPair."""
+    return rm.ConnectDisconnectPair(connect=connection_to_msg(pair.connect),
+                                    disconnect=connection_to_msg(pair.disconnect))
+
+
+def pairs_to_goal(pairs: Sequence[tuple[Sequence[int], Sequence[int]]], max_speed: float = 0.0,
+                  dry_run: bool = False) -> Reconfigure.Goal:
+    """Raw ([a, ea, b, eb], [a, ea, b, eb]) pairs -> goal (no validation: the server does it)."""
+    goal = Reconfigure.Goal()
+    for con, dis in pairs:
+        goal.pairs.append(rm.ConnectDisconnectPair(
+            connect=rm.Connection(module_a=int(con[0]), edge_a=int(con[1]), module_b=int(con[2]),
+                                  edge_b=int(con[3])),
+            disconnect=rm.Connection(module_a=int(dis[0]), edge_a=int(dis[1]),
+                                     module_b=int(dis[2]), edge_b=int(dis[3]))))
+    goal.max_speed = float(max_speed)
+    goal.dry_run = bool(dry_run)
+    return goal
+
+
+def configuration_to_msg(config: Configuration, stamp: object | None = None) -> rm.FleetConfiguration:
+    """Model configuration -> FleetConfiguration (θ rad; cells -1/-1 never: 0 when unknown)."""
+    out = rm.FleetConfiguration(root_module=config.root, root_edge=config.root_edge)
+    out.header.frame_id = config.base_frame
+    if stamp is not None:
+        out.header.stamp = stamp
+    for m, spec in config.modules.items():
+        cx, cy = spec.cell if spec.cell is not None else (0, 0)
+        out.modules.append(rm.ModuleState(id=m, cell_x=cx, cell_y=cy,
+                                          orientation=spec.orientation, theta=spec.theta))
+    out.connections = [connection_to_msg(c) for c in sorted(config.connections)]
+    return out
+
+
+def connections_from_msg(msg: rm.FleetConfiguration) -> frozenset[Connection]:
+    """The connections of a FleetConfiguration (malformed ones skipped)."""
+    out = set()
+    for c in msg.connections:
+        try:
+            out.add(Connection(int(c.module_a), int(c.edge_a), int(c.module_b), int(c.edge_b)))
+        except kerr.KinematicsError:
+            continue
+    return frozenset(out)
+
+
+def feedback_to_msg(fb: Feedback) -> Reconfigure.Feedback:
+    """Executor feedback -> action feedback."""
+    out = Reconfigure.Feedback(step=fb.step, steps_total=fb.steps_total, phase=int(fb.phase),
+                               progress=float(fb.progress))
+    if fb.pair_connect is not None and fb.pair_disconnect is not None:
+        out.pair = pair_to_msg(Pair(fb.pair_connect, fb.pair_disconnect))
+    out.module_ids = list(fb.module_ids)
+    out.target_theta = [float(t) for t in fb.target_theta]
+    out.measured_theta = [float(t) for t in fb.measured_theta]
+    return out

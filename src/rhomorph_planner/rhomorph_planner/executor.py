@@ -1,0 +1,403 @@
+"""Execution of a proven Plan on a fleet through a small FleetIO interface (no rclpy).
+
+The executor is a sequential state machine over the phases of every step (MORPH ->
+CONNECT -> DISCONNECT -> MORPH_BACK). It closes the loop on measured θ with deadlines,
+confirms a connection from FK of the measured θ (and the latch source, when there is one)
+before it releases anything, and checks the separation after a release. Any fault or a
+cancel ends in a safe stop: every moving module is told to hold its measured θ and no
+magnet is ever released afterwards (a release not yet separated is set back to HOLD).
+Times in s (FleetIO.now clock), angles in rad.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Protocol
+
+from rhomorph_kinematics import errors as kerr
+from rhomorph_kinematics import mechanics
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.tree import KinematicTree
+
+from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
+from .errors import ErrorCode, ExecutionError
+
+
+class Phase(IntEnum):
+    """Mirror of the Reconfigure feedback PHASE_* constants."""
+
+    PLANNING = 0
+    MORPH = 1
+    CONNECT = 2
+    DISCONNECT = 3
+    MORPH_BACK = 4
+    DONE = 5
+
+
+class Magnet(IntEnum):
+    """Mirror of MagnetCommand KEEP / HOLD / RELEASE."""
+
+    KEEP = 0
+    HOLD = 1
+    RELEASE = 2
+
+
+@dataclass(frozen=True)
+class ThetaReading:
+    """A measured θ [rad] and when it arrived [s, FleetIO.now clock]."""
+
+    theta: float
+    stamp: float
+
+
+class FleetIO(Protocol):
+    """What the executor needs from the fleet (the ROS node implements it over topics)."""
+
+    def now(self) -> float:
+        """Monotonic time [s]."""
+
+    def sleep(self, seconds: float) -> None:
+        """Wait `seconds` [s]."""
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        """Command module θ to `target_theta` [rad] at most `max_speed` [rad/s] (> 0)."""
+
+    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
+        """Command the four connectors P0..P3 of a module (KEEP/HOLD/RELEASE each)."""
+
+    def theta(self, module: int) -> ThetaReading | None:
+        """Latest measured θ of a module, or None if nothing arrived yet."""
+
+    def latched(self) -> frozenset[Connection] | None:
+        """Latched connections reported by a latch sensor (None: no such source)."""
+
+
+@dataclass(frozen=True)
+class ExecutionSettings:
+    """Tolerances and deadlines of execution (rad, rad/s, s, mm, deg)."""
+
+    max_speed: float = 0.5
+    theta_tol: float = math.radians(0.5)
+    deadline_factor: float = 1.5
+    deadline_margin_s: float = 2.0
+    silent_timeout_s: float = 0.5
+    align_tol_mm: float = 5.0
+    align_tol_deg: float = 3.0
+    separation_mm: float = 5.0
+    latch_timeout_s: float = 2.0
+    magnet_switch_s: float = 0.05
+    poll_s: float = 0.005
+    feedback_period_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """Progress of a running goal (module ids with target / measured θ [rad])."""
+
+    step: int
+    steps_total: int
+    phase: Phase
+    pair_connect: Connection | None
+    pair_disconnect: Connection | None
+    module_ids: tuple[int, ...] = ()
+    target_theta: tuple[float, ...] = ()
+    measured_theta: tuple[float, ...] = ()
+    progress: float = 0.0
+
+
+@dataclass
+class ExecutionResult:
+    """Outcome: the code, a message naming step and modules, the real configuration."""
+
+    success: bool
+    code: ErrorCode
+    message: str
+    steps_executed: int
+    steps_total: int
+    configuration: Configuration
+    parents: Mapping[int, Connection | None] = field(default_factory=dict)
+
+
+# weights of the phases in the progress bar (sum 1)
+_W = {Phase.MORPH: 0.4, Phase.CONNECT: 0.1, Phase.DISCONNECT: 0.1, Phase.MORPH_BACK: 0.4}
+_BEFORE = {Phase.MORPH: 0.0, Phase.CONNECT: 0.4, Phase.DISCONNECT: 0.5, Phase.MORPH_BACK: 0.6}
+
+
+def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
+                        max_speed: float) -> tuple[dict[int, float], float]:
+    """Per-module speed limits [rad/s] so every module arrives at once, and that duration [s]."""
+    travel = {m: abs(targets[m] - start[m]) for m in targets}
+    longest = max(travel.values(), default=0.0)
+    if longest <= 0.0:
+        return {m: max_speed for m in targets}, 0.0
+    duration = longest / max_speed
+    return {m: max(travel[m] / duration, 1e-3) for m in targets}, duration
+
+
+def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:
+    """Lower bound of a plan's execution time [s]: synchronised servo travel + magnet switching."""
+    total = 0.0
+    for step in plan.steps:
+        start = step.before.thetas()
+        total += max((abs(t - start[m]) for m, t in step.morph_targets.items()), default=0.0) / max_speed
+        total += max((abs(t - step.morph_targets[m]) for m, t in step.back_targets.items()),
+                     default=0.0) / max_speed
+        total += 2.0 * magnet_switch_s  # latch on connect, release on disconnect
+    return total
+
+
+class Executor:
+    """Drive a Plan on the fleet; `run` returns an ExecutionResult and never raises."""
+
+    def __init__(self, io: FleetIO, settings: ExecutionSettings | None = None,
+                 planner: Planner | None = None) -> None:
+        self.io = io
+        self.settings = settings or ExecutionSettings()
+        self.planner = planner or Planner()
+        self._released: list[tuple[int, int]] = []
+        self._moving: set[int] = set()
+        self._last_feedback = -math.inf
+
+    # ---------------------------------------------------------------- entry point
+    def run(self, plan: Plan, max_speed: float | None = None,
+            on_feedback: Callable[[Feedback], None] | None = None,
+            cancel_requested: Callable[[], bool] | None = None,
+            on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
+            | None = None) -> ExecutionResult:
+        """Execute every step; faults and cancel end in a safe stop with their code."""
+        speed = max_speed if max_speed and max_speed > 0 else self.settings.max_speed
+        self._feedback_cb = on_feedback or (lambda fb: None)
+        self._cancel = cancel_requested or (lambda: False)
+        self._on_config = on_configuration or (lambda c, p: None)
+        self._released = []
+        self._moving = set()
+        self._current = plan.initial
+        self._parents: Mapping[int, Connection | None] = plan.initial_parents
+        total = len(plan.steps)
+        done = 0
+        try:
+            for step in plan.steps:
+                self._run_step(step, total, speed)
+                done += 1
+        except ExecutionError as err:
+            self._safe_stop()
+            return ExecutionResult(False, err.code, err.message, done, total,
+                                   self._measured_config(), self._parents)
+        except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
+            self._safe_stop()
+            return ExecutionResult(False, ErrorCode.INTERNAL, f"step {done + 1}: {err}", done,
+                                   total, self._measured_config(), self._parents)
+        self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None,
+                            progress=1.0), force=True)
+        return ExecutionResult(True, ErrorCode.NONE, f"{total} morphpivoting steps done", done,
+                               total, self._current, self._parents)
+
+    # ---------------------------------------------------------------- one step
+    def _run_step(self, step: StepPlan, total: int, speed: float) -> None:
+        s = self.settings
+        i = step.index
+        where = f"step {i + 1}"
+        con, dis = step.pair.connect, step.pair.disconnect
+        involved = sorted(set(step.morph_targets) | {con.module_a, con.module_b,
+                                                     dis.module_a, dis.module_b})
+        self._check_cancel(i, Phase.MORPH)
+        self._check_alive(i, involved)
+
+        # Morph (all moving modules synchronised).
+        self._morph(step, total, Phase.MORPH, step.morph_targets, speed)
+
+        # Connect: FK of the measured θ must show the edges aligned, then confirm the latch.
+        self._check_cancel(i, Phase.CONNECT)
+        self._emit(self._fb(step, total, Phase.CONNECT, {}, 0.0), force=True)
+        tree = KinematicTree.build(self._current, self._prefer(self._current))
+        measured = self._measured_thetas()
+        err_mm, err_deg = edge_alignment(tree, measured, con)
+        if err_mm > s.align_tol_mm or err_deg > s.align_tol_deg:
+            raise ExecutionError(f"{where}: measured θ put {describe(con)} {err_mm:.1f} mm / "
+                                 f"{err_deg:.1f}° apart; not declaring the connection", i,
+                                 ErrorCode.LATCH_NOT_CONFIRMED)
+        for m in (con.module_a, con.module_b):
+            self._magnet(m, con.edge_of(m), Magnet.HOLD)
+        self._wait_latch(i, con, present=True, what=f"latch of {describe(con)}")
+        self._current = self._current.with_thetas(measured).connect(con)
+        self._publish()
+
+        # Disconnect: only now, and only if the torque condition holds at the measured θ.
+        self._check_cancel(i, Phase.DISCONNECT)
+        self._emit(self._fb(step, total, Phase.DISCONNECT, {}, 0.0), force=True)
+        rel, rel_edge = step.releasing_module, step.releasing_edge
+        theta_rel = measured[rel]
+        try:
+            mechanics.check_release(rel, theta_rel)
+        except kerr.TorqueInsufficientError as err:
+            raise ExecutionError(f"{where}: release of {describe(dis)}: {err}", i,
+                                 ErrorCode.TORQUE_INSUFFICIENT) from err
+        self._released.append((rel, rel_edge))
+        self._magnet(rel, rel_edge, Magnet.RELEASE)
+        self.io.sleep(s.magnet_switch_s)
+
+        # Morph back; then the released edges must have separated.
+        self._morph(step, total, Phase.MORPH_BACK, step.back_targets, speed)
+        measured = self._measured_thetas()
+        tree_r = KinematicTree.build(step.released, self._prefer_from(step.parents, step.released))
+        gap, _ = edge_alignment(tree_r, measured, dis)
+        if gap < s.separation_mm:
+            raise ExecutionError(f"{where}: after the release {describe(dis)} are only "
+                                 f"{gap:.1f} mm apart (need {s.separation_mm:.1f} mm)", i,
+                                 ErrorCode.SEPARATION_FAILED)
+        self._wait_latch(i, dis, present=False, what=f"separation of {describe(dis)}")
+        self._magnet(rel, rel_edge, Magnet.HOLD)  # back to normally-on, edges are apart
+        self._released.remove((rel, rel_edge))
+        self._current = step.after.with_thetas(
+            {m: measured[m] for m in step.after.modules})
+        self._current = _keep_cells(self._current, step.after)
+        self._parents = dict(step.parents)
+        self._publish()
+
+    # ---------------------------------------------------------------- phases
+    def _morph(self, step: StepPlan, total: int, phase: Phase, targets: Mapping[int, float],
+               speed: float) -> None:
+        s = self.settings
+        i = step.index
+        if not targets:
+            return
+        start = {m: self._read(i, m).theta for m in targets}
+        speeds, duration = synchronised_speeds(start, targets, speed)
+        self._moving = set(targets)
+        for m in sorted(targets):
+            self.io.send_servo(m, targets[m], speeds[m])
+        deadline = self.io.now() + duration * s.deadline_factor + s.deadline_margin_s
+        t0 = self.io.now()
+        while True:
+            measured = {m: self._read(i, m).theta for m in targets}
+            if all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
+                break
+            self._check_cancel(i, phase)
+            self._check_alive(i, sorted(targets))
+            if self.io.now() > deadline:
+                late = [m for m in sorted(targets) if abs(measured[m] - targets[m]) > s.theta_tol]
+                raise ExecutionError(
+                    f"step {i + 1}: {phase.name.lower()}: " + ", ".join(
+                        f"M{m} at {math.degrees(measured[m]):.1f}° (target "
+                        f"{math.degrees(targets[m]):.1f}°)" for m in late)
+                    + f" after {self.io.now() - t0:.1f} s", i, ErrorCode.TIMEOUT)
+            frac = min(1.0, (self.io.now() - t0) / duration) if duration > 0 else 1.0
+            self._emit(self._fb(step, total, phase, targets, frac, measured))
+            self.io.sleep(s.poll_s)
+        self._moving = set()
+        self._current = self._current.with_thetas(self._measured_thetas())
+        self._emit(self._fb(step, total, phase, targets, 1.0,
+                            {m: self._read(i, m).theta for m in targets}), force=True)
+
+    def _wait_latch(self, index: int, c: Connection, present: bool, what: str) -> None:
+        """Wait for the latch source to show `c` latched (present) or gone; no source: pass."""
+        s = self.settings
+        deadline = self.io.now() + s.latch_timeout_s
+        while True:
+            latched = self.io.latched()
+            if latched is None or (c in latched) == present:
+                return
+            self._check_cancel(index, Phase.CONNECT if present else Phase.MORPH_BACK)
+            if self.io.now() > deadline:
+                code = ErrorCode.LATCH_NOT_CONFIRMED if present else ErrorCode.SEPARATION_FAILED
+                raise ExecutionError(f"step {index + 1}: {what} not confirmed within "
+                                     f"{s.latch_timeout_s:.1f} s", index, code)
+            self.io.sleep(s.poll_s)
+
+    # ---------------------------------------------------------------- safety
+    def _safe_stop(self) -> None:
+        """Every moving module holds its measured θ; released-but-not-separated back to HOLD."""
+        for m in sorted(self._moving):
+            r = self.io.theta(m)
+            if r is not None:
+                self.io.send_servo(m, r.theta, self.settings.max_speed)
+        for m, e in self._released:
+            self._magnet(m, e, Magnet.HOLD)
+        self._moving = set()
+
+    def _check_cancel(self, index: int, phase: Phase) -> None:
+        if self._cancel():
+            raise ExecutionError(f"step {index + 1}: canceled during {phase.name.lower()}; every "
+                                 "module holds its θ, no magnet released", index,
+                                 ErrorCode.CANCELED)
+
+    def _check_alive(self, index: int, modules: Sequence[int]) -> None:
+        now = self.io.now()
+        silent = []
+        for m in modules:
+            r = self.io.theta(m)
+            if r is None or now - r.stamp > self.settings.silent_timeout_s:
+                silent.append(m)
+        if silent:
+            raise ExecutionError(f"step {index + 1}: no telemetry from "
+                                 + ", ".join(f"M{m}" for m in silent)
+                                 + f" for {self.settings.silent_timeout_s:.1f} s", index,
+                                 ErrorCode.MODULE_SILENT)
+
+    def _read(self, index: int, module: int) -> ThetaReading:
+        r = self.io.theta(module)
+        if r is None:
+            raise ExecutionError(f"step {index + 1}: no telemetry from M{module}", index,
+                                 ErrorCode.MODULE_SILENT)
+        return r
+
+    # ---------------------------------------------------------------- helpers
+    def _magnet(self, module: int, edge: int, action: Magnet) -> None:
+        edges = [Magnet.KEEP] * 4
+        edges[edge] = action
+        self.io.send_magnets(module, edges)
+
+    def _measured_thetas(self) -> dict[int, float]:
+        """Measured θ of every module, the model's θ where nothing was measured."""
+        out = self._current.thetas()
+        for m in out:
+            r = self.io.theta(m)
+            if r is not None:
+                out[m] = min(THETA_MAX, max(THETA_MIN, r.theta))  # encoder noise at the limits
+        return out
+
+    def _measured_config(self) -> Configuration:
+        try:
+            return self._current.with_thetas(self._measured_thetas())
+        except kerr.KinematicsError:
+            return self._current
+
+    def _prefer(self, config: Configuration) -> dict[int, Connection]:
+        return self._prefer_from(self._parents, config)
+
+    @staticmethod
+    def _prefer_from(parents: Mapping[int, Connection | None],
+                     config: Configuration) -> dict[int, Connection]:
+        return {m: c for m, c in parents.items() if c is not None and c in config.connections
+                and m != config.root}
+
+    def _publish(self) -> None:
+        self._on_config(self._current, self._parents)
+
+    def _fb(self, step: StepPlan, total: int, phase: Phase, targets: Mapping[int, float],
+            frac: float, measured: Mapping[int, float] | None = None) -> Feedback:
+        ids = tuple(sorted(targets))
+        meas = measured or {}
+        progress = (step.index + _BEFORE[phase] + _W[phase] * frac) / max(total, 1)
+        return Feedback(step.index, total, phase, step.pair.connect, step.pair.disconnect, ids,
+                        tuple(targets[m] for m in ids),
+                        tuple(meas.get(m, math.nan) for m in ids), min(1.0, progress))
+
+    def _emit(self, fb: Feedback, force: bool = False) -> None:
+        now = self.io.now()
+        if force or now - self._last_feedback >= self.settings.feedback_period_s:
+            self._last_feedback = now
+            self._feedback_cb(fb)
+
+
+def _keep_cells(measured: Configuration, planned: Configuration) -> Configuration:
+    """The measured configuration with the planned lattice cells (θ may differ by tolerance)."""
+    from rhomorph_kinematics.configuration import ModuleSpec
+
+    mods = {m: ModuleSpec(m, spec.theta, planned.modules[m].cell, planned.modules[m].orientation)
+            for m, spec in measured.modules.items()}
+    return Configuration(mods, measured.connections, measured.root, measured.root_edge,
+                         name=measured.name, base_frame=measured.base_frame)

@@ -1,0 +1,347 @@
+"""`planner`: the /rhomorph/reconfigure action server (Algorithm 1 on the fleet).
+
+Thin node: parameters, topics and the action; the dry run is algorithm.Planner, the
+motion is executor.Executor over a FleetIO implemented here with the per-module topics.
+Every goal is accepted, proven on the model, and aborted with its ERROR_* code before
+anything moves when the model says no (a ROS goal rejection cannot carry a reason).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import rclpy
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+from rclpy.action import ActionServer, CancelResponse, GoalResponse
+from rclpy.action.server import ServerGoalHandle
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
+from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import JointState
+
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_msgs import msg as rm
+from rhomorph_msgs.action import Reconfigure
+
+from . import conversions
+from .algorithm import Planner, PlannerSettings
+from .errors import ErrorCode, PlannerError, PlanningError
+from .executor import ExecutionSettings, Executor, Feedback, Magnet, Phase, ThetaReading
+from .persistence import load_configuration, save_configuration
+
+
+@dataclass(frozen=True)
+class Param:
+    """One declared parameter: default, description, numeric range (None = any)."""
+
+    default: Any
+    description: str
+    low: float | None = None
+    high: float | None = None
+
+
+PARAMS: dict[str, Param] = {
+    "fleet_file": Param("", "fleet configuration YAML the planner starts from (required)"),
+    "state_file": Param("", "where the current configuration is persisted atomically; if it "
+                        "exists at start the planner resumes from it ('' = no persistence)"),
+    "max_speed": Param(0.5, "default θ speed limit of a morph [rad/s]", 0.01, 5.0),
+    "max_speed_limit": Param(2.0, "largest max_speed a goal may ask for [rad/s]", 0.01, 10.0),
+    "theta_tol_deg": Param(0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
+    "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
+    "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
+    "silent_timeout_s": Param(0.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
+    "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
+    "separation_mm": Param(5.0, "released edges must be this far apart after morph back [mm]",
+                           0.5, 100.0),
+    "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
+    "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
+    "latch_source": Param("ground_truth", "latch confirmation: 'ground_truth' "
+                          "(/rhomorph/ground_truth_latches) or 'fk' (measured θ only)"),
+    "collision_samples": Param(24, "samples per morph in the dry-run collision check", 2, 1000),
+    "publish_period_s": Param(1.0, "period of re-publishing /rhomorph/configuration [s]",
+                              0.05, 60.0),
+}
+
+_SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                         depth=10, durability=DurabilityPolicy.VOLATILE)
+_LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
+                          depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class ParameterError(ValueError):
+    """A parameter value outside its declared range or meaning."""
+
+
+class PlannerNode(Node):
+    """Action server /rhomorph/reconfigure; owns, publishes and persists the configuration."""
+
+    def __init__(self) -> None:
+        super().__init__("rhomorph_planner")
+        self._p = self._declare_parameters()
+        self._lock = threading.Lock()
+        self._busy = False
+        self._thetas: dict[int, ThetaReading] = {}
+        self._latched: frozenset[Connection] | None = None
+        fleet_file = str(self._p["fleet_file"])
+        state_file = str(self._p["state_file"])
+        self._state_file = Path(state_file) if state_file else None
+        if self._state_file is not None and self._state_file.exists():
+            self._config, self._parents = load_configuration(self._state_file)
+            self.get_logger().info(f"resumed the configuration from {self._state_file}")
+        else:
+            if not fleet_file:
+                raise ParameterError("parameter fleet_file is required")
+            self._config, self._parents = load_configuration(fleet_file)
+            self.get_logger().info(f"configuration from fleet file {fleet_file}")
+        self._planner = Planner(PlannerSettings(
+            collision_samples=int(self._p["collision_samples"]),
+            separation_mm=float(self._p["separation_mm"])))
+        self._tree_parents()
+        self._exec_settings = ExecutionSettings(
+            max_speed=float(self._p["max_speed"]),
+            theta_tol=math.radians(float(self._p["theta_tol_deg"])),
+            deadline_factor=float(self._p["deadline_factor"]),
+            deadline_margin_s=float(self._p["deadline_margin_s"]),
+            silent_timeout_s=float(self._p["silent_timeout_s"]),
+            align_tol_mm=float(self._p["align_tol_mm"]),
+            align_tol_deg=float(self._p["align_tol_deg"]),
+            separation_mm=float(self._p["separation_mm"]),
+            latch_timeout_s=float(self._p["latch_timeout_s"]),
+            magnet_switch_s=float(self._p["magnet_switch_s"]))
+
+        sensors = MutuallyExclusiveCallbackGroup()
+        self._action_group = ReentrantCallbackGroup()
+        self._servo_pubs: dict[int, Any] = {}
+        self._magnet_pubs: dict[int, Any] = {}
+        for m in self._config.modules:
+            ns = f"/rhomorph/module_{m}"
+            self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, f"{ns}/servo_command", 10)
+            self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, f"{ns}/magnet_command",
+                                                         10)
+            self.create_subscription(JointState, f"{ns}/joint_states",
+                                     lambda msg, m=m: self._on_joint_state(m, msg), _SENSOR_QOS,
+                                     callback_group=sensors)
+        if self._p["latch_source"] == "ground_truth":
+            self.create_subscription(rm.FleetConfiguration, "/rhomorph/ground_truth_latches",
+                                     self._on_latches, _SENSOR_QOS, callback_group=sensors)
+        self._config_pub = self.create_publisher(rm.FleetConfiguration, "/rhomorph/configuration",
+                                                 _LATCHED_QOS)
+        self._publish_configuration()
+        self.create_timer(float(self._p["publish_period_s"]), self._publish_configuration,
+                          callback_group=sensors)
+        self._server = ActionServer(
+            self, Reconfigure, "/rhomorph/reconfigure", execute_callback=self.execute_callback,
+            goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
+            callback_group=self._action_group)
+        self.get_logger().info(
+            f"planner ready: {len(self._config.modules)} modules, "
+            f"{len(self._config.connections)} connections, root M{self._config.root}")
+
+    # ---------------------------------------------------------------- parameters
+    def _declare_parameters(self) -> dict[str, Any]:
+        values: dict[str, Any] = {}
+        for name, p in PARAMS.items():
+            desc = ParameterDescriptor(description=p.description)
+            if p.low is not None and isinstance(p.default, float):
+                desc.floating_point_range = [FloatingPointRange(from_value=float(p.low),
+                                                                to_value=float(p.high))]
+            elif p.low is not None and isinstance(p.default, int):
+                desc.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high),
+                                                   step=1)]
+            values[name] = self.declare_parameter(name, p.default, desc).value
+        for name, p in PARAMS.items():
+            v = values[name]
+            if p.low is not None and not (p.low <= float(v) <= float(p.high)):
+                raise ParameterError(f"parameter {name} = {v} outside [{p.low}, {p.high}]")
+        if values["latch_source"] not in ("ground_truth", "fk"):
+            raise ParameterError(f"parameter latch_source = {values['latch_source']!r} is not "
+                                 "'ground_truth' or 'fk'")
+        if values["max_speed"] > values["max_speed_limit"]:
+            raise ParameterError("parameter max_speed exceeds max_speed_limit")
+        return values
+
+    # ---------------------------------------------------------------- topics
+    def _on_joint_state(self, module: int, msg: JointState) -> None:
+        if not msg.position:
+            return
+        theta = float(msg.position[0])
+        if math.isfinite(theta):
+            with self._lock:
+                self._thetas[module] = ThetaReading(theta, time.monotonic())
+
+    def _on_latches(self, msg: rm.FleetConfiguration) -> None:
+        latched = conversions.connections_from_msg(msg)
+        with self._lock:
+            self._latched = latched
+
+    def _tree_parents(self) -> None:
+        tree = self._planner.initialize_ktree(self._config, self._parents)
+        self._parents = {m: tree.parent[m] for m in tree.order}
+
+    def _set_configuration(self, config: Configuration,
+                           parents: Mapping[int, Connection | None]) -> None:
+        with self._lock:
+            self._config = config
+            self._parents = dict(parents)
+        if self._state_file is not None:
+            try:
+                save_configuration(self._state_file, config, parents)
+            except PlannerError as err:
+                self.get_logger().error(str(err))
+        self._publish_configuration()
+
+    def _publish_configuration(self) -> None:
+        with self._lock:
+            config = self._config
+        self._config_pub.publish(conversions.configuration_to_msg(
+            config, self.get_clock().now().to_msg()))
+
+    # ---------------------------------------------------------------- FleetIO
+    def now(self) -> float:
+        """Monotonic time [s]."""
+        return time.monotonic()
+
+    def sleep(self, seconds: float) -> None:
+        """Sleep in the action thread (subscriptions run on other executor threads)."""
+        time.sleep(max(0.0, seconds))
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
+        msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._servo_pubs[module].publish(msg)
+
+    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
+        """Publish a MagnetCommand (KEEP/HOLD/RELEASE per physical edge)."""
+        msg = rm.MagnetCommand(edges=[int(e) for e in edges])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._magnet_pubs[module].publish(msg)
+
+    def theta(self, module: int) -> ThetaReading | None:
+        """Latest measured θ of a module."""
+        with self._lock:
+            return self._thetas.get(module)
+
+    def latched(self) -> frozenset[Connection] | None:
+        """Latches seen by the simulator (None with latch_source 'fk' or before any message)."""
+        with self._lock:
+            return self._latched
+
+    # ---------------------------------------------------------------- action
+    def goal_callback(self, goal: Reconfigure.Goal) -> GoalResponse:
+        """Accept every goal: the verdict comes as a result code (rejections carry no reason)."""
+        return GoalResponse.ACCEPT
+
+    def cancel_callback(self, goal_handle: ServerGoalHandle) -> CancelResponse:
+        """Always accept a cancel; the executor stops safely at its next check."""
+        return CancelResponse.ACCEPT
+
+    def _result(self, code: ErrorCode, msg: str, executed: int, total: int,
+                config: Configuration) -> Reconfigure.Result:
+        return Reconfigure.Result(success=code == ErrorCode.NONE, error_code=int(code),
+                                  error_msg=msg, steps_executed=executed, steps_total=total,
+                                  final_configuration=conversions.configuration_to_msg(
+                                      config, self.get_clock().now().to_msg()))
+
+    def execute_callback(self, goal_handle: ServerGoalHandle) -> Reconfigure.Result:
+        """Dry-run the whole goal, then execute it (or abort with the code, nothing sent)."""
+        with self._lock:
+            busy, self._busy = self._busy, True
+            config, parents = self._config, dict(self._parents)
+        if busy:
+            goal_handle.abort()
+            return self._result(ErrorCode.BUSY, "another reconfiguration goal is running", 0,
+                                len(goal_handle.request.pairs), config)
+        try:
+            return self._execute(goal_handle, config, parents)
+        except Exception as err:  # noqa: BLE001 - the goal must end with a result
+            self.get_logger().error(f"internal error: {err!r}")
+            goal_handle.abort()
+            return self._result(ErrorCode.INTERNAL, f"internal error: {err}", 0,
+                                len(goal_handle.request.pairs), config)
+        finally:
+            with self._lock:
+                self._busy = False
+
+    def _execute(self, goal_handle: ServerGoalHandle, config: Configuration,
+                 parents: dict[int, Connection | None]) -> Reconfigure.Result:
+        goal = goal_handle.request
+        total = len(goal.pairs)
+        fb = Reconfigure.Feedback(phase=Reconfigure.Feedback.PHASE_PLANNING, steps_total=total)
+        goal_handle.publish_feedback(fb)
+        t0 = time.perf_counter()
+        try:
+            if goal.max_speed > float(self._p["max_speed_limit"]):
+                raise PlanningError(f"max_speed {goal.max_speed} rad/s exceeds the limit "
+                                    f"{self._p['max_speed_limit']} rad/s", None,
+                                    ErrorCode.INVALID_GOAL)
+            pairs = conversions.pairs_from_goal(goal, config.modules)
+            plan = self._planner.plan(config, pairs, parents)
+        except PlanningError as err:
+            self.get_logger().warning(f"goal rejected by the dry run ({err.code.name}): "
+                                      f"{err.message}")
+            goal_handle.abort()
+            return self._result(err.code, err.message, 0, total, config)
+        plan_ms = 1e3 * (time.perf_counter() - t0)
+        self.get_logger().info(f"dry run: {total} steps feasible ({plan_ms:.1f} ms)")
+        if goal.dry_run:
+            goal_handle.succeed()
+            return self._result(ErrorCode.NONE, f"dry run: {total} steps feasible on the model "
+                                f"({plan_ms:.1f} ms); nothing moved", 0, total, config)
+
+        def on_feedback(f: Feedback) -> None:
+            goal_handle.publish_feedback(conversions.feedback_to_msg(f))
+
+        result = Executor(self, self._exec_settings, self._planner).run(
+            plan, max_speed=goal.max_speed, on_feedback=on_feedback,
+            cancel_requested=lambda: goal_handle.is_cancel_requested,
+            on_configuration=self._set_configuration)
+        self._set_configuration(result.configuration, result.parents)
+        if result.success:
+            goal_handle.succeed()
+            self.get_logger().info(result.message)
+        elif result.code == ErrorCode.CANCELED:
+            goal_handle.canceled()
+            self.get_logger().warning(result.message)
+        else:
+            goal_handle.abort()
+            self.get_logger().error(f"{result.code.name}: {result.message}")
+        return self._result(result.code, result.message, result.steps_executed,
+                            result.steps_total, result.configuration)
+
+
+def main(args: list[str] | None = None) -> None:
+    """Run the planner until SIGINT."""
+    rclpy.init(args=args)
+    executor: MultiThreadedExecutor | None = None
+    node: PlannerNode | None = None
+    try:
+        node = PlannerNode()
+        executor = MultiThreadedExecutor(num_threads=6)
+        executor.add_node(node)
+        executor.spin()
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (ParameterError, PlannerError) as err:
+        if node is not None:
+            node.get_logger().fatal(str(err))
+        else:
+            rclpy.logging.get_logger("rhomorph_planner").fatal(str(err))
+        raise SystemExit(2) from err
+    finally:
+        if executor is not None:
+            executor.shutdown()
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
