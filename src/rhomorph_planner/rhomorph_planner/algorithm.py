@@ -36,11 +36,11 @@ class Pair:
 class PlannerSettings:
     """Tolerances of the dry run (mm, deg) and the sampling density of morph paths."""
 
-    contact_tol_mm: float = 2.0
-    contact_tol_deg: float = 2.0
+    contact_tol_mm: float = 6.0   # capture tolerance of the connectors
+    contact_tol_deg: float = 4.0
     loop_tol_mm: float = 2.0
     loop_tol_deg: float = 2.0
-    separation_mm: float = 5.0
+    separation_mm: float = 15.0   # > 2 × capture: released edges clear of each other
     collision_samples: int = 24
     lattice_tol_rad: float = math.radians(1.0)
 
@@ -64,6 +64,7 @@ class StepPlan:
     sigma_before: Mapping[int, float]  # σ [rad] of the child before / after the remap
     sigma_after: Mapping[int, float]
     back_targets: Mapping[int, float]  # morph back: θ restored
+    auto_latched: tuple[Connection, ...]  # free edges that meet at the end and latch by themselves
     after: Configuration               # at the end of the step
     parents: Mapping[int, Connection | None] = field(default_factory=dict)  # RebuildConns
 
@@ -193,7 +194,7 @@ class Planner:
         tree = self._build(config, parents)
 
         # Morph: θ targets from the morph IK, then prove the whole θ path on the model.
-        targets = self._solve_morph(index, config, pair.connect)
+        targets = self._solve_morph(index, config, tree, pair.connect)
         goal_thetas = dict(start)
         goal_thetas.update(targets)
         self._check_range(index, "morph", goal_thetas)
@@ -241,16 +242,25 @@ class Planner:
         back_thetas.update(back)
         self._check_range(index, "morph back", back_thetas)
         self._check_path(index, "morph back", released, tree_r, goal_thetas, back_thetas,
-                         allowed=None)
-        after = self._with_cells(released.with_thetas(back_thetas), tree_r)
-        self._check_separated(index, after, tree_r, pair.disconnect)
+                         allowed=None, capture=True)
+        back_config = released.with_thetas(back_thetas)
+        self._check_separated(index, back_config, tree_r, pair.disconnect)
+        # Normally-on magnets capture free edges that meet: the model latches them too.
+        auto = tuple(c for c in contacts.find_contacts(
+            back_config, tree_r.forward(back_thetas), self.settings.contact_tol_mm,
+            self.settings.contact_tol_deg) if c != pair.disconnect)
+        for c in auto:
+            back_config = back_config.connect(c)
+        if auto:
+            tree_r = self.rebuild(back_config, tree_parents(tree_r))
+        after = self._with_cells(back_config, tree_r)
         return StepPlan(
             index=index, pair=pair, before=config, morph_targets=dict(targets),
             connected=connected, released=released, releasing_module=releasing,
             releasing_edge=releasing_edge, child=child, new_parent=new_parent,
             e0_before=dict(tree_c.e0_edge), e0_after=dict(tree_r.e0_edge),
             sigma_before=dict(sigma_before), sigma_after=dict(sigma_after),
-            back_targets=back, after=after, parents=tree_parents(tree_r))
+            back_targets=back, auto_latched=auto, after=after, parents=tree_parents(tree_r))
 
     # ----------------------------------------------------------------- tree updates
     @staticmethod
@@ -285,23 +295,21 @@ class Planner:
         return self._build(config, parents)
 
     # ----------------------------------------------------------------- model checks
-    def _solve_morph(self, index: int, config: Configuration,
+    def _solve_morph(self, index: int, config: Configuration, tree: KinematicTree,
                      connect: Connection) -> dict[int, float]:
         where = f"step {index + 1}"
         try:
-            sol = ik.solve_morph(config, connect, thetas=config.thetas())
+            sol = ik.solve_morph(config, connect, thetas=config.thetas(), tree=tree)
         except kerr.ThetaOutOfRangeError as err:
             raise PlanningError(f"{where}: morph for {describe(connect)}: {err}", index,
                                 ErrorCode.THETA_OUT_OF_RANGE) from err
         except kerr.UnreachableError as err:
-            code = ErrorCode.UNREACHABLE
-            if "range" in str(err).lower():
-                code = ErrorCode.THETA_OUT_OF_RANGE
+            reason = getattr(err, "reason", "")
+            code = {ik.RANGE_LIMITS: ErrorCode.THETA_OUT_OF_RANGE,
+                    ik.OVERLAP: ErrorCode.COLLISION}.get(reason, ErrorCode.UNREACHABLE)
             raise PlanningError(f"{where}: morph IK cannot bring {describe(connect)} together: "
                                 f"{err}", index, code) from err
-        start = config.thetas()
-        return {m: float(sol.thetas[m]) for m in sol.thetas
-                if abs(float(sol.thetas[m]) - start[m]) > 1e-9}
+        return {m: float(sol.thetas[m]) for m in sol.moved}
 
     def _check_range(self, index: int, phase: str, thetas: Mapping[int, float]) -> None:
         for m, th in sorted(thetas.items()):
@@ -313,10 +321,11 @@ class Planner:
 
     def _check_path(self, index: int, phase: str, config: Configuration, tree: KinematicTree,
                     start: Mapping[int, float], goal: Mapping[int, float],
-                    allowed: Connection | None) -> None:
-        """Collision-free straight θ path; loops stay closed; no contact but `allowed`."""
+                    allowed: Connection | None, capture: bool = False) -> None:
+        """Collision-free straight θ path; loops stay closed; at the end no contact but
+        `allowed` (or, with `capture`, any contact: it latches and the caller models it)."""
         where = f"step {index + 1}"
-        hit = collision.check_morph_path(config, dict(start), dict(goal),
+        hit = collision.check_morph_path(config, dict(start), dict(goal), tree=tree,
                                          samples=self.settings.collision_samples)
         if hit is not None:
             raise PlanningError(f"{where}: {phase}: M{hit.module_a} and M{hit.module_b} would "
@@ -334,6 +343,8 @@ class Planner:
                         f"{where}: {phase}: the latched loop {describe(res.connection)} would be "
                         f"torn open ({res.position_mm:.1f} mm, {res.angle_deg:.1f}° at "
                         f"{100.0 * f:.0f}% of the morph)", index, ErrorCode.UNREACHABLE)
+        if capture:
+            return
         poses = tree.forward(dict(goal))
         for c in contacts.find_contacts(config.with_thetas(dict(goal)), poses,
                                         s.contact_tol_mm, s.contact_tol_deg):
