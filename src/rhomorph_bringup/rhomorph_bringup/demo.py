@@ -1,14 +1,136 @@
-"""`make demo`: the main job on fake hardware (grows with the planner issue)."""
+"""`make demo`: the paper's experiment (b), "μ" -> "F" (7 modules), end to end on fake hardware.
+
+Brings the graph up as processes (fake_hardware, fleet drivers, kinematics, planner),
+sends the pairs of config/mu_to_f_pairs.yaml to /rhomorph/reconfigure with live progress,
+then leaves under artifacts/demo/: the figure of the sequence of configurations (the dry
+run's model, like the paper's simulation figure, plus the measured final state), the final
+configuration file, the planner's persisted state and every process log. Exit 0 on success.
+
+Fake servo speed: 6750 counts/s ≈ 30°/s of θ at 90° (a brisk but realistic winch servo);
+the planner's morph speed 0.5 rad/s ≈ 28.6°/s stays just under it, so the synchronised
+speeds are the ones the modules really run.
+"""
 from __future__ import annotations
 
+import argparse
 import sys
+import time
+from pathlib import Path
+from typing import Any
+
+SIM_SERVO_SPEED_COUNTS_S = 6750.0
+PLANNER_SPEED_RAD_S = 0.5
 
 
-def main() -> int:
-    """Bring up what exists and report it."""
-    from rhomorph_msgs.action import Reconfigure  # noqa: F401 - proves the interfaces load
+def start_recorder(workdir: Path) -> Any | None:
+    """HOOK for the recorder (`record` in rhomorph_experiments, wired in by the lead).
 
-    print("rhomorph demo: interfaces built; the planner is not there yet, nothing to run.")
+    Called once the graph is up and before the goal is sent; return a handle with a
+    `stop()` method (or None). Nothing is recorded yet.
+    """
+    return None
+
+
+def _config_dir() -> Path:
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("rhomorph_bringup")) / "config"
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the demo; returns the exit code."""
+    from rhomorph_bringup.supervisor import claim_private_domain
+
+    domain = claim_private_domain()  # before rclpy: other sessions on this machine stay apart
+    from rhomorph_kinematics.configuration import Connection
+
+    from rhomorph_bringup.figures import Panel, draw_sequence, plan_panels
+    from rhomorph_bringup.supervisor import GraphSpec, Supervisor, SupervisorError
+    from rhomorph_planner.algorithm import Pair, Planner
+    from rhomorph_planner.client import (ClientError, ReconfigureClient, format_feedback,
+                                         format_result)
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.errors import PlannerError
+    from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.persistence import load_configuration, save_configuration
+
+    ap = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("artifacts/demo"), help="artifact directory")
+    ap.add_argument("--fleet", type=Path, default=None, help="fleet file (default: mu_seven.yaml)")
+    ap.add_argument("--pairs", type=Path, default=None, help="pairs (default: mu_to_f_pairs.yaml)")
+    args = ap.parse_args(argv)
+    cfg_dir = _config_dir()
+    fleet = (args.fleet or cfg_dir / "mu_seven.yaml").resolve()
+    pairs_file = (args.pairs or cfg_dir / "mu_to_f_pairs.yaml").resolve()
+    out = args.out.resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    state = out / "planner_state.yaml"
+    state.unlink(missing_ok=True)
+    t_start = time.monotonic()
+    try:
+        config, parents = load_configuration(fleet)
+        goal_file = load_goal(pairs_file)
+        pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
+        plan = Planner().plan(config, pairs, parents)  # the same dry run the planner does
+    except PlannerError as err:
+        print(f"demo: the goal is not feasible on the model: {err}", file=sys.stderr)
+        return 1
+    print(f"demo: {fleet.name} + {pairs_file.name}: {len(plan.steps)} morphpivoting steps proven "
+          f"on the model; bringing up the graph on fake hardware (ROS_DOMAIN_ID={domain}) ...",
+          flush=True)
+    spec = GraphSpec(fleet_file=fleet, workdir=out / "logs", state_file=state,
+                     sim_params={"servo_speed_counts_s": SIM_SERVO_SPEED_COUNTS_S},
+                     planner_params={"max_speed": PLANNER_SPEED_RAD_S})
+    recorder = None
+    try:
+        with Supervisor(spec) as sup:
+            client = ReconfigureClient("rhomorph_demo")
+            try:
+                client.wait_for_server(60.0)
+                time.sleep(1.0)  # let the drivers' first telemetry reach the planner
+                sup.check_alive()
+                recorder = start_recorder(out)
+                last = [""]
+
+                def show(fb: Any) -> None:
+                    line = format_feedback(fb)
+                    key = line.split("  ")[1:3]
+                    if key != last[0]:
+                        print("  " + line, flush=True)
+                        last[0] = key
+
+                outcome = client.send(pairs_to_goal(goal_file.pairs), 170.0, show)
+            finally:
+                if recorder is not None:
+                    recorder.stop()
+                client.close()
+            result = outcome.result
+            print(format_result(result), flush=True)
+            print(f"demo: execution wall time {outcome.wall_s:.1f} s", flush=True)
+    except (SupervisorError, ClientError) as err:
+        print(f"demo: {err} (logs in {spec.workdir})", file=sys.stderr)
+        return 1
+    if not state.exists():
+        print("demo: the planner did not persist its configuration", file=sys.stderr)
+        return 1
+    final, final_parents = load_configuration(state)
+    final_file = out / "final_configuration.yaml"
+    save_configuration(final_file, final, final_parents)
+    panels = plan_panels(plan)
+    panels.append(Panel("measured final (planner state)", final, final_parents))
+    figure = draw_sequence(panels, out / "mu_to_f_sequence.png",
+                           title="μ → F by morphpivoting (Algorithm 1) on fake hardware", columns=3)
+    print(f"demo: figure            {figure}")
+    print(f"demo: final config      {final_file}")
+    print(f"demo: logs              {spec.workdir}")
+    print(f"demo: total {time.monotonic() - t_start:.1f} s", flush=True)
+    expected = plan.final
+    ok = (result.success and final.connections == expected.connections
+          and all(final.modules[m].cell == expected.modules[m].cell for m in expected.modules))
+    if not ok:
+        print("demo: FAILED: the final configuration differs from the plan", file=sys.stderr)
+        return 1
+    print("demo: SUCCESS: the fleet is an F", flush=True)
     return 0
 
 

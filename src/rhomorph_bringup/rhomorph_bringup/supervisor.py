@@ -23,6 +23,34 @@ class SupervisorError(RuntimeError):
     """A process could not be started, died, or the graph did not come up in time."""
 
 
+_domain_lock: IO[str] | None = None
+
+
+def claim_private_domain() -> int:
+    """Set ROS_DOMAIN_ID to a domain no other session on this machine holds (same flock files
+    as the test harness) unless RHOMORPH_KEEP_DOMAIN is set; returns the domain id."""
+    global _domain_lock
+    import fcntl
+    import random
+
+    if os.environ.get("RHOMORPH_KEEP_DOMAIN"):
+        return int(os.environ.get("ROS_DOMAIN_ID", "0"))
+    ids = list(range(1, 102))
+    random.SystemRandom().shuffle(ids)
+    for domain in ids:
+        f = open(f"/tmp/rhomorph-ros-domain-{domain}.lock", "w")  # noqa: SIM115 - held for life
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.close()
+            continue
+        _domain_lock = f
+        os.environ["ROS_DOMAIN_ID"] = str(domain)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        return domain
+    raise SupervisorError("no free ROS_DOMAIN_ID in 1..101 on this machine")
+
+
 def find_executable(package: str, name: str) -> str:
     """Path of an installed executable <prefix>/lib/<package>/<name>."""
     from ament_index_python.packages import PackageNotFoundError, get_package_prefix

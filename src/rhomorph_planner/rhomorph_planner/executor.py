@@ -249,6 +249,7 @@ class Executor:
                                  f"{gap:.1f} mm apart (need {s.separation_mm:.1f} mm)", i,
                                  ErrorCode.SEPARATION_FAILED)
         self._wait_latch(i, dis, present=False, what=f"separation of {describe(dis)}")
+        self._wait_connections(i, step.after.connections)
         self._magnet(rel, rel_edge, Magnet.HOLD)  # back to normally-on, edges are apart
         self._released.remove((rel, rel_edge))
         self._current = step.after.with_thetas(
@@ -305,6 +306,23 @@ class Executor:
                 code = ErrorCode.LATCH_NOT_CONFIRMED if present else ErrorCode.SEPARATION_FAILED
                 raise ExecutionError(f"step {index + 1}: {what} not confirmed within "
                                      f"{s.latch_timeout_s:.1f} s", index, code)
+            self.io.sleep(s.poll_s)
+
+    def _wait_connections(self, index: int, expected: frozenset[Connection]) -> None:
+        """Wait until the latch source shows exactly the planned connections (auto-latches too)."""
+        s = self.settings
+        deadline = self.io.now() + s.latch_timeout_s
+        while True:
+            latched = self.io.latched()
+            if latched is None or latched == expected:
+                return
+            if self.io.now() > deadline:
+                missing = ", ".join(describe(c) for c in sorted(expected - latched)) or "none"
+                extra = ", ".join(describe(c) for c in sorted(latched - expected)) or "none"
+                raise ExecutionError(f"step {index + 1}: latched connections differ from the plan "
+                                     f"(missing: {missing}; unexpected: {extra})", index,
+                                     ErrorCode.LATCH_NOT_CONFIRMED)
+            self._check_cancel(index, Phase.MORPH_BACK)
             self.io.sleep(s.poll_s)
 
     # ---------------------------------------------------------------- safety
