@@ -19,6 +19,9 @@
   <exec_depend>rhomorph_msgs</exec_depend>
   <exec_depend>rhomorph_kinematics</exec_depend>
   <exec_depend>rhomorph_driver</exec_depend>
+  <!-- scenario reconfig: the planner's action and the bringup supervisor/config files -->
+  <exec_depend>rhomorph_planner</exec_depend>
+  <exec_depend>rhomorph_bringup</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <!-- rosbags (PyPI, pure Python): bag writer/reader and typestore -->

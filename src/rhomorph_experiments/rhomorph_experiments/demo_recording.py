@@ -4,13 +4,17 @@
     with Recording(Path("artifacts/demo_bag")) as rec:   # blocks until the fleet topics are recorded
         ...                                              # the run
     print(f"bag: {rec.bag}")                             # closed, metadata.yaml written
+
+or, for a hook that wants a handle with `stop()`: `rec = Recording(bag, announce=print).start()`.
 """
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 from .errors import ScenarioError
@@ -22,9 +26,16 @@ class Recording:
     """`record` as a child process for the duration of a `with` block."""
 
     def __init__(self, bag: Path, regex: str = FLEET_REGEX, wait_topics: tuple[str, ...] = (),
-                 timeout_s: float = 30.0, log: Path | None = None) -> None:
-        """Record topics matching `regex` into `bag` (must not exist); wait for `wait_topics` first."""
+                 timeout_s: float = 30.0, log: Path | None = None, overwrite: bool = False,
+                 announce: Callable[[str], None] | None = None) -> None:
+        """Record topics matching `regex` into `bag`; wait for `wait_topics` first.
+
+        `overwrite` removes an earlier bag at that path (only a directory holding nothing but
+        metadata.yaml and .mcap files); `announce` (e.g. print) is told where the bag is.
+        """
         self.bag = Path(bag).resolve()
+        self.overwrite = overwrite
+        self.announce = announce
         self.regex = regex
         self.wait_topics = wait_topics
         self.timeout_s = timeout_s
@@ -34,23 +45,41 @@ class Recording:
     def _log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
 
+    def start(self) -> Recording:
+        """Start the recorder (same as entering the `with` block); returns self."""
+        return self.__enter__()
+
+    def stop(self) -> Path:
+        """Stop the recorder and close the bag; returns the bag directory."""
+        self.__exit__()
+        return self.bag
+
     def __enter__(self) -> Recording:
         """Start the recorder; ScenarioError if it dies or misses a topic before the deadline."""
         from .scenario import _exe
 
+        if self.bag.exists() and self.overwrite:
+            foreign = [p.name for p in self.bag.iterdir() if p.name != "metadata.yaml" and p.suffix != ".mcap"]
+            if foreign:
+                raise ScenarioError(f"{self.bag} holds {foreign}: not a bag, not removed")
+            shutil.rmtree(self.bag)
         self.log_path.parent.mkdir(parents=True, exist_ok=True)
         with self.log_path.open("wb") as log:
             self._proc = subprocess.Popen([_exe("rhomorph_experiments", "record"), "--regex", self.regex,
                                            "-o", str(self.bag)], stdout=log, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL, start_new_session=True)
         deadline = time.monotonic() + self.timeout_s
-        while not all(f"recording {t} " in self._log() for t in self.wait_topics):
+        # "recording to" is logged once the signal handlers and the writer are in place
+        while not (f"recording to {self.bag}" in self._log()
+                   and all(f"recording {t} " in self._log() for t in self.wait_topics)):
             if self._proc.poll() is not None:
                 raise ScenarioError(f"record exited with {self._proc.returncode}: {self._log()[-1000:]}")
             if time.monotonic() > deadline:
                 self.__exit__()
                 raise ScenarioError(f"record did not subscribe to {self.wait_topics} within {self.timeout_s} s")
             time.sleep(0.05)
+        if self.announce:
+            self.announce(f"recording to {self.bag}")
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -64,3 +93,7 @@ class Recording:
         except subprocess.TimeoutExpired:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(timeout=5)
+        if self.announce:
+            closed = [ln for ln in self._log().splitlines() if "bag closed" in ln]
+            detail = closed[-1].split("bag closed", 1)[1] if closed else f" (record exited with {proc.returncode})"
+            self.announce(f"bag closed{detail}")

@@ -1,13 +1,15 @@
 """`scenario`: run the paper's experiments on fake hardware, record them, regenerate the figures.
 
-    scenario [chain|docking|all] -o OUT [--trials 7] [--hold 2.0] [--camera-noise-mm 1.0]
+    scenario [chain|docking|reconfig|all] -o OUT [--trials 7] [--hold 2.0] [--camera-noise-mm 1.0]
              [--seed 1] [--no-analyze]
 
 Starts fake_hardware, the fleet drivers and `record` as processes, drives the modules with
 servo and magnet commands (the morphpivoting steps are sent directly to the drivers, not
 through the planner's action), stops everything cleanly and runs `analyze` on each bag:
-  chain   -> OUT/chain/bag    (chain swings + cable sweep: accuracy, cable figures)
-  docking -> OUT/docking/bag  (7 pivots observed at 119°: docking, frames figures)
+  chain    -> OUT/chain/bag    (chain swings + cable sweep: accuracy, cable figures)
+  docking  -> OUT/docking/bag  (7 pivots observed at 119°: docking figure, its frames)
+  reconfig -> OUT/reconfig/bag (μ -> F, 7 modules, through the planner's /rhomorph/reconfigure
+              action, as `make demo` runs it: frames figure from /rhomorph/configuration)
 """
 from __future__ import annotations
 
@@ -278,11 +280,54 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
     return bag
 
 
+def run_reconfig(out: Path, log) -> Path:  # type: ignore[no-untyped-def]
+    """μ -> F through the planner (bringup's supervisor and config files), recorded; returns the bag."""
+    from ament_index_python.packages import get_package_share_directory
+    from rhomorph_bringup.supervisor import GraphSpec, Supervisor, SupervisorError
+    from rhomorph_planner.client import ClientError, ReconfigureClient, format_result
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.goalfile import load_goal
+
+    from .demo_recording import Recording
+
+    run_dir = out / "reconfig"
+    (run_dir / "logs").mkdir(parents=True, exist_ok=False)
+    cfg = Path(get_package_share_directory("rhomorph_bringup")) / "config"
+    goal = load_goal(cfg / "mu_to_f_pairs.yaml")
+    # the demo's settings: servo 6750 counts/s (≈ 30°/s), planner morphs at 0.5 rad/s
+    spec = GraphSpec(fleet_file=cfg / "mu_seven.yaml", workdir=run_dir / "logs",
+                     state_file=run_dir / "planner_state.yaml",
+                     sim_params={"servo_speed_counts_s": 6750.0}, planner_params={"max_speed": 0.5})
+    bag = run_dir / "bag"
+    try:
+        with Supervisor(spec) as sup:
+            client = ReconfigureClient("rhomorph_scenario_reconfig")
+            try:
+                client.wait_for_server(60.0)
+                need = ("/rhomorph/configuration", "/rhomorph/ground_truth", "/rhomorph/kinematic_tree",
+                        "/rhomorph/reconfigure/_action/feedback", "/rhomorph/reconfigure/_action/status")
+                with Recording(bag, wait_topics=need, timeout_s=60.0, log=run_dir / "logs" / "record.log",
+                               announce=log):
+                    sup.check_alive()
+                    time.sleep(1.0)   # the latched configuration and a few camera samples first
+                    outcome = client.send(pairs_to_goal(goal.pairs), 170.0)
+                    time.sleep(1.5)   # the planner re-publishes the final configuration
+                log(format_result(outcome.result))
+                if not outcome.result.success:
+                    raise ScenarioError(f"μ -> F failed: {outcome.result.error_msg}")
+            finally:
+                client.close()
+    except (SupervisorError, ClientError) as err:
+        raise ScenarioError(f"reconfig run: {err} (logs in {run_dir / 'logs'})") from err
+    log(f"reconfig: bag at {bag}")
+    return bag
+
+
 def build_parser() -> argparse.ArgumentParser:
     """Options of `scenario`."""
     p = argparse.ArgumentParser(prog="scenario", description=__doc__.split("\n")[0],
                                 formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("which", nargs="?", choices=("chain", "docking", "all"), default="all")
+    p.add_argument("which", nargs="?", choices=("chain", "docking", "reconfig", "all"), default="all")
     p.add_argument("-o", "--output", type=Path, required=True, help="output directory (must not exist)")
     p.add_argument("--trials", type=int, default=7, help="docking trials (1..20)")
     p.add_argument("--swings", type=int, default=len(CHAIN_SWINGS), help=f"chain configurations (2..{len(CHAIN_SWINGS)})")
@@ -321,6 +366,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             steps = docking_steps(args.trials, args.hold)
             runs.append(("docking", run_one("docking", DOCKING_FLEET, steps, out, args.camera_noise_mm,
                                             args.seed, log), "docking,frames"))
+        if args.which in ("reconfig", "all"):
+            runs.append(("reconfig", run_reconfig(out, log), "frames"))
         if args.no_analyze:
             return 0
         index = ["# RhoMorph experiments on fake hardware", ""]

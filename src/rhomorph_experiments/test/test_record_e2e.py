@@ -7,6 +7,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import pytest
 import yaml
 from rhomorph_experiments.mcapio import scan_mcap
 from rhomorph_experiments.msgdefs import typestore_from_schemas
@@ -205,3 +206,14 @@ def test_demo_recording_helper(processes: ProcessGroup, tmp_path: Path) -> None:
     meta, msgs = _decode_all(bag)
     assert {t: len(v) for t, v in msgs.items()} == published
     assert "bag closed" in rec.log_path.read_text()
+    # the hook form (start/stop) replacing the earlier bag, and saying where it is
+    said: list[str] = []
+    rec = Recording(bag, overwrite=True, announce=said.append).start()
+    assert rec.stop() == bag.resolve()
+    assert said[0] == f"recording to {bag.resolve()}" and said[1].startswith("bag closed in ")
+    assert str(bag.resolve()) in said[1]
+    (bag / "notes.txt").write_text("mine")
+    from rhomorph_experiments.errors import ScenarioError
+    with pytest.raises(ScenarioError, match="not a bag, not removed"):
+        Recording(bag, overwrite=True).start()
+    assert (bag / "notes.txt").exists()

@@ -112,3 +112,32 @@ def test_docking_trials_and_frames(tmp_path: Path) -> None:
     assert (ana / "frames.png").read_bytes()[:8] == PNG
     assert (ana / "docking.png").read_bytes()[:8] == PNG
     assert math.isfinite(float(trials[0]["measured_tangential_mm"]))
+
+
+def test_reconfiguration_mu_to_f_through_the_planner(tmp_path: Path) -> None:
+    from rhomorph_kinematics.configuration import load_fleet_file
+    from rhomorph_planner.persistence import load_configuration
+
+    out = tmp_path / "run"
+    _scenario(out, "reconfig")
+    run = out / "reconfig"
+    frames = _rows(run / "analysis" / "frames.csv")
+    from ament_index_python.packages import get_package_share_directory
+
+    mu = load_fleet_file(Path(get_package_share_directory("rhomorph_bringup")) / "config" / "mu_seven.yaml")
+    final, _parents = load_configuration(run / "planner_state.yaml")
+    assert frames[0]["connections"] == " ".join(str(c) for c in sorted(mu.connections))
+    assert frames[-1]["connections"] == " ".join(str(c) for c in sorted(final.connections))
+    assert len(frames) >= 3                                   # μ, the intermediate states, F
+    assert (run / "analysis" / "frames.png").read_bytes()[:8] == PNG
+    # the action's feedback and status went into the bag and decode from the embedded definitions
+    with Reader(run / "bag") as reader:
+        store = typestore_from_schemas({(c.msgtype, c.msgdef.data) for c in reader.connections})
+        fb, status = [], []
+        for conn, _t, raw in reader.messages():
+            if conn.topic == "/rhomorph/reconfigure/_action/feedback":
+                fb.append(store.deserialize_cdr(raw, conn.msgtype).feedback)
+            elif conn.topic == "/rhomorph/reconfigure/_action/status":
+                status += [s.status for s in store.deserialize_cdr(raw, conn.msgtype).status_list]
+    assert fb and {f.steps_total for f in fb} == {2} and max(f.step for f in fb) == 1
+    assert 4 in status                                         # STATUS_SUCCEEDED
