@@ -302,17 +302,31 @@ class KinematicTree:
         return Poses(self, u, z, sigma, th)
 
     def _compose(self, sigma: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.complex128], npt.NDArray[np.complex128]]:
-        """Return (u, z) of every module frame in the base frame, by pointer jumping."""
+        """Return (u, z) of every module frame in the base frame, by pointer jumping.
+
+        sigma has shape (N,) or (batch, N) in BFS order; the outputs have the same shape.
+        """
         w = np.exp(1j * sigma)
-        wp = w[self._parent_idx]
+        if w.ndim == 1:  # the hot path: plain fancy indexing is ~30 % faster than [..., idx]
+            wp = w[self._parent_idx]
+            z = self._c0 + self._c1 * (A_MM * wp)
+            u = -self._dir * np.where(self._k_odd, wp, 1.0)
+            u[self._is_root] = 1.0
+            z[self._is_root] = 0.0
+            for anc in self._jumps:
+                ua = u[anc]
+                z = z[anc] + ua * z
+                u = ua * u
+            return u, z
+        wp = w[..., self._parent_idx]
         # child frame = (midpoint of parent's Ek, direction(Ek) + π)
         z = self._c0 + self._c1 * (A_MM * wp)
         u = -self._dir * np.where(self._k_odd, wp, 1.0)
-        u[self._is_root] = 1.0
-        z[self._is_root] = 0.0
+        u[..., self._is_root] = 1.0
+        z[..., self._is_root] = 0.0
         for anc in self._jumps:
-            ua = u[anc]
-            z = z[anc] + ua * z
+            ua = u[..., anc]
+            z = z[..., anc] + ua * z
             u = ua * u
         return u, z
 
@@ -333,9 +347,10 @@ class KinematicTree:
             frames[m] = frames[p] @ edge_transform(k, sigma_from_theta(th[p], self.e0_edge[p]))
         return frames
 
-    def edge_segment(self, poses: Poses, module: int, physical_edge: int) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
-        """Return (start, end) of a module's physical edge in the base frame [mm]."""
-        return poses.edge_segment(module, physical_edge)
+    def edge_segment(self, module: int, physical_edge: int, poses: Poses | None = None,
+                     ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Return (start, end) of a module's physical edge in the base frame [mm] (poses: default FK at config θ)."""
+        return (poses if poses is not None else self.forward()).edge_segment(module, physical_edge)
 
     def loop_residuals(self, poses: Poses) -> list[LoopResidual]:
         """Return, per cut connection, the midpoint distance [mm] and antiparallel error [deg]."""
