@@ -23,7 +23,7 @@ from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
 
 from . import conversions as cv
 from . import protocol as p
-from .control import Calibration, ControllerConfig, ThetaController
+from .control import Calibration, ControllerConfig, ThetaController, validate_theta_target
 from .errors import CommandRejectedError, DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, GatewayConfig, load_driver_config, read_ports_file
 from .link import GatewayLink, LinkConfig
@@ -58,6 +58,7 @@ class ModuleDriver(Node):
         self._tel: p.Telemetry | None = None
         self._theta = math.nan
         self._pending_target: tuple[float, float] | None = None
+        self._speed = 0  # servo speed [counts/s] of the current target (0 = module default)
         self._last_seq: int | None = None
         self._tel_count = 0
         self._snap = (time.monotonic(), 0, 0, 0)
@@ -108,7 +109,6 @@ class ModuleDriver(Node):
     @staticmethod
     def controller_validate(target: float, max_speed: float) -> None:
         """Raise CommandRejectedError for a bad θ target [rad] / speed [rad/s]."""
-        from .control import validate_theta_target
         validate_theta_target(target, max_speed)
 
     def _start_target(self, target: float, max_speed: float, t_in: float) -> None:
@@ -162,7 +162,7 @@ class ModuleDriver(Node):
             flags = tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0)
             self._brownout = False
         if send is not None:
-            self._link.send(self.module_id, p.ServoTarget(send, getattr(self, "_speed", 0)), self._on_done)
+            self._link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
         self._publish(tel, theta, target, reached, flags)
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:

@@ -316,11 +316,12 @@ class GatewayLink:
                 continue
             try:
                 hello = self._handshake(ser)
+                if hello is None:
+                    self.last_error = f"{url}: no HELLO within {self.config.hello_timeout_s:.1f} s"
             except (serial.SerialException, OSError) as err:
                 self.last_error = f"{url}: {err}"
                 hello = None
             if hello is None:
-                self.last_error = self.last_error or f"{url}: no HELLO within {self.config.hello_timeout_s:.1f} s"
                 try:
                     ser.close()
                 except (serial.SerialException, OSError):
