@@ -176,6 +176,9 @@ class GatewayLink:
             if supersede:
                 for old in [c for c in self._queue if c.module == module and c.kind == cmd.kind]:
                     self._queue.remove(old)
+                    # the newer frame carries the older request too: its latency counts from the older one
+                    if old.t_request == old.t_request and not old.t_request >= cmd.t_request:
+                        cmd.t_request = old.t_request
                     self._finish(old, False, "superseded by a newer command")
             self._queue.append(cmd)
         self._pump()
