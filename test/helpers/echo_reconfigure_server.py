@@ -30,6 +30,13 @@ class EchoServer(Node):
 
     def execute_callback(self, handle):  # type: ignore[no-untyped-def]
         pairs = handle.request.pairs
+        # The client's feedback subscription may not be matched yet by DDS discovery when
+        # the goal arrives; feedback sent before that is dropped. Wait for it (bounded).
+        deadline = time.monotonic() + 10.0
+        while self.count_subscribers("/rhomorph/reconfigure/_action/feedback") < 1:
+            if time.monotonic() > deadline:
+                break
+            time.sleep(0.01)
         phases = (Reconfigure.Feedback.PHASE_MORPH, Reconfigure.Feedback.PHASE_CONNECT,
                   Reconfigure.Feedback.PHASE_DISCONNECT, Reconfigure.Feedback.PHASE_MORPH_BACK)
         for i, pair in enumerate(pairs):
