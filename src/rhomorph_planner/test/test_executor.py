@@ -1,0 +1,155 @@
+"""Executor state machine on a simulated FleetIO (pure: simulated clock, first-order servos)."""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import pytest
+from rhomorph_kinematics.configuration import Connection
+
+from rhomorph_planner.algorithm import Planner
+from rhomorph_planner.errors import ErrorCode
+from rhomorph_planner.executor import (ExecutionSettings, Executor, Magnet, ThetaReading,
+                                       physical_minimum_s, synchronised_speeds)
+
+from planner_fleets import PAIR_A, demo, three
+
+
+class SimFleet:
+    """θ moves toward the target at the commanded speed; time advances only in sleep()."""
+
+    def __init__(self, thetas: dict[int, float], dt: float = 0.01) -> None:
+        self.t = 0.0
+        self.dt = dt
+        self.th = dict(thetas)
+        self.target = dict(thetas)
+        self.speed = {m: 0.0 for m in thetas}
+        self.log: list[tuple[float, str, int, object]] = []
+        self.silent_after: dict[int, float] = {}
+        self.stuck: set[int] = set()
+        self.latches: frozenset[Connection] | None = None
+        self.stamp = {m: 0.0 for m in thetas}
+
+    def now(self) -> float:
+        return self.t
+
+    def sleep(self, seconds: float) -> None:
+        end = self.t + max(seconds, 1e-6)
+        while self.t < end:
+            self.t += self.dt
+            for m in self.th:
+                if m not in self.stuck:
+                    d = self.target[m] - self.th[m]
+                    step = self.speed[m] * self.dt
+                    self.th[m] += max(-step, min(step, d))
+                if self.t < self.silent_after.get(m, math.inf):
+                    self.stamp[m] = self.t
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        assert max_speed > 0
+        self.target[module], self.speed[module] = target_theta, max_speed
+        self.log.append((self.t, "servo", module, target_theta))
+
+    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
+        self.log.append((self.t, "magnet", module, tuple(edges)))
+
+    def theta(self, module: int) -> ThetaReading | None:
+        return ThetaReading(self.th[module], self.stamp[module])
+
+    def latched(self) -> frozenset[Connection] | None:
+        return self.latches
+
+    def releases(self) -> list[tuple[int, int]]:
+        return [(m, e.index(Magnet.RELEASE)) for _, k, m, e in self.log
+                if k == "magnet" and Magnet.RELEASE in e]  # type: ignore[union-attr, operator]
+
+
+def _run(fleet: SimFleet, plan, **kw):  # type: ignore[no-untyped-def]
+    return Executor(fleet, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2)).run(plan, **kw)
+
+
+def test_synchronised_speeds_make_every_module_arrive_together() -> None:
+    speeds, duration = synchronised_speeds({1: 1.0, 2: 1.0, 3: 2.0}, {1: 1.5, 2: 0.75, 3: 2.1}, 0.5)
+    assert duration == pytest.approx(1.0)
+    for m, travel in {1: 0.5, 2: 0.25, 3: 0.1}.items():
+        assert travel / speeds[m] == pytest.approx(duration)
+
+
+def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    fleet.latches = frozenset(three().connections)
+    feedback = []
+
+    def confirm_latch_when_aligned() -> bool:  # the "sensor": the new latch appears at 120°
+        if all(abs(fleet.th[m] - math.radians(120)) < 0.01 for m in (1, 2, 3)):
+            fleet.latches = frozenset(fleet.latches | {PAIR_A.connect})  # type: ignore[operator]
+        if fleet.releases():
+            fleet.latches = frozenset(plan.final.connections)
+        return False
+
+    result = _run(fleet, plan, on_feedback=feedback.append, cancel_requested=confirm_latch_when_aligned)
+    assert result.success, result.message
+    assert result.configuration.connections == plan.final.connections
+    assert fleet.releases() == [(3, 3)]  # single-sided: the child's own magnet on P3
+    kinds = [(k, m, e) for _, k, m, e in fleet.log if k == "magnet"]
+    i_release = next(i for i, (_, _, e) in enumerate(kinds) if Magnet.RELEASE in e)  # type: ignore[operator]
+    i_holds = [i for i, (_, m, e) in enumerate(kinds) if Magnet.HOLD in e and m in (2, 3)]  # type: ignore[operator]
+    assert len(i_holds) >= 2 and sorted(i_holds)[1] < i_release  # both new connectors first
+    phases = [f.phase.name for f in feedback]
+    assert phases.index("CONNECT") < phases.index("DISCONNECT") < phases.index("MORPH_BACK")
+    assert feedback[-1].phase.name == "DONE" and feedback[-1].progress == 1.0
+    # synchronised: all three modules reach 120° in the same 10 ms tick
+    assert physical_minimum_s(plan, 0.5, 0.0) == pytest.approx(2 * math.radians(30) / 0.5)
+
+
+def test_cancel_mid_morph_holds_theta_and_releases_nothing() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    result = _run(fleet, plan, cancel_requested=lambda: fleet.t > 0.3)
+    assert result.code == ErrorCode.CANCELED and not result.success
+    assert fleet.releases() == []
+    holds = [(m, th) for t, k, m, th in fleet.log if k == "servo" and t > 0.3]
+    assert sorted(m for m, _ in holds) == [1, 2, 3]
+    for m, th in holds:  # the hold target is the measured θ, between 90° and 120°
+        assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]
+    assert result.configuration.connections == three().connections
+
+
+def test_a_module_going_silent_stops_with_its_code() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    fleet.silent_after[2] = 0.25
+    result = _run(fleet, plan)
+    assert result.code == ErrorCode.MODULE_SILENT and "M2" in result.message
+    assert fleet.releases() == []
+
+
+def test_a_latch_that_never_confirms_stops_before_any_release() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    fleet.latches = frozenset(three().connections)  # the sensor never sees the new latch
+    result = _run(fleet, plan)
+    assert result.code == ErrorCode.LATCH_NOT_CONFIRMED and "M2 P1 – M3 P0" in result.message
+    assert fleet.releases() == []
+    assert result.steps_executed == 0
+
+
+def test_a_stuck_module_times_out() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    fleet.stuck.add(1)
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, deadline_margin_s=0.5)).run(plan)
+    assert result.code == ErrorCode.TIMEOUT and "M1" in result.message
+    assert fleet.releases() == []
+
+
+def test_mu_to_f_runs_on_the_simulated_fleet_with_fk_confirmation() -> None:
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    plan = Planner().plan(config, pairs)
+    fleet = SimFleet(config.thetas())
+    result = _run(fleet, plan)
+    assert result.success, result.message
+    assert result.steps_executed == 2
+    assert result.configuration.connections == plan.final.connections
+    assert sorted(fleet.releases()) == [(6, 2), (7, 3)]
