@@ -1,0 +1,78 @@
+"""End to end on fake hardware: the paper's (a) and (b) succeed with exactly the planned result.
+
+Real processes over DDS: fake_hardware (pty serial), the fleet drivers, the kinematics node
+and the planner; the test sends the goal and checks the simulator's own latches.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
+from test_e2e_support import (CONFIG_DIR, Probe, cells, connections, start_hardware,
+                              start_planner, thetas_deg)
+
+A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
+A_CELLS = {1: ((0, 0), 0), 2: ((1, 0), 1), 3: ((1, 1), 0)}
+B_FINAL = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (4, 0, 7, 1), (5, 1, 7, 2),
+           (6, 1, 7, 3)}
+B_CELLS = {1: ((0, 2), 0), 2: ((1, 2), 0), 3: ((2, 2), 0), 4: ((3, 2), 0), 5: ((2, 1), 0),
+           6: ((3, 0), 1), 7: ((3, 1), 1)}
+
+
+def _pairs(name: str) -> list[tuple[list[int], list[int]]]:
+    doc = yaml.safe_load((CONFIG_DIR / name).read_text())
+    return [(p["connect"], p["disconnect"]) for p in doc["pairs"]]
+
+
+@pytest.mark.slow
+def test_paper_a_three_module_morphpivoting(processes: ProcessGroup, ros_node: RosTestNode,
+                                             tmp_path: Path) -> None:
+    fleet = CONFIG_DIR / "three_module.yaml"
+    state = tmp_path / "state.yaml"
+    start_hardware(processes, fleet, tmp_path)
+    processes.start("kinematics", [executable("rhomorph_kinematics", "kinematics"), "--ros-args",
+                                   "-p", f"fleet_file:={fleet}"])
+    start_planner(processes, fleet, state)
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    wait_for(lambda: len(probe.theta) == 3, 20.0, what="θ of every module")
+    feedback: list = []
+    result = probe.result(probe.send(probe.goal(_pairs("three_module_pairs.yaml")), feedback))
+    assert result.success, result.error_msg
+    assert (result.steps_executed, result.steps_total) == (1, 1)
+    assert connections(result.final_configuration) == A_FINAL
+    assert cells(result.final_configuration) == A_CELLS
+    # the simulator agrees: exactly these two latches
+    wait_for(lambda: probe.latches == A_FINAL, 10.0, what="ground-truth latches of (a)")
+    # the morph was the paper's: every module driven to 120°, then back to 90°
+    targets = sorted({round(math.degrees(t)) for _, t in probe.servo})
+    assert targets == [90, 120]
+    assert probe.releases() == [(3, 3)]  # M3 releases its own P3 (single-sided)
+    phases = [f.phase for f in feedback]
+    assert phases[0] == 0 and 1 in phases and 4 in phases and phases[-1] == 5
+    # persisted atomically, and published transient_local for late joiners
+    saved = yaml.safe_load(state.read_text())
+    assert sorted(tuple(c) for c in saved["connections"]) == sorted(A_FINAL)
+    wait_for(lambda: connections(probe.configuration) == A_FINAL, 10.0, what="/rhomorph/configuration")
+    assert all(abs(t - 90.0) < 1.5 for t in thetas_deg(probe.configuration).values())
+
+
+@pytest.mark.slow
+def test_paper_b_mu_to_f(processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    fleet = CONFIG_DIR / "mu_seven.yaml"
+    start_hardware(processes, fleet, tmp_path)
+    start_planner(processes, fleet, tmp_path / "state.yaml")
+    probe = Probe(ros_node, range(1, 8))
+    probe.wait_server()
+    wait_for(lambda: len(probe.theta) == 7, 20.0, what="θ of every module")
+    result = probe.run(_pairs("mu_to_f_pairs.yaml"), timeout=120.0)
+    assert result.success, result.error_msg
+    assert result.steps_executed == 2
+    assert connections(result.final_configuration) == B_FINAL
+    assert cells(result.final_configuration) == B_CELLS
+    wait_for(lambda: probe.latches == B_FINAL, 10.0, what="ground-truth latches of the F")
+    assert sorted(probe.releases()) == [(6, 2), (7, 3)]

@@ -1,0 +1,175 @@
+"""Support for the planner's end-to-end tests: fleet files, the process graph, a DDS probe.
+
+Not a mock: the probe is an rclpy node that watches the real command topics, the
+simulator's ground-truth latches and the planner's configuration, and talks to the real
+/rhomorph/reconfigure action server.
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections.abc import Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import yaml
+from rclpy.action import ActionClient
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+
+from ros_testing import WORKSPACE, ProcessGroup, RosTestNode, executable, wait_for
+
+CONFIG_DIR = WORKSPACE / "src" / "rhomorph_bringup" / "config"
+SERVO_SPEED = 13500.0   # fake servo ≈ 60°/s at 90°: keeps the suite short
+PLANNER_SPEED = 1.0     # rad/s, below the servo limit
+
+
+def write_fleet(path: Path, cells: Mapping[int, tuple[int, int]],
+                orientations: Mapping[int, int] | None = None, name: str = "test") -> Path:
+    """A fleet file at θ = 90° with every adjacent face latched and one gateway."""
+    orientations = orientations or {}
+    doc = {"fleet": {"name": name, "root": min(cells), "root_edge": 0},
+           "modules": [{"id": m, "cell": list(c), "orientation": orientations.get(m, 0),
+                        "theta_deg": 90} for m, c in sorted(cells.items())],
+           "connections": "lattice",
+           "gateways": [{"name": "gw0", "port": "/dev/null", "baud": 1000000,
+                         "modules": sorted(cells)}]}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def _args(params: Mapping[str, Any]) -> list[str]:
+    out = ["--ros-args"]
+    for k, v in params.items():
+        out += ["-p", f"{k}:={v}"]
+    return out
+
+
+def start_hardware(processes: ProcessGroup, fleet: Path, tmp: Path,
+                   sim_params: Mapping[str, Any] | None = None) -> None:
+    """fake_hardware + fleet drivers for `fleet` (ports through a ports file)."""
+    ports = tmp / "ports.json"
+    processes.start("fake_hardware", [executable("rhomorph_driver", "fake_hardware")] + _args(
+        {"fleet_file": fleet, "ports_file": ports, "servo_speed_counts_s": SERVO_SPEED,
+         **(sim_params or {})}))
+    wait_for(ports.exists, 30.0, what="the fake hardware's ports file")
+    processes.start("fleet", [executable("rhomorph_driver", "fleet")] + _args(
+        {"fleet_file": fleet, "ports_file": ports}))
+
+
+def start_planner(processes: ProcessGroup, fleet: Path, state: Path | None = None,
+                  name: str = "planner", **params: Any) -> None:
+    """The planner under test."""
+    p: dict[str, Any] = {"fleet_file": fleet, "max_speed": PLANNER_SPEED}
+    if state is not None:
+        p["state_file"] = state
+    p.update(params)
+    processes.start(name, [executable("rhomorph_planner", "planner")] + _args(p))
+
+
+class Probe:
+    """Counts commands, keeps the latest latches / configuration / θ, sends goals."""
+
+    def __init__(self, ros: RosTestNode, modules: Iterable[int]) -> None:
+        from rhomorph_msgs.action import Reconfigure
+        from rhomorph_msgs.msg import FleetConfiguration, MagnetCommand, ServoCommand
+        from sensor_msgs.msg import JointState
+
+        self.ros = ros
+        node = ros.node
+        self._lock = threading.Lock()
+        self.servo: list[tuple[int, float]] = []
+        self.magnet: list[tuple[int, tuple[int, ...]]] = []
+        self.latches: frozenset[tuple[int, int, int, int]] | None = None
+        self.configuration: Any = None
+        self.theta: dict[int, float] = {}
+        cmd_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
+        latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                                 durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        for m in modules:
+            ns = f"/rhomorph/module_{m}"
+            node.create_subscription(ServoCommand, f"{ns}/servo_command",
+                                     lambda msg, m=m: self._add(self.servo, (m, msg.target_theta)),
+                                     cmd_qos)
+            node.create_subscription(MagnetCommand, f"{ns}/magnet_command",
+                                     lambda msg, m=m: self._add(self.magnet, (m, tuple(msg.edges))),
+                                     cmd_qos)
+            node.create_subscription(JointState, f"{ns}/joint_states",
+                                     lambda msg, m=m: self.theta.__setitem__(m, msg.position[0]),
+                                     10)
+        node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches",
+                                 self._on_latches, latched_qos)
+        node.create_subscription(FleetConfiguration, "/rhomorph/configuration",
+                                 lambda msg: setattr(self, "configuration", msg), latched_qos)
+        self.client = ActionClient(node, Reconfigure, "/rhomorph/reconfigure")
+        self.Reconfigure = Reconfigure
+
+    def _add(self, bucket: list[Any], item: Any) -> None:
+        with self._lock:
+            bucket.append(item)
+
+    def _on_latches(self, msg: Any) -> None:
+        self.latches = frozenset((c.module_a, c.edge_a, c.module_b, c.edge_b)
+                                 for c in msg.connections)
+
+    def commands(self) -> int:
+        """Servo + magnet commands seen so far."""
+        with self._lock:
+            return len(self.servo) + len(self.magnet)
+
+    def releases(self) -> list[tuple[int, int]]:
+        """(module, edge) of every RELEASE seen."""
+        with self._lock:
+            return [(m, e) for m, edges in self.magnet for e, a in enumerate(edges) if a == 2]
+
+    def wait_server(self, timeout: float = 30.0) -> None:
+        """Wait for the action server and the planner's first configuration."""
+        assert self.client.wait_for_server(timeout_sec=timeout), "no /rhomorph/reconfigure"
+        wait_for(lambda: self.configuration is not None, timeout, what="/rhomorph/configuration")
+
+    def goal(self, pairs: Sequence[tuple[Sequence[int], Sequence[int]]], dry_run: bool = False,
+             max_speed: float = 0.0) -> Any:
+        """A Reconfigure goal from raw 4-tuples."""
+        from rhomorph_planner.conversions import pairs_to_goal
+
+        return pairs_to_goal(pairs, max_speed, dry_run)
+
+    def send(self, goal: Any, feedback: list[Any] | None = None) -> Any:
+        """Send a goal, return its goal handle (accepted)."""
+        fut = self.client.send_goal_async(
+            goal, feedback_callback=(lambda m: feedback.append(m.feedback)) if feedback is not None
+            else None)
+        handle = wait_for(lambda: fut.result() if fut.done() else None, 15.0, what="goal response")
+        assert handle.accepted
+        return handle
+
+    def result(self, handle: Any, timeout: float = 90.0) -> Any:
+        """Block until the goal's result."""
+        fut = handle.get_result_async()
+        return wait_for(lambda: fut.result() if fut.done() else None, timeout,
+                        what="the goal's result").result
+
+    def run(self, pairs: Sequence[tuple[Sequence[int], Sequence[int]]], timeout: float = 90.0,
+            **kw: Any) -> Any:
+        """Send and wait."""
+        return self.result(self.send(self.goal(pairs, **kw)), timeout)
+
+
+def connections(msg: Any) -> set[tuple[int, int, int, int]]:
+    """Connections of a FleetConfiguration as 4-tuples."""
+    return {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}
+
+
+def cells(msg: Any) -> dict[int, tuple[tuple[int, int], int]]:
+    """id -> ((cell_x, cell_y), orientation) of a FleetConfiguration."""
+    return {m.id: ((m.cell_x, m.cell_y), m.orientation) for m in msg.modules}
+
+
+def thetas_deg(msg: Any) -> dict[int, float]:
+    """id -> θ [deg] of a FleetConfiguration."""
+    return {m.id: math.degrees(m.theta) for m in msg.modules}
+
+
+def settle(seconds: float) -> None:
+    """Give late DDS messages time to arrive before counting (not a timing assertion)."""
+    time.sleep(seconds)
