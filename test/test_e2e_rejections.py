@@ -1,0 +1,79 @@
+"""Every rejection reason, produced by a goal built to trigger it, across processes.
+
+The planner proves the goal on the model before anything moves: each goal below is
+aborted with its own code and a message naming the step and the modules, and the test's
+probe (subscribed to every module's servo_command and magnet_command) sees no command.
+No hardware is needed for a verdict, so the planner runs alone here.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from ros_testing import ProcessGroup, RosTestNode, wait_for
+from test_e2e_support import Probe, connections, settle, start_planner, write_fleet
+
+THREE = ({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {2: 1, 3: 1})
+A = ([2, 1, 3, 0], [1, 2, 3, 3])
+
+CASES = {
+    # name: (fleet cells, orientations, goal pairs, extra goal fields, code, words in the message)
+    "invalid_empty": (THREE, [], {}, "INVALID_GOAL", ["no connect/disconnect pairs"]),
+    "invalid_speed": (THREE, [A], {"max_speed": 50.0}, "INVALID_GOAL", ["max_speed"]),
+    "unknown_module": (THREE, [([2, 1, 9, 0], A[1])], {}, "UNKNOWN_MODULE", ["step 1", "M9"]),
+    "unknown_edge_range": (THREE, [([2, 7, 3, 0], A[1])], {}, "UNKNOWN_EDGE", ["step 1", "7"]),
+    "unknown_edge_not_latched": (THREE, [(A[0], [2, 0, 3, 2])], {}, "UNKNOWN_EDGE",
+                                 ["step 1", "M2 P0 – M3 P2", "not a latched"]),
+    "unknown_edge_step_two": (THREE, [A, A], {}, "UNKNOWN_EDGE", ["step 2", "already latched"]),
+    "would_split": (({1: (0, 0), 2: (1, 0), 3: (0, 1), 4: (2, 0)}, {2: 1, 3: 1}),
+                    [(A[0], [2, 0, 4, 3])], {}, "WOULD_SPLIT", ["step 1", "M2 P0 – M4 P3", "split"]),
+    "unreachable": (({1: (0, 0), 2: (1, 0), 3: (2, 0)}, {}), [([1, 2, 3, 2], [1, 1, 2, 3])], {},
+                    "UNREACHABLE", ["step 1", "M1 P2 – M3 P2"]),
+    "theta_out_of_range": (({1: (0, 0), 2: (0, 1)}, {}), [([1, 1, 2, 3], [1, 2, 2, 0])], {},
+                           "THETA_OUT_OF_RANGE", ["step 1", "range"]),
+    "collision": (({1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 2)}, {}),
+                  [([4, 1, 5, 0], [1, 1, 4, 3])], {}, "COLLISION", ["step 1", "M4 and M5", "collide"]),
+    "torque_insufficient": (({1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 1)}, {}),
+                            [([3, 1, 5, 2], [2, 2, 3, 0])], {}, "TORQUE_INSUFFICIENT",
+                            ["step 1", "M3", "45.0°"]),
+}
+
+
+@pytest.mark.slow
+def test_every_rejection_reason_moves_nothing(processes: ProcessGroup, ros_node: RosTestNode,
+                                              tmp_path: Path) -> None:
+    from rhomorph_msgs.action import Reconfigure
+
+    fleets: dict[tuple, list[str]] = {}
+    for name, (fleet, *_rest) in CASES.items():
+        key = (tuple(sorted(fleet[0].items())), tuple(sorted(fleet[1].items())))
+        fleets.setdefault(key, []).append(name)
+    probe = Probe(ros_node, range(1, 10))
+    verdicts = {}
+    for n, (key, names) in enumerate(fleets.items()):
+        path = write_fleet(tmp_path / f"fleet{n}.yaml", dict(key[0]), dict(key[1]))
+        start_planner(processes, path, name=f"planner{n}")
+        from rhomorph_kinematics.configuration import load_fleet_file
+
+        want = {tuple(c.as_list()) for c in load_fleet_file(path).connections}
+        # this planner's own configuration (not a late message of the previous one)
+        wait_for(lambda: probe.configuration is not None
+                 and connections(probe.configuration) == want, 30.0, what=f"planner{n}")
+        probe.wait_server()
+        for name in names:
+            _, pairs, extra, code, words = CASES[name]
+            goal = probe.goal(pairs, **extra)
+            result = probe.result(probe.send(goal), 30.0)
+            verdicts[name] = result
+            assert not result.success, name
+            assert result.error_code == getattr(Reconfigure.Result, f"ERROR_{code}"), (
+                name, result.error_code, result.error_msg)
+            for w in words:
+                assert w in result.error_msg, (name, w, result.error_msg)
+            assert result.steps_executed == 0
+            assert len(result.final_configuration.modules) == len(key[0])
+        processes.stop(f"planner{n}")
+    settle(0.5)
+    assert probe.commands() == 0, (probe.servo, probe.magnet)
+    assert set(verdicts) == set(CASES)
