@@ -378,10 +378,19 @@ class Executor:
         return out
 
     def _measured_config(self) -> Configuration:
+        """After a stop: measured θ, and the latch source's connections when there is one."""
         try:
-            return self._current.with_thetas(self._measured_thetas())
+            config = self._current.with_thetas(self._measured_thetas())
         except kerr.KinematicsError:
-            return self._current
+            config = self._current
+        latched = self.io.latched()
+        if latched is not None and latched != config.connections:
+            try:
+                config = Configuration(config.modules, latched, config.root, config.root_edge,
+                                       name=config.name, base_frame=config.base_frame).validate()
+            except kerr.KinematicsError:
+                pass  # keep the planner's own view if the sensor's is not a valid fleet
+        return config
 
     def _prefer(self, config: Configuration) -> dict[int, Connection]:
         return self._prefer_from(self._parents, config)
