@@ -1,0 +1,113 @@
+"""End to end: a planner restart resumes from the persisted configuration; the reconfigure
+client (dry run, verdict exit codes, Ctrl-C cancel); the bringup supervisor."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
+from test_e2e_support import (CONFIG_DIR, Probe, cells, connections, start_hardware,
+                              start_planner)
+
+FLEET = CONFIG_DIR / "three_module.yaml"
+A = [([2, 1, 3, 0], [1, 2, 3, 3])]
+A_BACK = [([1, 2, 3, 3], [2, 1, 3, 0])]        # the inverse morphpivoting
+A_START = {(1, 1, 2, 2), (1, 2, 3, 3)}
+A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
+
+
+@pytest.mark.slow
+def test_restart_resumes_from_the_persisted_configuration(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    state = tmp_path / "state.yaml"
+    start_hardware(processes, FLEET, tmp_path)
+    start_planner(processes, FLEET, state)
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    wait_for(lambda: len(probe.theta) == 3, 20.0, what="θ")
+    assert probe.run(A).success
+    processes.stop("planner")
+    probe.configuration = None
+    start_planner(processes, FLEET, state, name="planner_again")  # same fleet_file, same state
+    wait_for(lambda: probe.configuration is not None
+             and connections(probe.configuration) == A_FINAL, 30.0,
+             what="the restarted planner's configuration")
+    assert cells(probe.configuration)[3] == ((1, 1), 0)
+    probe.wait_server()
+    # the old pair is now invalid (M2.P1 is latched) and the inverse one is feasible
+    stale = probe.run(A, timeout=30.0)
+    assert stale.error_code == stale.ERROR_UNKNOWN_EDGE and "already latched" in stale.error_msg
+    back = probe.run(A_BACK)
+    assert back.success, back.error_msg
+    assert connections(back.final_configuration) == A_START
+    wait_for(lambda: probe.latches == A_START, 10.0, what="latches back to the start")
+    saved = yaml.safe_load(state.read_text())
+    assert sorted(tuple(c) for c in saved["connections"]) == sorted(A_START)
+
+
+def _client(args: list[str], **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
+    return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=dict(os.environ, PYTHONUNBUFFERED="1"), **kw)
+
+
+@pytest.mark.slow
+def test_reconfigure_client_dry_run_verdicts_and_ctrl_c(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    start_hardware(processes, FLEET, tmp_path)
+    start_planner(processes, FLEET, tmp_path / "state.yaml")
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    wait_for(lambda: len(probe.theta) == 3, 20.0, what="θ")
+    pairs = CONFIG_DIR / "three_module_pairs.yaml"
+    out, _ = _client([str(pairs), "--dry-run"]).communicate(timeout=60)
+    assert "SUCCESS" in out and "dry run" in out, out
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("pairs:\n  - {connect: [2, 1, 9, 0], disconnect: [1, 2, 3, 3]}\n")
+    proc = _client([str(bad)])
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 2 and "UNKNOWN_MODULE" in out, out  # ERROR_UNKNOWN_MODULE
+    assert probe.commands() == 0
+    slow = tmp_path / "slow.yaml"
+    slow.write_text("pairs:\n  - {connect: [2, 1, 3, 0], disconnect: [1, 2, 3, 3]}\n"
+                    "max_speed: 0.15\n")
+    proc = _client([str(slow)], start_new_session=True)
+    wait_for(lambda: len(probe.servo) >= 3, 30.0, what="the morph to start")
+    os.killpg(proc.pid, signal.SIGINT)
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 10, out  # ERROR_CANCELED
+    assert "canceling" in out and "CANCELED" in out
+    assert probe.releases() == []
+    assert probe.latches == A_START
+
+
+@pytest.mark.slow
+def test_bringup_starts_the_graph_and_stops_it_on_ctrl_c(tmp_path: Path,
+                                                          ros_node: RosTestNode) -> None:
+    proc = subprocess.Popen([executable("rhomorph_bringup", "bringup"), "--fleet", str(FLEET),
+                             "--workdir", str(tmp_path), "--state-file",
+                             str(tmp_path / "state.yaml")],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        probe = Probe(ros_node, [1, 2, 3])
+        probe.wait_server(60.0)
+        wait_for(lambda: len(probe.theta) == 3, 30.0, what="θ from the drivers")
+        assert connections(probe.configuration) == A_START
+        dry = probe.run(A, dry_run=True, timeout=30.0)
+        assert dry.success and "nothing moved" in dry.error_msg
+        os.killpg(proc.pid, signal.SIGINT)
+        out, _ = proc.communicate(timeout=60)
+        assert proc.returncode == 0, out
+        assert "all processes stopped" in out
+        for name in ("fake_hardware", "fleet", "kinematics", "planner"):
+            assert (tmp_path / f"{name}.log").exists()
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(timeout=10)
