@@ -19,7 +19,7 @@ from typing import Protocol
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection
-from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.constants import A_MM, THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
@@ -126,26 +126,43 @@ _W = {Phase.MORPH: 0.4, Phase.CONNECT: 0.1, Phase.DISCONNECT: 0.1, Phase.MORPH_B
 _BEFORE = {Phase.MORPH: 0.0, Phase.CONNECT: 0.4, Phase.DISCONNECT: 0.5, Phase.MORPH_BACK: 0.6}
 
 
+def _cable_speed_mm_s(max_speed: float) -> float:
+    """Cable winding speed [mm/s] that moves θ at `max_speed` [rad/s] at θ = 90° (|dL/dθ| = 2a sin(θ/2))."""
+    return max_speed * 2.0 * A_MM * math.sin(math.pi / 4.0)
+
+
 def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
                         max_speed: float) -> tuple[dict[int, float], float]:
-    """Per-module speed limits [rad/s] so every module arrives at once, and that duration [s]."""
-    travel = {m: abs(targets[m] - start[m]) for m in targets}
+    """Per-module θ speed limits [rad/s, at each start θ] so every module arrives at once, and
+    the duration [s].
+
+    A module's servo winds its cable at a constant speed (the driver turns a θ speed at the
+    start θ into a constant servo speed), so arrival is synchronised in cable length
+    L(θ) = 4a cos(θ/2): the module with the longest cable travel winds at the speed limit
+    (`max_speed` read as the θ speed at 90°), the others slower, all for the same duration.
+    """
+    travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
+              for m in targets}
     longest = max(travel.values(), default=0.0)
-    if longest <= 0.0:
+    if longest <= 1e-9:
         return {m: max_speed for m in targets}, 0.0
-    duration = longest / max_speed
-    return {m: max(travel[m] / duration, 1e-3) for m in targets}, duration
+    duration = longest / _cable_speed_mm_s(max_speed)
+    speeds = {}
+    for m in targets:
+        cable_speed = travel[m] / duration  # mm/s
+        speeds[m] = max(cable_speed / (2.0 * A_MM * math.sin(start[m] / 2.0)), 1e-3)
+    return speeds, duration
 
 
 def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:
-    """Lower bound of a plan's execution time [s]: synchronised servo travel + magnet switching."""
+    """Lower bound of a plan's execution [s]: synchronised cable travel at the speed limit
+    (no acceleration, no slack) + one magnet switch for the latch and one for the release."""
     total = 0.0
     for step in plan.steps:
         start = step.before.thetas()
-        total += max((abs(t - start[m]) for m, t in step.morph_targets.items()), default=0.0) / max_speed
-        total += max((abs(t - step.morph_targets[m]) for m, t in step.back_targets.items()),
-                     default=0.0) / max_speed
-        total += 2.0 * magnet_switch_s  # latch on connect, release on disconnect
+        total += synchronised_speeds(start, step.morph_targets, max_speed)[1]
+        total += synchronised_speeds(dict(step.morph_targets), step.back_targets, max_speed)[1]
+        total += 2.0 * magnet_switch_s
     return total
 
 

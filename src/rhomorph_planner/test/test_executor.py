@@ -69,10 +69,19 @@ def _run(fleet: SimFleet, plan, **kw):  # type: ignore[no-untyped-def]
 
 
 def test_synchronised_speeds_make_every_module_arrive_together() -> None:
-    speeds, duration = synchronised_speeds({1: 1.0, 2: 1.0, 3: 2.0}, {1: 1.5, 2: 0.75, 3: 2.1}, 0.5)
-    assert duration == pytest.approx(1.0)
-    for m, travel in {1: 0.5, 2: 0.25, 3: 0.1}.items():
-        assert travel / speeds[m] == pytest.approx(duration)
+    from rhomorph_kinematics.mechanics import cable_length_mm
+
+    start = {1: math.radians(90), 2: math.radians(90), 3: math.radians(120)}
+    target = {1: math.radians(135), 2: math.radians(67.5), 3: math.radians(90)}
+    speeds, duration = synchronised_speeds(start, target, 0.5)
+    # a constant-speed servo (θ speed read at the start θ) winds |ΔL| in exactly `duration`
+    times = {}
+    for m in start:
+        cable_speed = speeds[m] * 280.0 * math.sin(start[m] / 2.0)
+        times[m] = abs(cable_length_mm(target[m]) - cable_length_mm(start[m])) / cable_speed
+    assert all(t == pytest.approx(duration) for t in times.values())
+    assert max(speeds.values()) == pytest.approx(speeds[1]) and speeds[1] == pytest.approx(
+        0.5 * math.sin(math.pi / 4) / math.sin(math.pi / 4))  # the longest winds at the limit
 
 
 def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
@@ -100,7 +109,9 @@ def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
     assert phases.index("CONNECT") < phases.index("DISCONNECT") < phases.index("MORPH_BACK")
     assert feedback[-1].phase.name == "DONE" and feedback[-1].progress == 1.0
     # synchronised: all three modules reach 120° in the same 10 ms tick
-    assert physical_minimum_s(plan, 0.5, 0.0) == pytest.approx(2 * math.radians(30) / 0.5)
+    # two phases of |ΔL| = 4a(cos 45° − cos 60°) at 0.5 rad/s × 2a sin 45° of cable per second
+    phase = 560.0 * (math.cos(math.pi / 4) - 0.5) / (0.5 * 280.0 * math.sin(math.pi / 4))
+    assert physical_minimum_s(plan, 0.5, 0.05) == pytest.approx(2 * phase + 0.1)
 
 
 def test_cancel_mid_morph_holds_theta_and_releases_nothing() -> None:
