@@ -119,6 +119,7 @@ class ExecutionResult:
     steps_total: int
     configuration: Configuration
     parents: Mapping[int, Connection | None] = field(default_factory=dict)
+    timings: list[tuple[int, str, float]] = field(default_factory=list)  # (step, phase, s)
 
 
 # weights of the phases in the progress bar (sum 1)
@@ -191,6 +192,8 @@ class Executor:
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
+        self._timings: list[tuple[int, str, float]] = []
+        self._t_mark = self.io.now()
         self._current = plan.initial
         self._parents: Mapping[int, Connection | None] = plan.initial_parents
         total = len(plan.steps)
@@ -202,7 +205,7 @@ class Executor:
         except ExecutionError as err:
             self._safe_stop()
             return ExecutionResult(False, err.code, err.message, done, total,
-                                   self._measured_config(), self._parents)
+                                   self._measured_config(), self._parents, self._timings)
         except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
             self._safe_stop()
             return ExecutionResult(False, ErrorCode.INTERNAL, f"step {done + 1}: {err}", done,
@@ -210,7 +213,7 @@ class Executor:
         self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None,
                             progress=1.0), force=True)
         return ExecutionResult(True, ErrorCode.NONE, f"{total} morphpivoting steps done", done,
-                               total, self._current, self._parents)
+                               total, self._current, self._parents, self._timings)
 
     # ---------------------------------------------------------------- one step
     def _run_step(self, step: StepPlan, total: int, speed: float) -> None:
@@ -224,7 +227,9 @@ class Executor:
         self._check_alive(i, involved)
 
         # Morph (all moving modules synchronised).
+        self._mark(i, "start")
         self._morph(step, total, Phase.MORPH, step.morph_targets, speed)
+        self._mark(i, "morph")
 
         # Connect: FK of the measured θ must show the edges aligned, then confirm the latch.
         self._check_cancel(i, Phase.CONNECT)
@@ -241,6 +246,7 @@ class Executor:
         self._wait_latch(i, con, present=True, what=f"latch of {describe(con)}")
         self._current = self._current.with_thetas(measured).connect(con)
         self._publish()
+        self._mark(i, "connect")
 
         # Disconnect: only now, and only if the torque condition holds at the measured θ.
         self._check_cancel(i, Phase.DISCONNECT)
@@ -255,9 +261,11 @@ class Executor:
         self._released.append((rel, rel_edge))
         self._magnet(rel, rel_edge, Magnet.RELEASE)
         self.io.sleep(s.magnet_switch_s)
+        self._mark(i, "disconnect")
 
         # Morph back; then the released edges must have separated.
         self._morph(step, total, Phase.MORPH_BACK, step.back_targets, speed)
+        self._mark(i, "morph back")
         measured = self._measured_thetas()
         tree_r = KinematicTree.build(step.released, self._prefer_from(step.parents, step.released))
         gap, _ = edge_alignment(tree_r, measured, dis)
@@ -274,6 +282,7 @@ class Executor:
         self._current = _keep_cells(self._current, step.after)
         self._parents = dict(step.parents)
         self._publish()
+        self._mark(i, "confirm")
 
     # ---------------------------------------------------------------- phases
     def _morph(self, step: StepPlan, total: int, phase: Phase, targets: Mapping[int, float],
@@ -380,6 +389,13 @@ class Executor:
         return r
 
     # ---------------------------------------------------------------- helpers
+    def _mark(self, index: int, what: str) -> None:
+        """Record the time spent since the previous mark (phase timings for logs and bench)."""
+        now = self.io.now()
+        if what != "start":
+            self._timings.append((index, what, now - self._t_mark))
+        self._t_mark = now
+
     def _magnet(self, module: int, edge: int, action: Magnet) -> None:
         edges = [Magnet.KEEP] * 4
         edges[edge] = action

@@ -304,6 +304,9 @@ class PlannerNode(Node):
             cancel_requested=lambda: goal_handle.is_cancel_requested,
             on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
+        if result.timings:
+            self.get_logger().info("phase times: " + ", ".join(
+                f"{i + 1}:{what} {dt:.3f}s" for i, what, dt in result.timings))
         if result.success:
             goal_handle.succeed()
             self.get_logger().info(result.message)

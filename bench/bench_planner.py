@@ -1,0 +1,152 @@
+"""Planner benchmark: the paper's (a) and (b) on fake hardware, wall time vs the physical minimum.
+
+For each scenario:
+- planning: the dry run (Algorithm 1 on the model) in-process, median of 20, and through the
+  action server (dry_run goal round trip), median of 5;
+- execution: RUNS fresh graphs (fake_hardware, fleet drivers, planner in a private ROS
+  domain), the goal at the fake servo's speed limit; wall time from sending the goal to its
+  result (dry run included), median;
+- physical minimum, from the simulator's own servo model: per phase the slowest module's
+  servo counts (cable travel |ΔL| over the true winch, plus the cable slack taken up at
+  each reversal) at the servo speed limit with its acceleration ramp, plus one radio
+  command slot (telemetry period) per magnet switch (latch and release).
+Prints the figures and the ratio wall / minimum (target 1.05).
+"""
+from __future__ import annotations
+
+import math
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+RUNS = int(os.environ.get("RHOMORPH_BENCH_RUNS", "3"))
+SERVO_SPEED = 13500.0       # counts/s: fake_hardware default (≈ 60°/s of θ at 90°)
+SERVO_ACCEL = 40000.0       # counts/s²: fake_hardware default
+SLACK = 1500.0              # counts: fake_hardware default cable slack
+TRUE_WINCH_MM = 5.1         # fake_hardware default (the driver assumes 5.0)
+TELEMETRY_S = 0.02          # one radio command slot ≈ one telemetry period
+PLANNER_PARAMS = {"theta_tol_deg": float(os.environ.get("RHOMORPH_BENCH_TOL_DEG", "0.5"))}
+
+
+def _counts_per_mm(winch_mm: float) -> float:
+    return 4096.0 / (2.0 * math.pi * winch_mm * 24.0 / 12.0)
+
+
+def _servo_time(counts: float) -> float:
+    """Trapezoid time [s] of a servo move of `counts` at SERVO_SPEED / SERVO_ACCEL."""
+    if counts <= 0:
+        return 0.0
+    ramp = SERVO_SPEED ** 2 / SERVO_ACCEL
+    if counts >= ramp:
+        return counts / SERVO_SPEED + SERVO_SPEED / SERVO_ACCEL
+    return 2.0 * math.sqrt(counts / SERVO_ACCEL)
+
+
+def physical_minimum(plan: object) -> float:
+    """Minimum execution time [s] of a plan on the simulated hardware (see module doc)."""
+    from rhomorph_kinematics.mechanics import cable_length_mm
+
+    cpm = _counts_per_mm(TRUE_WINCH_MM)
+    last_dir: dict[int, int] = {}
+    total = 0.0
+    for step in plan.steps:  # type: ignore[attr-defined]
+        start = step.before.thetas()
+        for frm, to in ((start, step.morph_targets),
+                        (dict(step.morph_targets), step.back_targets)):
+            worst = 0.0
+            for m, target in to.items():
+                d_l = cable_length_mm(frm[m]) - cable_length_mm(target)  # > 0: cable wound in
+                direction = 1 if d_l > 0 else -1
+                counts = abs(d_l) * cpm
+                if m in last_dir and last_dir[m] != direction:
+                    counts += SLACK
+                elif m not in last_dir:
+                    counts += SLACK / 2.0
+                last_dir[m] = direction
+                worst = max(worst, _servo_time(counts))
+            total += worst
+        total += 2.0 * TELEMETRY_S
+    return total
+
+
+def main() -> int:
+    """Run the benchmark and print its figures."""
+    from rhomorph_bringup.supervisor import GraphSpec, Supervisor, claim_private_domain
+
+    domain = claim_private_domain()
+    from rhomorph_kinematics.configuration import Connection
+
+    from rhomorph_planner.algorithm import Pair, Planner
+    from rhomorph_planner.client import ReconfigureClient
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.persistence import load_configuration
+
+    cfg_dir = Path(__file__).resolve().parent.parent / "src" / "rhomorph_bringup" / "config"
+    # θ speed at 90° that makes the longest-travel servo wind at exactly SERVO_SPEED
+    # (the driver converts with the nominal 5 mm winch)
+    limit_rad_s = SERVO_SPEED / (2.0 * 140.0 * math.sin(math.pi / 4.0) * _counts_per_mm(5.0))
+    print(f"bench_planner: ROS_DOMAIN_ID={domain}, fake servo {SERVO_SPEED:.0f} counts/s "
+          f"(θ speed at 90° = {limit_rad_s:.3f} rad/s = {math.degrees(limit_rad_s):.1f}°/s), "
+          f"{RUNS} runs per scenario")
+    rows = []
+    for label, fleet, pairs_name in (("(a) 3-module", "three_module.yaml", "three_module_pairs.yaml"),
+                                     ("(b) mu -> F", "mu_seven.yaml", "mu_to_f_pairs.yaml")):
+        config, parents = load_configuration(cfg_dir / fleet)
+        goal_file = load_goal(cfg_dir / pairs_name)
+        pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
+        planner = Planner()
+        times = []
+        plan = None
+        for _ in range(20):
+            t0 = time.perf_counter()
+            plan = planner.plan(config, pairs, parents)
+            times.append(time.perf_counter() - t0)
+        plan_ms = 1e3 * statistics.median(times)
+        minimum = physical_minimum(plan)
+        walls, dry_ms = [], []
+        for run in range(RUNS):
+            with tempfile.TemporaryDirectory(prefix="rhomorph_bench_") as tmp:
+                spec = GraphSpec(fleet_file=cfg_dir / fleet, workdir=Path(tmp), kinematics=False,
+                                 sim_params={"servo_speed_counts_s": SERVO_SPEED,
+                                             "ground_truth_rate_hz": 50.0})
+                spec.planner_params.update(PLANNER_PARAMS)
+                with Supervisor(spec) as sup:
+                    client = ReconfigureClient("rhomorph_bench")
+                    try:
+                        client.wait_for_server(60.0)
+                        time.sleep(1.0)
+                        if run == 0:
+                            for _ in range(5):
+                                o = client.send(pairs_to_goal(goal_file.pairs, dry_run=True), 30.0)
+                                dry_ms.append(1e3 * o.wall_s)
+                        o = client.send(pairs_to_goal(goal_file.pairs, limit_rad_s), 120.0)
+                    finally:
+                        client.close()
+                    phase_line = next((ln.split("phase times: ")[1] for ln in
+                                       sup.log_tail("planner", 20000).splitlines()
+                                       if "phase times: " in ln), "")
+                if not o.result.success:
+                    print(f"{label}: run {run + 1} FAILED: {o.result.error_msg}")
+                    return 1
+                walls.append(o.wall_s)
+        wall = statistics.median(walls)
+        rows.append((label, plan_ms, statistics.median(dry_ms), minimum, wall, wall / minimum,
+                     walls))
+        print(f"{label}: planner phase times of the last run: {phase_line}", flush=True)
+    print()
+    print(f"{'scenario':<14} {'dry run':>9} {'dry run':>10} {'physical':>9} {'wall':>8} {'ratio':>6}")
+    print(f"{'':<14} {'in-proc':>9} {'(action)':>10} {'minimum':>9} {'median':>8} {'':>6}")
+    for label, p_ms, d_ms, mn, w, r, ws in rows:
+        print(f"{label:<14} {p_ms:7.1f}ms {d_ms:8.1f}ms {mn:8.2f}s {w:7.2f}s {r:6.3f}"
+              f"   runs: {', '.join(f'{x:.2f}' for x in ws)} s")
+    print("\ntarget: wall <= 1.05 x physical minimum (wall includes the dry run and every "
+          "confirmation)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
