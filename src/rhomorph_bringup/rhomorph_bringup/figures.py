@@ -109,3 +109,41 @@ def plan_panels(plan: object, label: str = "") -> list[Panel]:
         panels.append(Panel(f"step {i}: release {step.pair.disconnect}, morph back",
                             step.after, step.parents, released=step.pair.disconnect))
     return panels
+
+
+def write_docs_figures(out_dir: str | Path) -> list[Path]:
+    """Regenerate the pictures of docs/demos.md from the bringup configs (dry run on the model)."""
+    from rhomorph_kinematics.configuration import Connection as Conn
+
+    from rhomorph_planner.algorithm import Pair, Planner
+    from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.persistence import load_configuration
+
+    cfg = Path(__file__).resolve().parent.parent / "config"
+    if not cfg.exists():
+        from ament_index_python.packages import get_package_share_directory
+
+        cfg = Path(get_package_share_directory("rhomorph_bringup")) / "config"
+    out = Path(out_dir)
+    written = []
+    for fleet, pairs, stem, title in (
+            ("mu_seven.yaml", "mu_to_f_pairs.yaml", "mu_to_f", "μ → F (7 modules)"),
+            ("three_module.yaml", "three_module_pairs.yaml", "three_module",
+             "3-module morphpivoting")):
+        config, parents = load_configuration(cfg / fleet)
+        goal = load_goal(cfg / pairs)
+        plan = Planner().plan(config, [Pair(Conn(*c), Conn(*d)) for c, d in goal.pairs], parents)
+        written.append(draw_sequence(plan_panels(plan), out / f"{stem}_sequence.png", title))
+        if stem == "mu_to_f":
+            written.append(draw_sequence(
+                [Panel("horizontally placed μ (start)", plan.initial, plan.initial_parents),
+                 Panel("horizontally placed F (goal)", plan.final, plan.final_parents)],
+                out / "mu_and_f_shapes.png", "the two shapes on the lattice", columns=2))
+    return written
+
+
+if __name__ == "__main__":
+    import sys
+
+    for p in write_docs_figures(sys.argv[1] if len(sys.argv) > 1 else "docs/img"):
+        print(p)

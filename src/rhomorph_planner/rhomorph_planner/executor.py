@@ -86,7 +86,7 @@ class ExecutionSettings:
     silent_timeout_s: float = 0.5
     align_tol_mm: float = 5.0
     align_tol_deg: float = 3.0
-    separation_mm: float = 5.0
+    separation_mm: float = 15.0
     latch_timeout_s: float = 2.0
     magnet_switch_s: float = 0.05
     poll_s: float = 0.005

@@ -32,7 +32,7 @@ from rhomorph_msgs.action import Reconfigure
 from . import conversions
 from .algorithm import Planner, PlannerSettings
 from .errors import ErrorCode, PlannerError, PlanningError
-from .executor import ExecutionSettings, Executor, Feedback, Magnet, Phase, ThetaReading
+from .executor import ExecutionSettings, Executor, Feedback, Magnet, ThetaReading
 from .persistence import load_configuration, save_configuration
 
 
@@ -58,7 +58,7 @@ PARAMS: dict[str, Param] = {
     "silent_timeout_s": Param(0.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
-    "separation_mm": Param(5.0, "released edges must be this far apart after morph back [mm]",
+    "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
                            0.5, 100.0),
     "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
     "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
