@@ -105,4 +105,5 @@ def test_a_latch_that_does_not_confirm_stops_before_the_release(
     assert probe.releases() == []
     # the result reports the real latches (the magnets may have captured on their own)
     wait_for(lambda: probe.latches is not None and A_START <= probe.latches, 5.0, what="latches")
-    assert connections(result.final_configuration) == probe.latches
+    reported = connections(result.final_configuration)
+    assert A_START <= reported <= probe.latches  # a capture may still happen after the stop
