@@ -23,7 +23,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_msgs import msg as rm
@@ -55,7 +54,7 @@ PARAMS: dict[str, Param] = {
     "theta_tol_deg": Param(0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
     "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
     "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
-    "silent_timeout_s": Param(0.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    "silent_timeout_s": Param(1.0, "a module without θ for this long is silent [s]", 0.05, 10.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
     "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
@@ -88,6 +87,7 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._busy = False
         self._thetas: dict[int, ThetaReading] = {}
+        self._sequence: dict[int, int] = {}
         self._latched: frozenset[Connection] | None = None
         fleet_file = str(self._p["fleet_file"])
         state_file = str(self._p["state_file"])
@@ -125,8 +125,8 @@ class PlannerNode(Node):
             self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, f"{ns}/servo_command", 10)
             self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, f"{ns}/magnet_command",
                                                          10)
-            self.create_subscription(JointState, f"{ns}/joint_states",
-                                     lambda msg, m=m: self._on_joint_state(m, msg), _SENSOR_QOS,
+            self.create_subscription(rm.ModuleTelemetry, f"{ns}/telemetry",
+                                     lambda msg, m=m: self._on_telemetry(m, msg), _SENSOR_QOS,
                                      callback_group=sensors)
         if self._p["latch_source"] == "ground_truth":
             self.create_subscription(rm.FleetConfiguration, "/rhomorph/ground_truth_latches",
@@ -168,13 +168,21 @@ class PlannerNode(Node):
         return values
 
     # ---------------------------------------------------------------- topics
-    def _on_joint_state(self, module: int, msg: JointState) -> None:
-        if not msg.position:
+    def _on_telemetry(self, module: int, msg: rm.ModuleTelemetry) -> None:
+        """θ from the module's telemetry; only a new, non-stale frame counts as a sign of life
+        (the driver re-publishes the last values flagged FAULT_STALE when a module is silent)."""
+        theta = float(msg.theta)
+        if not math.isfinite(theta):
             return
-        theta = float(msg.position[0])
-        if math.isfinite(theta):
-            with self._lock:
+        with self._lock:
+            prev = self._thetas.get(module)
+            fresh = not (msg.fault_flags & rm.ModuleTelemetry.FAULT_STALE) and (
+                prev is None or self._sequence.get(module) != msg.sequence)
+            if fresh:
+                self._sequence[module] = msg.sequence
                 self._thetas[module] = ThetaReading(theta, time.monotonic())
+            elif prev is not None:
+                self._thetas[module] = ThetaReading(theta, prev.stamp)
 
     def _on_latches(self, msg: rm.FleetConfiguration) -> None:
         latched = conversions.connections_from_msg(msg)
