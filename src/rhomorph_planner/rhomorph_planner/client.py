@@ -66,6 +66,7 @@ class ReconfigureClient:
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
         self._thread.start()
         self._goal_handle = None
+        self._send_future = None
 
     def close(self) -> None:
         """Stop spinning and release the context."""
@@ -89,6 +90,7 @@ class ReconfigureClient:
         t0 = time.monotonic()
         fb_cb = (lambda m: on_feedback(m.feedback)) if on_feedback else None
         send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
+        self._send_future = send_future
         deadline = t0 + 10.0
         while not send_future.done():
             if time.monotonic() > deadline:
@@ -212,10 +214,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _wait_canceled(client: ReconfigureClient) -> Outcome:
     """After Ctrl-C: cancel the active goal and wait (bounded) for its result."""
-    handle = client._goal_handle  # noqa: SLF001 - same module
-    if handle is None:
-        raise ClientError("canceled before the goal was accepted", int(ErrorCode.CANCELED))
     t0 = time.monotonic()
+    handle = client._goal_handle  # noqa: SLF001 - same module
+    fut = client._send_future  # noqa: SLF001
+    if handle is None and fut is not None:  # Ctrl-C before the goal response arrived
+        while not fut.done() and time.monotonic() - t0 < 10.0:
+            time.sleep(0.01)
+        handle = fut.result() if fut.done() else None
+    if handle is None or not handle.accepted:
+        raise ClientError("canceled before the goal was accepted", int(ErrorCode.CANCELED))
     handle.cancel_goal_async()
     fut = handle.get_result_async()
     while not fut.done():

@@ -224,7 +224,7 @@ class Executor:
         involved = sorted(set(step.morph_targets) | {con.module_a, con.module_b,
                                                      dis.module_a, dis.module_b})
         self._check_cancel(i, Phase.MORPH)
-        self._check_alive(i, involved)
+        self._await_alive(i, involved)
 
         # Morph (all moving modules synchronised).
         self._mark(i, "start")
@@ -367,6 +367,20 @@ class Executor:
             raise ExecutionError(f"step {index + 1}: canceled during {phase.name.lower()}; every "
                                  "module holds its θ, no magnet released", index,
                                  ErrorCode.CANCELED)
+
+    def _await_alive(self, index: int, modules: Sequence[int]) -> None:
+        """Before a step: give the modules one silent timeout to show a fresh reading (a goal
+        right after the planner started may precede its first telemetry)."""
+        deadline = self.io.now() + self.settings.silent_timeout_s
+        while True:
+            try:
+                self._check_alive(index, modules)
+                return
+            except ExecutionError:
+                if self.io.now() > deadline:
+                    raise
+            self._check_cancel(index, Phase.MORPH)
+            self.io.sleep(self.settings.poll_s)
 
     def _check_alive(self, index: int, modules: Sequence[int]) -> None:
         now = self.io.now()

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
@@ -208,8 +209,11 @@ class PlannerNode(Node):
     def _publish_configuration(self) -> None:
         with self._lock:
             config = self._config
-        self._config_pub.publish(conversions.configuration_to_msg(
-            config, self.get_clock().now().to_msg()))
+        try:
+            self._config_pub.publish(conversions.configuration_to_msg(
+                config, self.get_clock().now().to_msg()))
+        except RCLError:
+            pass  # shutting down
 
     # ---------------------------------------------------------------- FleetIO
     def now(self) -> float:
@@ -224,13 +228,19 @@ class PlannerNode(Node):
         """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
         msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._servo_pubs[module].publish(msg)
+        try:
+            self._servo_pubs[module].publish(msg)
+        except RCLError:
+            pass  # context gone (shutdown): nothing can be sent any more
 
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         """Publish a MagnetCommand (KEEP/HOLD/RELEASE per physical edge)."""
         msg = rm.MagnetCommand(edges=[int(e) for e in edges])
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._magnet_pubs[module].publish(msg)
+        try:
+            self._magnet_pubs[module].publish(msg)
+        except RCLError:
+            pass
 
     def theta(self, module: int) -> ThetaReading | None:
         """Latest measured θ of a module."""
@@ -271,7 +281,10 @@ class PlannerNode(Node):
             return self._execute(goal_handle, config, parents)
         except Exception as err:  # noqa: BLE001 - the goal must end with a result
             self.get_logger().error(f"internal error: {err!r}")
-            goal_handle.abort()
+            try:
+                goal_handle.abort()
+            except RCLError:
+                pass  # shutting down: no result can be delivered
             return self._result(ErrorCode.INTERNAL, f"internal error: {err}", 0,
                                 len(goal_handle.request.pairs), config)
         finally:
@@ -305,20 +318,29 @@ class PlannerNode(Node):
                                 f"({plan_ms:.1f} ms); nothing moved", 0, total, config)
 
         def on_feedback(f: Feedback) -> None:
-            goal_handle.publish_feedback(conversions.feedback_to_msg(f))
+            try:
+                goal_handle.publish_feedback(conversions.feedback_to_msg(f))
+            except RCLError:
+                pass  # shutting down: the executor stops at its next check
+
+        def stop_requested() -> bool:
+            # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
+            return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
         result = Executor(self, self._exec_settings, self._planner).run(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
-            cancel_requested=lambda: goal_handle.is_cancel_requested,
-            on_configuration=self._set_configuration)
+            cancel_requested=stop_requested, on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
         if result.timings:
             self.get_logger().info("phase times: " + ", ".join(
                 f"{i + 1}:{what} {dt:.3f}s" for i, what, dt in result.timings))
+        if not self.context.ok():
+            return self._result(result.code, result.message, result.steps_executed,
+                                result.steps_total, result.configuration)
         if result.success:
             goal_handle.succeed()
             self.get_logger().info(result.message)
-        elif result.code == ErrorCode.CANCELED:
+        elif result.code == ErrorCode.CANCELED and goal_handle.is_cancel_requested:
             goal_handle.canceled()
             self.get_logger().warning(result.message)
         else:
