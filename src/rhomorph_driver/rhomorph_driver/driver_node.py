@@ -23,7 +23,7 @@ from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
 
 from . import conversions as cv
 from . import protocol as p
-from .control import Calibration, ControllerConfig, ThetaController
+from .control import Calibration, ControllerConfig, ThetaController, validate_theta_target
 from .errors import CommandRejectedError, DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, GatewayConfig, load_driver_config, read_ports_file
 from .link import GatewayLink, LinkConfig
@@ -40,7 +40,7 @@ class ModuleDriver(Node):
 
     def __init__(self, link: GatewayLink, module_id: int | None = None,
                  parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
-                 context: rclpy.context.Context | None = None) -> None:
+                 context: rclpy.context.Context | None = None, own_timer: bool = True) -> None:
         ns = f"/rhomorph/module_{module_id}" if module_id is not None else None
         super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
         self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
@@ -58,18 +58,28 @@ class ModuleDriver(Node):
         self._tel: p.Telemetry | None = None
         self._theta = math.nan
         self._pending_target: tuple[float, float] | None = None
+        self._speed = 0  # servo speed [counts/s] of the current target (0 = module default)
         self._last_seq: int | None = None
+        self._tel_count = 0
+        self._snap = (time.monotonic(), 0, 0, 0)
         self._brownout = False
         self.refusals = 0
         self.last_refusal = ""
         self.commands_failed = 0
         self._last_failure = ""
+        self._pub_lock = threading.Lock()
+        self._js_msg = JointState()
+        self._tel_msg = ModuleTelemetry()
+        self._link_key: tuple[object, int] = (object(), -1)
+        self._link_msg = cv.link_stats(None, 0)
         self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
         self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS)
         self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS)
-        self.create_timer(float(prm["diagnostics_period_s"]), self._on_timer)
+        self.diagnostics_period_s = float(prm["diagnostics_period_s"])
+        if own_timer:  # in `fleet` one timer serves every module (fewer executor wake-ups)
+            self.create_timer(self.diagnostics_period_s, self._on_timer)
         self.get_logger().info(f"module {self.module_id} on gateway {link.name} "
                                f"(calibration zero {self.calibration.zero_offset_count}, "
                                f"direction {self.calibration.direction})")
@@ -99,7 +109,6 @@ class ModuleDriver(Node):
     @staticmethod
     def controller_validate(target: float, max_speed: float) -> None:
         """Raise CommandRejectedError for a bad θ target [rad] / speed [rad/s]."""
-        from .control import validate_theta_target
         validate_theta_target(target, max_speed)
 
     def _start_target(self, target: float, max_speed: float, t_in: float) -> None:
@@ -139,6 +148,7 @@ class ModuleDriver(Node):
                 self.get_logger().warning(f"module {self.module_id}: telemetry sequence went back "
                                           f"({self._last_seq} -> {tel.sequence}): module reset")
             self._last_seq = tel.sequence
+            self._tel_count += 1
             self._tel = tel
             self._theta = theta
             if self._pending_target is not None:
@@ -152,21 +162,34 @@ class ModuleDriver(Node):
             flags = tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0)
             self._brownout = False
         if send is not None:
-            self._link.send(self.module_id, p.ServoTarget(send, getattr(self, "_speed", 0)), self._on_done)
+            self._link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
         self._publish(tel, theta, target, reached, flags)
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
-        stamp = self.get_clock().now().to_msg()
-        self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp))
-        status = self._link.module_status.get(self.module_id)
-        link = cv.link_stats(status, self._link.corrupt_frames)
-        if math.isfinite(link.quality) and link.quality < 0.5:
-            flags |= ModuleTelemetry.FAULT_RADIO
-        self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
-                                               flags, link, stamp))
+        # the messages are reused (publish serialises at once): constructing rclpy messages is slow
+        with self._pub_lock:
+            stamp = self.get_clock().now().to_msg()
+            self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp, self._js_msg))
+            status = self._link.module_status.get(self.module_id)
+            corrupt = self._link.corrupt_frames
+            if status is not self._link_key[0] or corrupt != self._link_key[1]:
+                self._link_key = (status, corrupt)
+                self._link_msg = cv.link_stats(status, corrupt)
+            link = self._link_msg
+            if math.isfinite(link.quality) and link.quality < 0.5:
+                flags |= ModuleTelemetry.FAULT_RADIO
+            self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
+                                                   flags, link, stamp, self._tel_msg))
 
     # ------------------------------------------------------------ diagnostics
     def _on_timer(self) -> None:
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [self.diagnostic_status()]
+        self._diag_pub.publish(arr)
+
+    def diagnostic_status(self) -> DiagnosticStatus:
+        """This module's diagnostics; also republishes stale telemetry flagged FAULT_STALE."""
         age = self._link.seconds_since_telemetry(self.module_id)
         stale = age > self._stale_timeout
         with self._lock:
@@ -192,6 +215,22 @@ class ModuleDriver(Node):
         status = self._link.module_status.get(self.module_id)
         quality = cv.link_stats(status, 0).quality
         values["radio_quality"] = f"{quality:.3f}"
+        now = time.monotonic()
+        st = self._link.stats
+        snap = (now, self._tel_count, st.bytes_rx, st.bytes_tx)
+        prev, self._snap = self._snap, snap
+        dt = max(1e-6, now - prev[0])
+        values["telemetry_hz"] = f"{(snap[1] - prev[1]) / dt:.2f}"
+        values["link_rx_Bps"] = f"{(snap[2] - prev[2]) / dt:.0f}"
+        values["link_tx_Bps"] = f"{(snap[3] - prev[3]) / dt:.0f}"
+        gws = self._link.gateway_status
+        values["radio_utilisation"] = f"{gws.radio_utilisation_permille / 1000:.3f}" if gws else "nan"
+        n_lat, p50, p99, p99_direct = self._link.latency_summary()
+        values["cmd_latency_n"] = n_lat
+        values["cmd_deferred"] = self._link.stats.deferred_writes
+        values["cmd_latency_direct_p99_ms"] = f"{p99_direct * 1e3:.3f}"
+        values["cmd_latency_p50_ms"] = f"{p50 * 1e3:.3f}"
+        values["cmd_latency_p99_ms"] = f"{p99 * 1e3:.3f}"
         if not self._link.connected.is_set():
             level, msg = ERROR, f"gateway {self._link.name} not connected: {self._link.last_error}"
         elif tel is None or stale:
@@ -208,11 +247,8 @@ class ModuleDriver(Node):
             level, msg = WARN, f"{refusals} command(s) refused; last: {last_refusal}"
         else:
             level, msg = OK, "ok"
-        arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
-        arr.status = [cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
-                                           f"module_{self.module_id}@{self._link.name}", level, msg, values)]
-        self._diag_pub.publish(arr)
+        return cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
+                                    f"module_{self.module_id}@{self._link.name}", level, msg, values)
 
 
 # ---------------------------------------------------------------- process wiring
@@ -271,19 +307,37 @@ class FleetProcess:
         ports_file = str(params["ports_file"])
         _wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),  # type: ignore[arg-type]
                          self.manager)
+
         self.links: dict[str, GatewayLink] = {}
         self.drivers: dict[int, ModuleDriver] = {}
+        wanted = [g.strip() for g in str(params["gateways"]).split(",") if g.strip()]
+        known = [g.name for g in self.config.gateways]
+        unknown = sorted(set(wanted) - set(known))
+        if unknown:
+            raise FleetConfigError(f"parameter gateways names unknown gateways {unknown} (fleet file has {known})")
         for gw in self.config.gateways:
+            if wanted and gw.name not in wanted:
+                continue
             link = GatewayLink(gw.name, _candidates(gw, ports_file, ""),  # type: ignore[arg-type]
                                _link_config(params, gw.baud), logger=self.manager.get_logger())
             self.links[gw.name] = link
             for mid in gw.modules:
                 drv = ModuleDriver(link, mid, _calibration_overrides(self.config.calibration_of(mid), mid),
-                                   context=context)
+                                   context=context, own_timer=False)
                 self.drivers[mid] = drv
             link.add_telemetry_callback(self._route)
+        self._diag_pub = self.manager.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        period = min((d.diagnostics_period_s for d in self.drivers.values()), default=0.5)
+        self.manager.create_timer(period, self._on_timer)
         for link in self.links.values():
             link.start()
+
+    def _on_timer(self) -> None:
+        """One DiagnosticArray with a status per module."""
+        arr = DiagnosticArray()
+        arr.header.stamp = self.manager.get_clock().now().to_msg()
+        arr.status = [d.diagnostic_status() for d in self.drivers.values()]
+        self._diag_pub.publish(arr)
 
     def _route(self, module: int, tel: p.Telemetry, t_rx: float) -> None:
         drv = self.drivers.get(module)
@@ -316,6 +370,7 @@ def _spin(nodes: Sequence[Node], threads: int) -> None:
 
 def main_fleet(args: list[str] | None = None) -> None:
     """`fleet --ros-args -p fleet_file:=F [-p ports_file:=P]`: every module of a fleet file in one process."""
+    sys.setswitchinterval(0.001)  # hand the GIL over sooner: lower command latency under telemetry load
     rclpy.init(args=args if args is not None else sys.argv)
     fleet: FleetProcess | None = None
     try:
@@ -331,7 +386,8 @@ def main_fleet(args: list[str] | None = None) -> None:
 
 
 def main_driver(args: list[str] | None = None) -> None:
-    """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F) [-r __ns:=/rhomorph/module_N]`."""
+    """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F)`: one module, its own link."""
+    sys.setswitchinterval(0.001)
     rclpy.init(args=args if args is not None else sys.argv)
     node: ModuleDriver | None = None
     link: GatewayLink | None = None

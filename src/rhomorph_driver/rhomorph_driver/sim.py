@@ -90,6 +90,8 @@ class SimModule:
         self.speed = self.physics.servo_speed_counts_s
         self.battery_v = self.physics.battery_full_v
         self.blocked: int = 0  # +1 / -1: θ may not move in this direction (loop constraint), 0 free
+        self._cable_lo = self.model.counts(THETA_MIN)
+        self._cable_hi = self.model.counts(THETA_MAX)
 
     # ------------------------------------------------------------ commands
     def apply(self, mtype: p.MsgType, seq: int, body: p.Body) -> bool:
@@ -116,6 +118,9 @@ class SimModule:
     def step(self, dt: float) -> None:
         """Advance servo, cable (with slack), θ and battery by dt [s]."""
         ph = self.physics
+        if self.servo == self.servo_target and self.servo_vel == 0.0 and not self.flags & p.FLAG_SERVO_STALL:
+            self._drain(dt, False)  # at rest: nothing moves, only the battery drains
+            return
         d = self.servo_target - self.servo
         vmax = self.speed
         v_des = math.copysign(min(vmax, math.sqrt(2.0 * ph.servo_accel_counts_s2 * abs(d))), d)
@@ -133,7 +138,7 @@ class SimModule:
             cable = rel - half
         elif cable - rel > half:
             cable = rel + half
-        lo, hi = self.model.counts(THETA_MIN), self.model.counts(THETA_MAX)
+        lo, hi = self._cable_lo, self._cable_hi
         if self.blocked > 0:
             hi = min(hi, self.cable)
         elif self.blocked < 0:
@@ -150,7 +155,11 @@ class SimModule:
         self.cable = cable
         self.theta = self.model.theta(cable)
         self.flags = (self.flags & ~p.FLAG_SERVO_STALL) | (p.FLAG_SERVO_STALL if stalled else 0)
-        current = ph.idle_current_a + (ph.servo_current_a if moving or stalled else 0.0)
+        self._drain(dt, moving or stalled)
+
+    def _drain(self, dt: float, servo_on: bool) -> None:
+        ph = self.physics
+        current = ph.idle_current_a + (ph.servo_current_a if servo_on else 0.0)
         current += ph.coil_current_a * sum(1 for m in self.magnets if not m)
         self._charge_as += current * dt
         frac = min(1.0, self._charge_as / (ph.battery_capacity_ah * 3600.0))
@@ -200,10 +209,12 @@ class SimGateway:
         self.rng = rng
         self.is_open = False
         self.ready = False
+        self._rx_dropped_base = 0
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
         self._tx: deque[tuple[float, bytes]] = deque()
         self._tx_budget = 0.0
         self._tx_last = 0.0
+        self._garbage_debt = 0.0
         self._queue: deque[_Queued] = deque()
         self._done: OrderedDict[tuple[int, int], None] = OrderedDict()
         self._stats = {m: _RadioStats() for m in modules}
@@ -231,7 +242,9 @@ class SimGateway:
         self._boot_at = now + self.radio.reset_delay_s
         self._tx.clear()
         self._queue.clear()
+        self._rx_dropped_base += self._decoder.stats.dropped
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
+        self._period = {m: self.radio.telemetry_period_s for m in self.modules}  # RAM is gone: defaults
         self._done.clear()
         self._start = now
 
@@ -299,20 +312,34 @@ class SimGateway:
         """Bytes the gateway's UART sends to the PC by `now` (paced at baud / 10 bytes per second)."""
         if not self.is_open:
             return b""
-        self._tx_budget = min(self._tx_budget + (now - self._tx_last) * self.radio.baud / 10.0, 4096.0)
+        dt = max(0.0, now - self._tx_last)
+        self._tx_budget = min(self._tx_budget + dt * self.radio.baud / 10.0, 4096.0)
         self._tx_last = now
         out = bytearray()
-        while self._tx and self._tx[0][0] <= now and len(self._tx[0][1]) <= self._tx_budget:
+        while self._tx and self._tx[0][0] <= now and len(self._tx[0][1]) + 1 <= self._tx_budget:
             _, chunk = self._tx.popleft()
+            if not out:
+                out.append(0)  # a delimiter opens every burst: noise on the idle line cannot merge into it
+                self._tx_budget -= 1
             self._tx_budget -= len(chunk)
             out += chunk
-        if self.radio.garbage_bytes_per_s > 0 and self.rng.random() < min(1.0, self.radio.garbage_bytes_per_s / 1000.0):
-            k = max(1, round(self.rng.expovariate(1.0) * 4))
-            out += bytes(self.rng.randrange(256) for _ in range(k))
+        if self.radio.garbage_bytes_per_s > 0:
+            # line noise: bursts of ~4 random bytes (Poisson in time), at a random place in the output
+            self._garbage_debt += dt * self.radio.garbage_bytes_per_s / 4.0
+            while self._garbage_debt >= 1.0 or (self._garbage_debt > 0 and self.rng.random() < self._garbage_debt):
+                self._garbage_debt -= 1.0
+                burst = bytes(self.rng.randrange(256) for _ in range(self.rng.randint(1, 7)))
+                at = self.rng.randint(0, len(out))
+                out[at:at] = burst
         if self.radio.corrupt_rate > 0:
             out = bytearray(_corrupt(bytes(out), self.radio.corrupt_rate, self.rng))
         self.tx_bytes += len(out)
         return bytes(out)
+
+    @property
+    def rx_dropped(self) -> int:
+        """Serial frames from the PC dropped by the gateway's decoder since creation."""
+        return self._rx_dropped_base + self._decoder.stats.dropped
 
     # ------------------------------------------------------------ radio side
     def utilisation(self, now: float) -> float:
@@ -410,8 +437,8 @@ class SimGateway:
         mod = self.modules[mid]
         st = self._stats[mid]
         period = self._period[mid]
-        nxt = self._next_poll[mid] + period
-        self._next_poll[mid] = nxt if nxt > s - period else s + period
+        # earliest-due first; at most one period of debt, so an overloaded radio is shared round robin
+        self._next_poll[mid] = max(self._next_poll[mid] + period, s - period)
         st.sent += 1
         for attempt in range(self.radio.poll_retries + 1):
             if attempt:
