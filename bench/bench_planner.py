@@ -118,7 +118,7 @@ def main() -> int:
                     client = ReconfigureClient("rhomorph_bench")
                     try:
                         client.wait_for_server(60.0)
-                        time.sleep(1.0)
+                        client.wait_for_telemetry(sorted(config.modules), 60.0)
                         if run == 0:
                             for _ in range(5):
                                 o = client.send(pairs_to_goal(goal_file.pairs, dry_run=True), 30.0)

@@ -87,7 +87,7 @@ def main(argv: list[str] | None = None) -> int:
             client = ReconfigureClient("rhomorph_demo")
             try:
                 client.wait_for_server(60.0)
-                time.sleep(1.0)  # let the drivers' first telemetry reach the planner
+                client.wait_for_telemetry(sorted(config.modules), 60.0)  # the fleet is up
                 sup.check_alive()
                 recorder = start_recorder(out)
                 last = [""]

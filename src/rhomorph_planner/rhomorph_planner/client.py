@@ -83,6 +83,27 @@ class ReconfigureClient:
             raise ClientError(f"no action server /rhomorph/reconfigure within {timeout:.0f} s",
                               EXIT_NO_SERVER)
 
+    def wait_for_telemetry(self, module_ids: list[int], timeout: float) -> None:
+        """Raise ClientError unless every module's telemetry arrives within `timeout` s."""
+        from rhomorph_msgs.msg import ModuleTelemetry
+
+        seen: set[int] = set()
+        subs = [self.node.create_subscription(
+            ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+            lambda msg, m=m: seen.add(m) if not msg.fault_flags & ModuleTelemetry.FAULT_STALE
+            else None, 10) for m in module_ids]
+        try:
+            deadline = time.monotonic() + timeout
+            while not seen >= set(module_ids):
+                if time.monotonic() > deadline:
+                    missing = sorted(set(module_ids) - seen)
+                    raise ClientError(f"no telemetry from modules {missing} within {timeout:.0f} s",
+                                      EXIT_NO_SERVER)
+                time.sleep(0.02)
+        finally:
+            for sub in subs:
+                self.node.destroy_subscription(sub)
+
     def send(self, goal: Reconfigure.Goal, timeout: float,
              on_feedback: Callable[[Reconfigure.Feedback], None] | None = None,
              cancel_event: threading.Event | None = None) -> Outcome:
