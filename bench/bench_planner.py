@@ -126,6 +126,9 @@ def main() -> int:
                         o = client.send(pairs_to_goal(goal_file.pairs, limit_rad_s), 120.0)
                     finally:
                         client.close()
+                    if not o.result.success:
+                        for name in ("planner", "fleet", "fake_hardware"):
+                            print(f"----- {name} -----\n{sup.log_tail(name, 2500)}")
                     phase_line = next((ln.split("phase times: ")[1] for ln in
                                        sup.log_tail("planner", 20000).splitlines()
                                        if "phase times: " in ln), "")

@@ -87,18 +87,28 @@ class ReconfigureClient:
         """Raise ClientError unless every module's telemetry arrives within `timeout` s."""
         from rhomorph_msgs.msg import ModuleTelemetry
 
-        seen: set[int] = set()
+        last: dict[int, float] = {}
+
+        def on_tel(msg: ModuleTelemetry, m: int) -> None:
+            if not msg.fault_flags & ModuleTelemetry.FAULT_STALE:
+                last[m] = time.monotonic()
+
         subs = [self.node.create_subscription(
             ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
-            lambda msg, m=m: seen.add(m) if not msg.fault_flags & ModuleTelemetry.FAULT_STALE
-            else None, 10) for m in module_ids]
+            lambda msg, m=m: on_tel(msg, m), 10) for m in module_ids]
         try:
             deadline = time.monotonic() + timeout
-            while not seen >= set(module_ids):
-                if time.monotonic() > deadline:
-                    missing = sorted(set(module_ids) - seen)
-                    raise ClientError(f"no telemetry from modules {missing} within {timeout:.0f} s",
-                                      EXIT_NO_SERVER)
+            steady_since: float | None = None
+            while True:  # every module fresh (< 0.3 s) for one second in a row
+                now = time.monotonic()
+                fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
+                steady_since = (steady_since or now) if fresh else None
+                if steady_since is not None and now - steady_since >= 1.0:
+                    return
+                if now > deadline:
+                    missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
+                    raise ClientError(f"no steady telemetry from modules {missing} within "
+                                      f"{timeout:.0f} s", EXIT_NO_SERVER)
                 time.sleep(0.02)
         finally:
             for sub in subs:
