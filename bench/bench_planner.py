@@ -112,7 +112,7 @@ def main() -> int:
             with tempfile.TemporaryDirectory(prefix="rhomorph_bench_") as tmp:
                 spec = GraphSpec(fleet_file=cfg_dir / fleet, workdir=Path(tmp), kinematics=False,
                                  sim_params={"servo_speed_counts_s": SERVO_SPEED,
-                                             "ground_truth_rate_hz": 50.0})
+                                             "ground_truth_rate_hz": 20.0})
                 spec.planner_params.update(PLANNER_PARAMS)
                 with Supervisor(spec) as sup:
                     client = ReconfigureClient("rhomorph_bench")

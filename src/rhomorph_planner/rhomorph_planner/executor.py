@@ -83,7 +83,7 @@ class ExecutionSettings:
     theta_tol: float = math.radians(0.5)
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
-    silent_timeout_s: float = 1.0
+    silent_timeout_s: float = 1.5
     align_tol_mm: float = 5.0
     align_tol_deg: float = 3.0
     separation_mm: float = 15.0

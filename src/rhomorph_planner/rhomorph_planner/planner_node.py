@@ -55,7 +55,7 @@ PARAMS: dict[str, Param] = {
     "theta_tol_deg": Param(0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
     "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
     "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
-    "silent_timeout_s": Param(1.0, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    "silent_timeout_s": Param(1.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
     "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
