@@ -105,6 +105,8 @@ class PlannerNode(Node):
             collision_samples=int(self._p["collision_samples"]),
             separation_mm=float(self._p["separation_mm"])))
         self._tree_parents()
+        if self._state_file is not None and not self._state_file.exists():
+            save_configuration(self._state_file, self._config, self._parents)  # from now on
         self._exec_settings = ExecutionSettings(
             max_speed=float(self._p["max_speed"]),
             theta_tol=math.radians(float(self._p["theta_tol_deg"])),
