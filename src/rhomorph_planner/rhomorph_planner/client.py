@@ -66,6 +66,7 @@ class ReconfigureClient:
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
         self._thread.start()
         self._goal_handle = None
+        self._send_future = None
 
     def close(self) -> None:
         """Stop spinning and release the context."""
@@ -82,6 +83,37 @@ class ReconfigureClient:
             raise ClientError(f"no action server /rhomorph/reconfigure within {timeout:.0f} s",
                               EXIT_NO_SERVER)
 
+    def wait_for_telemetry(self, module_ids: list[int], timeout: float) -> None:
+        """Raise ClientError unless every module's telemetry arrives within `timeout` s."""
+        from rhomorph_msgs.msg import ModuleTelemetry
+
+        last: dict[int, float] = {}
+
+        def on_tel(msg: ModuleTelemetry, m: int) -> None:
+            if not msg.fault_flags & ModuleTelemetry.FAULT_STALE:
+                last[m] = time.monotonic()
+
+        subs = [self.node.create_subscription(
+            ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+            lambda msg, m=m: on_tel(msg, m), 10) for m in module_ids]
+        try:
+            deadline = time.monotonic() + timeout
+            steady_since: float | None = None
+            while True:  # every module fresh (< 0.3 s) for one second in a row
+                now = time.monotonic()
+                fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
+                steady_since = (steady_since or now) if fresh else None
+                if steady_since is not None and now - steady_since >= 1.0:
+                    return
+                if now > deadline:
+                    missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
+                    raise ClientError(f"no steady telemetry from modules {missing} within "
+                                      f"{timeout:.0f} s", EXIT_NO_SERVER)
+                time.sleep(0.02)
+        finally:
+            for sub in subs:
+                self.node.destroy_subscription(sub)
+
     def send(self, goal: Reconfigure.Goal, timeout: float,
              on_feedback: Callable[[Reconfigure.Feedback], None] | None = None,
              cancel_event: threading.Event | None = None) -> Outcome:
@@ -89,6 +121,7 @@ class ReconfigureClient:
         t0 = time.monotonic()
         fb_cb = (lambda m: on_feedback(m.feedback)) if on_feedback else None
         send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
+        self._send_future = send_future
         deadline = t0 + 10.0
         while not send_future.done():
             if time.monotonic() > deadline:
@@ -212,10 +245,15 @@ def main(argv: list[str] | None = None) -> int:
 
 def _wait_canceled(client: ReconfigureClient) -> Outcome:
     """After Ctrl-C: cancel the active goal and wait (bounded) for its result."""
-    handle = client._goal_handle  # noqa: SLF001 - same module
-    if handle is None:
-        raise ClientError("canceled before the goal was accepted", int(ErrorCode.CANCELED))
     t0 = time.monotonic()
+    handle = client._goal_handle  # noqa: SLF001 - same module
+    fut = client._send_future  # noqa: SLF001
+    if handle is None and fut is not None:  # Ctrl-C before the goal response arrived
+        while not fut.done() and time.monotonic() - t0 < 10.0:
+            time.sleep(0.01)
+        handle = fut.result() if fut.done() else None
+    if handle is None or not handle.accepted:
+        raise ClientError("canceled before the goal was accepted", int(ErrorCode.CANCELED))
     handle.cancel_goal_async()
     fut = handle.get_result_async()
     while not fut.done():

@@ -19,7 +19,7 @@ from typing import Protocol
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection
-from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.constants import A_MM, THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
@@ -83,10 +83,10 @@ class ExecutionSettings:
     theta_tol: float = math.radians(0.5)
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
-    silent_timeout_s: float = 0.5
+    silent_timeout_s: float = 1.5
     align_tol_mm: float = 5.0
     align_tol_deg: float = 3.0
-    separation_mm: float = 5.0
+    separation_mm: float = 15.0
     latch_timeout_s: float = 2.0
     magnet_switch_s: float = 0.05
     poll_s: float = 0.005
@@ -119,6 +119,7 @@ class ExecutionResult:
     steps_total: int
     configuration: Configuration
     parents: Mapping[int, Connection | None] = field(default_factory=dict)
+    timings: list[tuple[int, str, float]] = field(default_factory=list)  # (step, phase, s)
 
 
 # weights of the phases in the progress bar (sum 1)
@@ -126,26 +127,43 @@ _W = {Phase.MORPH: 0.4, Phase.CONNECT: 0.1, Phase.DISCONNECT: 0.1, Phase.MORPH_B
 _BEFORE = {Phase.MORPH: 0.0, Phase.CONNECT: 0.4, Phase.DISCONNECT: 0.5, Phase.MORPH_BACK: 0.6}
 
 
+def _cable_speed_mm_s(max_speed: float) -> float:
+    """Cable winding speed [mm/s] that moves θ at `max_speed` [rad/s] at θ = 90° (|dL/dθ| = 2a sin(θ/2))."""
+    return max_speed * 2.0 * A_MM * math.sin(math.pi / 4.0)
+
+
 def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
                         max_speed: float) -> tuple[dict[int, float], float]:
-    """Per-module speed limits [rad/s] so every module arrives at once, and that duration [s]."""
-    travel = {m: abs(targets[m] - start[m]) for m in targets}
+    """Per-module θ speed limits [rad/s, at each start θ] so every module arrives at once, and
+    the duration [s].
+
+    A module's servo winds its cable at a constant speed (the driver turns a θ speed at the
+    start θ into a constant servo speed), so arrival is synchronised in cable length
+    L(θ) = 4a cos(θ/2): the module with the longest cable travel winds at the speed limit
+    (`max_speed` read as the θ speed at 90°), the others slower, all for the same duration.
+    """
+    travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
+              for m in targets}
     longest = max(travel.values(), default=0.0)
-    if longest <= 0.0:
+    if longest <= 1e-9:
         return {m: max_speed for m in targets}, 0.0
-    duration = longest / max_speed
-    return {m: max(travel[m] / duration, 1e-3) for m in targets}, duration
+    duration = longest / _cable_speed_mm_s(max_speed)
+    speeds = {}
+    for m in targets:
+        cable_speed = travel[m] / duration  # mm/s
+        speeds[m] = max(cable_speed / (2.0 * A_MM * math.sin(start[m] / 2.0)), 1e-3)
+    return speeds, duration
 
 
 def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:
-    """Lower bound of a plan's execution time [s]: synchronised servo travel + magnet switching."""
+    """Lower bound of a plan's execution [s]: synchronised cable travel at the speed limit
+    (no acceleration, no slack) + one magnet switch for the latch and one for the release."""
     total = 0.0
     for step in plan.steps:
         start = step.before.thetas()
-        total += max((abs(t - start[m]) for m, t in step.morph_targets.items()), default=0.0) / max_speed
-        total += max((abs(t - step.morph_targets[m]) for m, t in step.back_targets.items()),
-                     default=0.0) / max_speed
-        total += 2.0 * magnet_switch_s  # latch on connect, release on disconnect
+        total += synchronised_speeds(start, step.morph_targets, max_speed)[1]
+        total += synchronised_speeds(dict(step.morph_targets), step.back_targets, max_speed)[1]
+        total += 2.0 * magnet_switch_s
     return total
 
 
@@ -174,6 +192,8 @@ class Executor:
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
+        self._timings: list[tuple[int, str, float]] = []
+        self._t_mark = self.io.now()
         self._current = plan.initial
         self._parents: Mapping[int, Connection | None] = plan.initial_parents
         total = len(plan.steps)
@@ -185,7 +205,7 @@ class Executor:
         except ExecutionError as err:
             self._safe_stop()
             return ExecutionResult(False, err.code, err.message, done, total,
-                                   self._measured_config(), self._parents)
+                                   self._measured_config(), self._parents, self._timings)
         except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
             self._safe_stop()
             return ExecutionResult(False, ErrorCode.INTERNAL, f"step {done + 1}: {err}", done,
@@ -193,7 +213,7 @@ class Executor:
         self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None,
                             progress=1.0), force=True)
         return ExecutionResult(True, ErrorCode.NONE, f"{total} morphpivoting steps done", done,
-                               total, self._current, self._parents)
+                               total, self._current, self._parents, self._timings)
 
     # ---------------------------------------------------------------- one step
     def _run_step(self, step: StepPlan, total: int, speed: float) -> None:
@@ -204,10 +224,12 @@ class Executor:
         involved = sorted(set(step.morph_targets) | {con.module_a, con.module_b,
                                                      dis.module_a, dis.module_b})
         self._check_cancel(i, Phase.MORPH)
-        self._check_alive(i, involved)
+        self._await_alive(i, involved)
 
         # Morph (all moving modules synchronised).
+        self._mark(i, "start")
         self._morph(step, total, Phase.MORPH, step.morph_targets, speed)
+        self._mark(i, "morph")
 
         # Connect: FK of the measured θ must show the edges aligned, then confirm the latch.
         self._check_cancel(i, Phase.CONNECT)
@@ -224,6 +246,7 @@ class Executor:
         self._wait_latch(i, con, present=True, what=f"latch of {describe(con)}")
         self._current = self._current.with_thetas(measured).connect(con)
         self._publish()
+        self._mark(i, "connect")
 
         # Disconnect: only now, and only if the torque condition holds at the measured θ.
         self._check_cancel(i, Phase.DISCONNECT)
@@ -238,9 +261,11 @@ class Executor:
         self._released.append((rel, rel_edge))
         self._magnet(rel, rel_edge, Magnet.RELEASE)
         self.io.sleep(s.magnet_switch_s)
+        self._mark(i, "disconnect")
 
         # Morph back; then the released edges must have separated.
         self._morph(step, total, Phase.MORPH_BACK, step.back_targets, speed)
+        self._mark(i, "morph back")
         measured = self._measured_thetas()
         tree_r = KinematicTree.build(step.released, self._prefer_from(step.parents, step.released))
         gap, _ = edge_alignment(tree_r, measured, dis)
@@ -257,6 +282,7 @@ class Executor:
         self._current = _keep_cells(self._current, step.after)
         self._parents = dict(step.parents)
         self._publish()
+        self._mark(i, "confirm")
 
     # ---------------------------------------------------------------- phases
     def _morph(self, step: StepPlan, total: int, phase: Phase, targets: Mapping[int, float],
@@ -342,6 +368,20 @@ class Executor:
                                  "module holds its θ, no magnet released", index,
                                  ErrorCode.CANCELED)
 
+    def _await_alive(self, index: int, modules: Sequence[int]) -> None:
+        """Before a step: give the modules one silent timeout to show a fresh reading (a goal
+        right after the planner started may precede its first telemetry)."""
+        deadline = self.io.now() + self.settings.silent_timeout_s
+        while True:
+            try:
+                self._check_alive(index, modules)
+                return
+            except ExecutionError:
+                if self.io.now() > deadline:
+                    raise
+            self._check_cancel(index, Phase.MORPH)
+            self.io.sleep(self.settings.poll_s)
+
     def _check_alive(self, index: int, modules: Sequence[int]) -> None:
         now = self.io.now()
         silent = []
@@ -363,6 +403,13 @@ class Executor:
         return r
 
     # ---------------------------------------------------------------- helpers
+    def _mark(self, index: int, what: str) -> None:
+        """Record the time spent since the previous mark (phase timings for logs and bench)."""
+        now = self.io.now()
+        if what != "start":
+            self._timings.append((index, what, now - self._t_mark))
+        self._t_mark = now
+
     def _magnet(self, module: int, edge: int, action: Magnet) -> None:
         edges = [Magnet.KEEP] * 4
         edges[edge] = action
@@ -378,10 +425,19 @@ class Executor:
         return out
 
     def _measured_config(self) -> Configuration:
+        """After a stop: measured θ, and the latch source's connections when there is one."""
         try:
-            return self._current.with_thetas(self._measured_thetas())
+            config = self._current.with_thetas(self._measured_thetas())
         except kerr.KinematicsError:
-            return self._current
+            config = self._current
+        latched = self.io.latched()
+        if latched is not None and latched != config.connections:
+            try:
+                config = Configuration(config.modules, latched, config.root, config.root_edge,
+                                       name=config.name, base_frame=config.base_frame).validate()
+            except kerr.KinematicsError:
+                pass  # keep the planner's own view if the sensor's is not a valid fleet
+        return config
 
     def _prefer(self, config: Configuration) -> dict[int, Connection]:
         return self._prefer_from(self._parents, config)

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
@@ -23,7 +24,6 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import JointState
 
 from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_msgs import msg as rm
@@ -32,7 +32,7 @@ from rhomorph_msgs.action import Reconfigure
 from . import conversions
 from .algorithm import Planner, PlannerSettings
 from .errors import ErrorCode, PlannerError, PlanningError
-from .executor import ExecutionSettings, Executor, Feedback, Magnet, Phase, ThetaReading
+from .executor import ExecutionSettings, Executor, Feedback, Magnet, ThetaReading
 from .persistence import load_configuration, save_configuration
 
 
@@ -55,10 +55,10 @@ PARAMS: dict[str, Param] = {
     "theta_tol_deg": Param(0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
     "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
     "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
-    "silent_timeout_s": Param(0.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    "silent_timeout_s": Param(1.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
-    "separation_mm": Param(5.0, "released edges must be this far apart after morph back [mm]",
+    "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
                            0.5, 100.0),
     "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
     "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
@@ -88,6 +88,7 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._busy = False
         self._thetas: dict[int, ThetaReading] = {}
+        self._sequence: dict[int, int] = {}
         self._latched: frozenset[Connection] | None = None
         fleet_file = str(self._p["fleet_file"])
         state_file = str(self._p["state_file"])
@@ -104,6 +105,8 @@ class PlannerNode(Node):
             collision_samples=int(self._p["collision_samples"]),
             separation_mm=float(self._p["separation_mm"])))
         self._tree_parents()
+        if self._state_file is not None and not self._state_file.exists():
+            save_configuration(self._state_file, self._config, self._parents)  # from now on
         self._exec_settings = ExecutionSettings(
             max_speed=float(self._p["max_speed"]),
             theta_tol=math.radians(float(self._p["theta_tol_deg"])),
@@ -125,8 +128,8 @@ class PlannerNode(Node):
             self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, f"{ns}/servo_command", 10)
             self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, f"{ns}/magnet_command",
                                                          10)
-            self.create_subscription(JointState, f"{ns}/joint_states",
-                                     lambda msg, m=m: self._on_joint_state(m, msg), _SENSOR_QOS,
+            self.create_subscription(rm.ModuleTelemetry, f"{ns}/telemetry",
+                                     lambda msg, m=m: self._on_telemetry(m, msg), _SENSOR_QOS,
                                      callback_group=sensors)
         if self._p["latch_source"] == "ground_truth":
             self.create_subscription(rm.FleetConfiguration, "/rhomorph/ground_truth_latches",
@@ -168,13 +171,21 @@ class PlannerNode(Node):
         return values
 
     # ---------------------------------------------------------------- topics
-    def _on_joint_state(self, module: int, msg: JointState) -> None:
-        if not msg.position:
+    def _on_telemetry(self, module: int, msg: rm.ModuleTelemetry) -> None:
+        """θ from the module's telemetry; only a new, non-stale frame counts as a sign of life
+        (the driver re-publishes the last values flagged FAULT_STALE when a module is silent)."""
+        theta = float(msg.theta)
+        if not math.isfinite(theta):
             return
-        theta = float(msg.position[0])
-        if math.isfinite(theta):
-            with self._lock:
+        with self._lock:
+            prev = self._thetas.get(module)
+            fresh = not (msg.fault_flags & rm.ModuleTelemetry.FAULT_STALE) and (
+                prev is None or self._sequence.get(module) != msg.sequence)
+            if fresh:
+                self._sequence[module] = msg.sequence
                 self._thetas[module] = ThetaReading(theta, time.monotonic())
+            elif prev is not None:
+                self._thetas[module] = ThetaReading(theta, prev.stamp)
 
     def _on_latches(self, msg: rm.FleetConfiguration) -> None:
         latched = conversions.connections_from_msg(msg)
@@ -200,8 +211,11 @@ class PlannerNode(Node):
     def _publish_configuration(self) -> None:
         with self._lock:
             config = self._config
-        self._config_pub.publish(conversions.configuration_to_msg(
-            config, self.get_clock().now().to_msg()))
+        try:
+            self._config_pub.publish(conversions.configuration_to_msg(
+                config, self.get_clock().now().to_msg()))
+        except RCLError:
+            pass  # shutting down
 
     # ---------------------------------------------------------------- FleetIO
     def now(self) -> float:
@@ -216,13 +230,19 @@ class PlannerNode(Node):
         """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
         msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._servo_pubs[module].publish(msg)
+        try:
+            self._servo_pubs[module].publish(msg)
+        except RCLError:
+            pass  # context gone (shutdown): nothing can be sent any more
 
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         """Publish a MagnetCommand (KEEP/HOLD/RELEASE per physical edge)."""
         msg = rm.MagnetCommand(edges=[int(e) for e in edges])
         msg.header.stamp = self.get_clock().now().to_msg()
-        self._magnet_pubs[module].publish(msg)
+        try:
+            self._magnet_pubs[module].publish(msg)
+        except RCLError:
+            pass
 
     def theta(self, module: int) -> ThetaReading | None:
         """Latest measured θ of a module."""
@@ -263,7 +283,10 @@ class PlannerNode(Node):
             return self._execute(goal_handle, config, parents)
         except Exception as err:  # noqa: BLE001 - the goal must end with a result
             self.get_logger().error(f"internal error: {err!r}")
-            goal_handle.abort()
+            try:
+                goal_handle.abort()
+            except RCLError:
+                pass  # shutting down: no result can be delivered
             return self._result(ErrorCode.INTERNAL, f"internal error: {err}", 0,
                                 len(goal_handle.request.pairs), config)
         finally:
@@ -297,17 +320,29 @@ class PlannerNode(Node):
                                 f"({plan_ms:.1f} ms); nothing moved", 0, total, config)
 
         def on_feedback(f: Feedback) -> None:
-            goal_handle.publish_feedback(conversions.feedback_to_msg(f))
+            try:
+                goal_handle.publish_feedback(conversions.feedback_to_msg(f))
+            except RCLError:
+                pass  # shutting down: the executor stops at its next check
+
+        def stop_requested() -> bool:
+            # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
+            return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
         result = Executor(self, self._exec_settings, self._planner).run(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
-            cancel_requested=lambda: goal_handle.is_cancel_requested,
-            on_configuration=self._set_configuration)
+            cancel_requested=stop_requested, on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
+        if result.timings:
+            self.get_logger().info("phase times: " + ", ".join(
+                f"{i + 1}:{what} {dt:.3f}s" for i, what, dt in result.timings))
+        if not self.context.ok():
+            return self._result(result.code, result.message, result.steps_executed,
+                                result.steps_total, result.configuration)
         if result.success:
             goal_handle.succeed()
             self.get_logger().info(result.message)
-        elif result.code == ErrorCode.CANCELED:
+        elif result.code == ErrorCode.CANCELED and goal_handle.is_cancel_requested:
             goal_handle.canceled()
             self.get_logger().warning(result.message)
         else:
