@@ -23,12 +23,17 @@ PLANNER_SPEED_RAD_S = 0.5
 
 
 def start_recorder(workdir: Path) -> Any | None:
-    """HOOK for the recorder (`record` in rhomorph_experiments, wired in by the lead).
+    """Record the demo's run into <workdir>/bag (rosbag2, MCAP) with `record` (rhomorph_experiments).
 
-    Called once the graph is up and before the goal is sent; return a handle with a
-    `stop()` method (or None). Nothing is recorded yet.
+    Called once the graph is up and before the goal is sent; returns a handle whose
+    `stop()` closes the bag (SIGINT to the recorder, metadata written).
     """
-    return None
+    # Lazy import: rhomorph_experiments builds on this package (see package.xml).
+    from rhomorph_experiments.demo_recording import Recording
+
+    return Recording(workdir / "bag", wait_topics=("/rhomorph/configuration",), overwrite=True,
+                     log=workdir / "logs" / "record.log",
+                     announce=lambda s: print(f"demo: {s}", flush=True)).start()
 
 
 def _config_dir() -> Path:
