@@ -19,5 +19,7 @@ def generate_launch_description() -> LaunchDescription:
         Node(package="rhomorph_kinematics", executable="kinematics", output="screen",
              parameters=[{"fleet_file": fleet}]),
         Node(package="rhomorph_planner", executable="planner", output="screen",
-             parameters=[{"fleet_file": fleet, "state_file": LaunchConfiguration("state_file")}]),
+             # Real hardware has no simulator ground truth: confirm latches from FK of measured θ.
+             parameters=[{"fleet_file": fleet, "state_file": LaunchConfiguration("state_file"),
+                          "latch_source": "fk"}]),
     ])
