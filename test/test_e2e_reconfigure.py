@@ -79,3 +79,22 @@ def test_paper_b_mu_to_f(processes: ProcessGroup, ros_node: RosTestNode, tmp_pat
     assert cells(result.final_configuration) == B_CELLS
     wait_for(lambda: probe.latches == B_FINAL, 10.0, what="ground-truth latches of the F")
     assert sorted(probe.releases()) == [(6, 2), (7, 3)]
+
+
+@pytest.mark.slow
+def test_paper_a_with_latches_confirmed_from_fk(processes: ProcessGroup, ros_node: RosTestNode,
+                                                tmp_path: Path) -> None:
+    """As on real hardware (fleet.launch.py): no ground-truth latch source, FK of measured θ only."""
+    fleet = CONFIG_DIR / "three_module.yaml"
+    start_hardware(processes, fleet, tmp_path)
+    start_planner(processes, fleet, tmp_path / "state.yaml", latch_source="fk")
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    wait_for(lambda: len(probe.theta) == 3, 20.0, what="θ of every module")
+    result = probe.result(probe.send(probe.goal(_pairs("three_module_pairs.yaml")), []))
+    assert result.success, result.error_msg
+    assert connections(result.final_configuration) == A_FINAL
+    assert cells(result.final_configuration) == A_CELLS
+    # what the planner believes is what the (simulated) magnets did
+    wait_for(lambda: probe.latches == A_FINAL, 10.0, what="ground-truth latches of (a)")
+    assert probe.releases() == [(3, 3)]
