@@ -1,9 +1,7 @@
 """Workspace-wide pytest setup: one ROS_DOMAIN_ID per test session, shared fixtures."""
 from __future__ import annotations
 
-import fcntl
 import os
-import random
 import sys
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,33 +12,17 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "test"))
 
 from ros_testing import ProcessGroup, RosTestNode  # noqa: E402
 
-_domain_lock = None
-
-
-def _claim_domain_id() -> int:
-    """Pick a ROS_DOMAIN_ID no other test session on this machine holds (flock'd file)."""
-    global _domain_lock
-    ids = list(range(1, 102))
-    random.SystemRandom().shuffle(ids)
-    for domain in ids:
-        f = open(f"/tmp/rhomorph-ros-domain-{domain}.lock", "w")  # noqa: SIM115 - held all session
-        try:
-            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError:
-            f.close()
-            continue
-        _domain_lock = f
-        return domain
-    raise RuntimeError("no free ROS_DOMAIN_ID in 1..101 on this machine")
-
 
 def pytest_configure(config: pytest.Config) -> None:
     """Isolate this session's DDS traffic before anything imports rclpy."""
     if "RHOMORPH_TEST_DOMAIN_ID" in os.environ:
-        domain = int(os.environ["RHOMORPH_TEST_DOMAIN_ID"])
+        os.environ["ROS_DOMAIN_ID"] = os.environ["RHOMORPH_TEST_DOMAIN_ID"]
     else:
-        domain = _claim_domain_id()
-    os.environ["ROS_DOMAIN_ID"] = str(domain)
+        # The same flock'd claim the demo uses, so tests and demos never share a domain.
+        from rhomorph_bringup.supervisor import claim_private_domain
+
+        os.environ.pop("RHOMORPH_KEEP_DOMAIN", None)
+        claim_private_domain()
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.setdefault("RMW_IMPLEMENTATION", "rmw_fastrtps_cpp")
     os.environ["MPLBACKEND"] = "Agg"
