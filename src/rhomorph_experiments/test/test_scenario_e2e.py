@@ -91,7 +91,9 @@ def test_chain_swings_accuracy_and_cable(tmp_path: Path) -> None:
 
 def test_docking_trials_and_frames(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    _scenario(out, "docking", "--trials", "3", "--hold", "1.5", "--camera-noise-mm", "1.0")
+    # hold 2.5 s: the driver's θ loop may still correct for ~0.6 s after `reached` (longer under
+    # CPU load), and a hold needs a 0.5 s settle window plus >= 3 camera samples (10 Hz) after it
+    _scenario(out, "docking", "--trials", "3", "--hold", "2.5", "--camera-noise-mm", "1.0")
     run = out / "docking"
     _check_recording(run)
     ana = run / "analysis"
