@@ -108,6 +108,53 @@ def test_bringup_starts_the_graph_and_stops_it_on_ctrl_c(tmp_path: Path,
         for name in ("fake_hardware", "fleet", "kinematics", "planner"):
             assert (tmp_path / f"{name}.log").exists()
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=10)
+        if proc.poll() is None:  # a failed assertion: still stop the graph in order first
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+
+
+def _processes_mentioning(text: str) -> list[int]:
+    """PIDs of live processes whose command line contains `text` (read from /proc)."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+            state = (d / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if text in cmd and state != "Z":
+            pids.append(int(d.name))
+    return pids
+
+
+@pytest.mark.slow
+def test_bringup_killed_outright_leaves_no_orphans(tmp_path: Path) -> None:
+    """SIGKILL of the supervisor takes its children along (an orphaned planner would keep
+    answering goals on the same ROS domain)."""
+    workdir = tmp_path / "graph"
+    proc = subprocess.Popen([executable("rhomorph_bringup", "bringup"), "--fleet", str(FLEET),
+                             "--workdir", str(workdir), "--no-kinematics"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
+                            start_new_session=True)
+    try:
+        # fake_hardware and fleet name the ports file in the work directory on their command line
+        children = wait_for(lambda: [p for p in _processes_mentioning(str(workdir)) if p != proc.pid]
+                            if len(_processes_mentioning(str(workdir))) >= 3 else None,
+                            60.0, what="the supervised processes")
+        assert children
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+        wait_for(lambda: not _processes_mentioning(str(workdir)), 20.0,
+                 what="the children to die with their supervisor")
+    finally:
+        for pid in _processes_mentioning(str(workdir)):
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -19,6 +19,23 @@ from pathlib import Path
 from typing import IO, Any
 
 
+def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+    """Ask Linux to SIGTERM this child when the supervisor dies, even by SIGKILL.
+
+    Each child runs in its own session (so a Ctrl-C reaches the supervisor, which stops them
+    in order); without this, a supervisor killed outright would orphan them, and an orphaned
+    planner or fake hardware keeps answering on the same ROS domain.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL(None, use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        pass  # not Linux: the orderly stop() still applies
+
+
 class SupervisorError(RuntimeError):
     """A process could not be started, died, or the graph did not come up in time."""
 
@@ -122,7 +139,8 @@ class Supervisor:
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         log = None if self.echo else open(self.spec.workdir / f"{name}.log", "wb")  # noqa: SIM115
         popen = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT if log else None,
-                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True)
+                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True,
+                                 preexec_fn=_die_with_parent)
         self.procs.append(_Proc(name, popen, log))
         return popen
 
