@@ -117,6 +117,13 @@ def test_bringup_starts_the_graph_and_stops_it_on_ctrl_c(tmp_path: Path,
                 proc.wait(timeout=10)
 
 
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
 def _processes_mentioning(text: str) -> list[int]:
     """PIDs of live processes whose command line contains `text` (read from /proc)."""
     pids = []
@@ -143,11 +150,13 @@ def test_bringup_killed_outright_leaves_no_orphans(tmp_path: Path) -> None:
                             stdout=subprocess.DEVNULL, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
-        # fake_hardware and fleet name the ports file in the work directory on their command line
-        children = wait_for(lambda: [p for p in _processes_mentioning(str(workdir)) if p != proc.pid]
-                            if len(_processes_mentioning(str(workdir))) >= 3 else None,
-                            60.0, what="the supervised processes")
-        assert children
+        # fake_hardware and fleet name the ports file in the work directory on their command
+        # line (a child forked but not yet exec'd still shows bringup's, so look for both)
+        def started(exe: str) -> bool:
+            return any(exe in _cmdline(pid) for pid in _processes_mentioning(str(workdir)))
+
+        wait_for(lambda: started("/fake_hardware ") and started("/fleet "), 60.0,
+                 what="the supervised processes")
         os.killpg(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
         wait_for(lambda: not _processes_mentioning(str(workdir)), 20.0,

@@ -7,6 +7,7 @@ after a deadline. Executables are found where `ros2 run` looks (<prefix>/lib/<pk
 """
 from __future__ import annotations
 
+import functools
 import json
 import os
 import signal
@@ -19,7 +20,7 @@ from pathlib import Path
 from typing import IO, Any
 
 
-def _die_with_parent() -> None:  # pragma: no cover - runs in the child between fork and exec
+def _die_with_parent(parent_pid: int) -> None:  # pragma: no cover - runs in the child before exec
     """Ask Linux to SIGTERM this child when the supervisor dies, even by SIGKILL.
 
     Each child runs in its own session (so a Ctrl-C reaches the supervisor, which stops them
@@ -33,7 +34,9 @@ def _die_with_parent() -> None:  # pragma: no cover - runs in the child between 
         pr_set_pdeathsig = 1
         libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
     except (OSError, AttributeError):
-        pass  # not Linux: the orderly stop() still applies
+        return  # not Linux: the orderly stop() still applies
+    if os.getppid() != parent_pid:  # the supervisor died between fork and prctl
+        os._exit(1)
 
 
 class SupervisorError(RuntimeError):
@@ -140,7 +143,7 @@ class Supervisor:
         log = None if self.echo else open(self.spec.workdir / f"{name}.log", "wb")  # noqa: SIM115
         popen = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT if log else None,
                                  stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                 preexec_fn=_die_with_parent)
+                                 preexec_fn=functools.partial(_die_with_parent, os.getpid()))
         self.procs.append(_Proc(name, popen, log))
         return popen
 
