@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-from rclpy.action import ActionClient
+from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
 from ros_testing import WORKSPACE, ProcessGroup, RosTestNode, executable, wait_for
@@ -101,7 +101,7 @@ class Probe:
                                  self._on_latches, latched_qos)
         node.create_subscription(FleetConfiguration, "/rhomorph/configuration",
                                  lambda msg: setattr(self, "configuration", msg), latched_qos)
-        self.client = ActionClient(node, Reconfigure, "/rhomorph/reconfigure")
+        self.client = ThreadSafeActionClient(node, Reconfigure, "/rhomorph/reconfigure")
         self.Reconfigure = Reconfigure
 
     def _add(self, bucket: list[Any], item: Any) -> None:

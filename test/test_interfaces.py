@@ -5,7 +5,7 @@ import math
 import threading
 
 import pytest
-from rclpy.action import ActionClient
+from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.qos import QoSProfile, ReliabilityPolicy, DurabilityPolicy
 
 from rhomorph_msgs import msg as rm
@@ -81,7 +81,7 @@ def test_message_round_trip_over_dds(ros_node: RosTestNode, msg_type: type) -> N
 def test_reconfigure_action_round_trip_between_processes(processes: ProcessGroup, ros_node: RosTestNode) -> None:
     """Goal -> feedback -> result with a server in another process."""
     processes.start("echo_server", [python(), str(WORKSPACE / "test/helpers/echo_reconfigure_server.py")])
-    client = ActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
+    client = ThreadSafeActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
     assert client.wait_for_server(timeout_sec=20.0), "action server not discovered"
 
     pairs = [rm.ConnectDisconnectPair(connect=_conn(2, 2, 3, 1), disconnect=_conn(1, 2, 3, 0)),
@@ -103,7 +103,7 @@ def test_reconfigure_action_round_trip_between_processes(processes: ProcessGroup
 def test_reconfigure_rejects_empty_goal_between_processes(processes: ProcessGroup, ros_node: RosTestNode) -> None:
     """The server's goal_callback decision reaches the client (an empty goal is rejected)."""
     processes.start("echo_server", [python(), str(WORKSPACE / "test/helpers/echo_reconfigure_server.py")])
-    client = ActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
+    client = ThreadSafeActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
     assert client.wait_for_server(timeout_sec=20.0)
     send = client.send_goal_async(Reconfigure.Goal())
     handle = wait_for(lambda: send.done() and send.result(), 10.0, what="goal response")

@@ -157,7 +157,8 @@ def test_bad_arguments_exit_2_and_create_nothing(tmp_path: Path) -> None:
 
 def test_action_feedback_and_status_are_recorded(processes: ProcessGroup, ros_node: RosTestNode,
                                                  tmp_path: Path) -> None:
-    from rclpy.action import ActionClient, ActionServer
+    from rclpy.action import ActionServer
+    from rhomorph_planner.action_client import ThreadSafeActionClient
 
     from rhomorph_msgs.action import Reconfigure
 
@@ -169,7 +170,7 @@ def test_action_feedback_and_status_are_recorded(processes: ProcessGroup, ros_no
         goal_handle.succeed()
         return Reconfigure.Result(success=True, steps_executed=3, steps_total=3)
     server = ActionServer(ros_node.node, Reconfigure, "/rhomorph/reconfigure", execute_callback=execute)
-    client = ActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
+    client = ThreadSafeActionClient(ros_node.node, Reconfigure, "/rhomorph/reconfigure")
     bag = tmp_path / "bag"
     _start_recorder(processes, ["--regex", r"^/rhomorph/reconfigure/_action/(feedback|status)$", "-o", str(bag)])
     wait_for(lambda: "recording /rhomorph/reconfigure/_action/feedback" in processes.log_text("record")

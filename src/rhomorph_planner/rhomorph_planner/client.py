@@ -18,7 +18,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import rclpy
-from rclpy.action import ActionClient
+from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
@@ -60,7 +60,7 @@ class ReconfigureClient:
         if self._own_context:
             rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
-        self._client = ActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
+        self._client = ThreadSafeActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
         self._executor = MultiThreadedExecutor(num_threads=2, context=self.context)
         self._executor.add_node(self.node)
         self._thread = threading.Thread(target=self._executor.spin, daemon=True)
