@@ -228,6 +228,7 @@ def main() -> int:
                 results.append(run("C 100 over 5 gw", 100, 5, 20, 0.5, True, tmp, node, obs))
     finally:
         ex.shutdown(timeout_sec=2.0)
+        th.join(timeout=5.0)  # the spin thread must be gone before rclpy shuts down (else abort)
         node.destroy_node()
         rclpy.try_shutdown()
     print(f"{'scenario':16} {'mods':>4} {'gw':>2} {'proc':>4} {'req Hz':>6} {'Hz/mod med':>10} {'min':>5} "
