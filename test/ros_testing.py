@@ -78,16 +78,9 @@ class ProcessGroup:
         for pname, proc, log in list(self._procs):
             if name is not None and pname != name:
                 continue
-            if proc.poll() is None:
-                try:
-                    os.killpg(proc.pid, sig)
-                    proc.wait(timeout=timeout)
-                except (ProcessLookupError, subprocess.TimeoutExpired):
-                    try:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                    except ProcessLookupError:
-                        pass
-                    proc.wait(timeout=5)
+            from rhomorph_bringup.supervisor import stop_process_group
+
+            stop_process_group(proc, timeout, sig)
             log.close()
             self._procs.remove((pname, proc, log))
 

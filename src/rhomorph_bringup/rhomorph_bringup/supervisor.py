@@ -179,7 +179,7 @@ class Supervisor:
     def stop_process(self, name: str, timeout: float = 10.0) -> None:
         """SIGINT to one process group, SIGKILL after `timeout` s."""
         for p in [p for p in self.procs if p.name == name]:
-            _stop(p.popen, timeout)
+            stop_process_group(p.popen, timeout)
             if p.log is not None:
                 p.log.close()
             self.procs.remove(p)
@@ -215,11 +215,12 @@ class Supervisor:
         return path.read_text(errors="replace")[-chars:] if path.exists() else ""
 
 
-def _stop(popen: subprocess.Popen[bytes], timeout: float) -> None:
+def stop_process_group(popen: subprocess.Popen[Any], timeout: float, sig: int = signal.SIGINT) -> None:
+    """Send `sig` to the process's group and wait; SIGKILL the group after `timeout` s."""
     if popen.poll() is not None:
         return
     try:
-        os.killpg(popen.pid, signal.SIGINT)
+        os.killpg(popen.pid, sig)
         popen.wait(timeout=timeout)
     except (ProcessLookupError, subprocess.TimeoutExpired):
         try:
