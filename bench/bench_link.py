@@ -7,8 +7,11 @@ Scenarios, in one run:
   C. 100 modules over 5 gateways (20 each) @ 50 Hz, one fleet process per gateway
 Figures per scenario, from the drivers' own /diagnostics: achieved telemetry rate per module
 (median / min), serial bytes/s per gateway against 115200 and 1 Mbaud (10 bits per byte),
-radio utilisation (gateway status), command latency ROS message in -> frame written
-(median, p99) while this script publishes servo targets. Baseline measured in the same run:
+radio utilisation (gateway status), command latency ROS message in (the middleware's reception
+time, from the message info) -> frame written (median, p99; pooled over the gateways through
+the drivers' latency histograms) while this script publishes servo targets. The fake hardware
+runs at nice 10 (it stands in for radios that cost the PC no CPU); scenario C is repeated with
+it at normal priority ("C0") to show what sharing two cores with the simulator costs. Baseline measured in the same run:
 encode + write of one frame straight through pyserial on a pty, without ROS.
 """
 from __future__ import annotations
@@ -33,12 +36,14 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 
 from rhomorph_driver import protocol as p
+from rhomorph_driver.link import histogram_quantile
 from rhomorph_msgs.msg import ServoCommand
 
 WS = Path(__file__).resolve().parent.parent
 LIB = WS / "install" / "rhomorph_driver" / "lib" / "rhomorph_driver"
 WARMUP_S = 4.0
-MEASURE_S = 8.0
+MEASURE_S = 12.0
+SIM_NICE = 10  # the fake hardware stands in for radios that use no PC CPU: it yields the cores first
 
 
 def cpu_s(pid: int) -> float:
@@ -104,12 +109,13 @@ class Observer:
 
 
 def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: float, split: bool,
-        tmp: Path, node: rclpy.node.Node, obs: Observer) -> dict:
+        tmp: Path, node: rclpy.node.Node, obs: Observer, sim_nice: int = SIM_NICE) -> dict:
     """One scenario: start the processes, command, observe, stop; return the figures."""
     ff = tmp / f"{name}.yaml"
     ports = tmp / f"{name}_ports.json"
     fleet_file(ff, n, gateways)
-    procs = [subprocess.Popen([str(LIB / "fake_hardware"), "--ros-args", "-p", f"fleet_file:={ff}",
+    nice = ["nice", "-n", str(sim_nice)] if sim_nice else []
+    procs = [subprocess.Popen([*nice, str(LIB / "fake_hardware"), "--ros-args", "-p", f"fleet_file:={ff}",
                                "-p", f"ports_file:={ports}", "-p", "reset_delay_s:=0.2",
                                "-p", "ground_truth_rate_hz:=2.0", "-p", f"telemetry_period_ms:={period_ms}",
                                "--log-level", "warn"],
@@ -185,11 +191,19 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
                   for ss in by_gw.values()]
     util = [statistics.median(float(s["radio_utilisation"]) for s in ss) * 100 for ss in by_gw.values()]
     last = {g: max(ss, key=lambda s: int(s["cmd_latency_n"])) for g, ss in by_gw.items()}
+    pooled: dict[int, int] = defaultdict(int)  # every gateway's latencies together (one histogram)
+    for s in last.values():
+        for pair in s.get("cmd_latency_hist", "").split():
+            b, c = pair.split(":")
+            pooled[int(b)] += int(c)
     return {"name": name, "modules": n, "gateways": gateways, "procs": len(groups), "req_hz": 1000.0 / period_ms,
             "rate_med": statistics.median(rates), "rate_min": min(rates),
             "serial_Bps": max(serial_bps), "util": max(util),
-            "lat_med": statistics.median(float(s["cmd_latency_p50_ms"]) for s in last.values()),
-            "lat_p99": max(float(s["cmd_latency_p99_ms"]) for s in last.values()),
+            "lat_med": (float(next(iter(last.values()))["cmd_latency_p50_ms"]) if len(last) == 1
+                        else histogram_quantile(pooled, 0.5) * 1e3),
+            "lat_p99": (max(float(s["cmd_latency_p99_ms"]) for s in last.values()) if len(last) == 1
+                        else histogram_quantile(pooled, 0.99) * 1e3),
+            "lat_p99_worst_gw": max(float(s["cmd_latency_p99_ms"]) for s in last.values()),
             "cmds": sum(int(s["cmd_latency_n"]) for s in last.values()), "sent": k,
             "deferred": sum(int(s["cmd_deferred"]) for s in last.values()),
             "lat_p99_direct": max(float(s["cmd_latency_direct_p99_ms"]) for s in last.values()),
@@ -221,11 +235,13 @@ def main() -> int:
             tmp = Path(d)
             only = sys.argv[1:] or ["A", "B", "C"]
             if "A" in only:
-                results.append(run("A 7@50Hz", 7, 1, 20, 4.0, False, tmp, node, obs))
+                results.append(run("A 7@50Hz", 7, 1, 20, 10.0, False, tmp, node, obs))
             if "B" in only:
-                results.append(run("B 32@max(1 gw)", 32, 1, 10, 1.0, False, tmp, node, obs))
+                results.append(run("B 32@max(1 gw)", 32, 1, 10, 3.0, False, tmp, node, obs))
             if "C" in only:
-                results.append(run("C 100 over 5 gw", 100, 5, 20, 0.5, True, tmp, node, obs))
+                results.append(run("C 100 over 5 gw", 100, 5, 20, 1.0, True, tmp, node, obs))
+            if "C0" in only or not sys.argv[1:]:
+                results.append(run("C, sim not niced", 100, 5, 20, 1.0, True, tmp, node, obs, sim_nice=0))
     finally:
         ex.shutdown(timeout_sec=2.0)
         th.join(timeout=5.0)  # the spin thread must be gone before rclpy shuts down (else abort)
@@ -240,13 +256,16 @@ def main() -> int:
               f"{r['rate_med']:10.1f} {r['rate_min']:5.1f} {sb:10.0f} {sb * 10 / 1e6 * 100:5.1f} "
               f"{sb * 10 / 115200 * 100:5.0f} {r['util']:6.1f} {r['lat_med']:10.3f} {r['lat_p99']:7.3f} "
               f"{r['lat_p99'] / (base * 1e3):8.0f} {r['cmds']:5d}")
-    print("serial B/s: busiest gateway, both directions; radio%: busiest gateway's airtime use.")
+    print("serial B/s: busiest gateway, both directions; radio%: busiest gateway's airtime use; latency: from\n"
+          "the middleware's reception of the ROS message to the frame written; with several gateways the p99 is\n"
+          "of all gateways' commands pooled (50 µs histogram bins, upper edge).")
     for r in results:
         print(f"{r['name']:16} CPU: fake_hardware {r['cpu_sim'] * 100:.0f} %, fleet process(es) "
               f"{r['cpu_fleet'] * 100:.0f} % ({r['fleet_us_per_tel']:.0f} µs CPU per telemetry message), "
               f"machine load average {r['load']:.1f} on {os.cpu_count()} cores; "
               f"{r['sent']} commands published, {r['cmds']} written, {r['deferred']} of them after waiting "
-              f"for a window slot; p99 of those written at once {r['lat_p99_direct']:.3f} ms")
+              f"for a window slot; p99 of those written at once {r['lat_p99_direct']:.3f} ms; "
+              f"worst single gateway's p99 {r['lat_p99_worst_gw']:.3f} ms")
     print("targets: serial < 60 % of 1 Mbaud at the radio's limit (B); command latency p99 < 2 ms")
     return 0
 

@@ -1,10 +1,11 @@
 """Driver nodes: one ModuleDriver per module (namespace /rhomorph/module_N) on a shared GatewayLink.
 
 Executables: `driver` (one module, its own link) and `fleet` (every module of a fleet file,
-one link per gateway, all nodes in one process on a MultiThreadedExecutor).
+one link per gateway, all nodes in one process; see `_spin` for the threads).
 """
 from __future__ import annotations
 
+import gc
 import math
 import sys
 import threading
@@ -13,7 +14,8 @@ from collections.abc import Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -23,6 +25,7 @@ from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
 
 from . import conversions as cv
 from . import protocol as p
+from .command_thread import CommandThread, ThreadServedCallbackGroup
 from .control import Calibration, ControllerConfig, ThetaController, validate_theta_target
 from .errors import CommandRejectedError, DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, GatewayConfig, load_driver_config, read_ports_file
@@ -32,7 +35,22 @@ from .params import LINK_PARAMS, MODULE_PARAMS, declare
 SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 COMMAND_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
 
+DIAG_CHUNK = 8  # module statuses per DiagnosticArray of a fleet process
 OK, WARN, ERROR, STALE = DiagnosticStatus.OK, DiagnosticStatus.WARN, DiagnosticStatus.ERROR, DiagnosticStatus.STALE
+
+
+def received_monotonic(info: object) -> float:
+    """time.monotonic() at which the middleware received a message (rclpy message info).
+
+    The command latency is counted from there, not from the callback's start, so the time a
+    message waits in the process for the executor counts too. Falls back to "now" when the
+    RMW gives no reception time.
+    """
+    now_mono, now_ns = time.monotonic(), time.time_ns()
+    received = info.get("received_timestamp", 0) if isinstance(info, dict) else 0
+    if not received or received > now_ns:
+        return now_mono
+    return now_mono - (now_ns - received) * 1e-9
 
 
 class ModuleDriver(Node):
@@ -72,11 +90,21 @@ class ModuleDriver(Node):
         self._tel_msg = ModuleTelemetry()
         self._link_key: tuple[object, int] = (object(), -1)
         self._link_msg = cv.link_stats(None, 0)
-        self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS)
-        self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS)
-        self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS)
+        # No QoS-event handlers: each is a waitable the executor re-walks on every wake-up
+        # (in Python), which cost a 20-module fleet ~1 ms per command. The peers' own
+        # handlers still report incompatible QoS.
+        pub_ev, sub_ev = (PublisherEventCallbacks(use_default_callbacks=False),
+                          SubscriptionEventCallbacks(use_default_callbacks=False))
+        self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS, event_callbacks=pub_ev)
+        self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS, event_callbacks=pub_ev)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=pub_ev)
+        # served by a CommandThread (see command_thread.py), not by the executor
+        group = ThreadServedCallbackGroup()
+        self.command_subscriptions = [
+            self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS,
+                                     event_callbacks=sub_ev, callback_group=group),
+            self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS,
+                                     event_callbacks=sub_ev, callback_group=group)]
         self.diagnostics_period_s = float(prm["diagnostics_period_s"])
         if own_timer:  # in `fleet` one timer serves every module (fewer executor wake-ups)
             self.create_timer(self.diagnostics_period_s, self._on_timer)
@@ -91,8 +119,8 @@ class ModuleDriver(Node):
             self.last_refusal = why
         self.get_logger().error(f"module {self.module_id}: command refused: {why}")
 
-    def _on_servo(self, msg: ServoCommand) -> None:
-        t_in = time.monotonic()
+    def _on_servo(self, msg: ServoCommand, info: object) -> None:
+        t_in = received_monotonic(info)
         try:
             self.controller_validate(msg.target_theta, msg.max_speed)
         except CommandRejectedError as err:
@@ -125,8 +153,8 @@ class ModuleDriver(Node):
                 self._last_failure = why
             self.get_logger().warning(f"module {self.module_id}: command failed: {why}")
 
-    def _on_magnet(self, msg: MagnetCommand) -> None:
-        t_in = time.monotonic()
+    def _on_magnet(self, msg: MagnetCommand, info: object) -> None:
+        t_in = received_monotonic(info)
         try:
             actions = cv.magnet_actions(msg)
         except CommandRejectedError as err:
@@ -231,6 +259,7 @@ class ModuleDriver(Node):
         values["cmd_latency_direct_p99_ms"] = f"{p99_direct * 1e3:.3f}"
         values["cmd_latency_p50_ms"] = f"{p50 * 1e3:.3f}"
         values["cmd_latency_p99_ms"] = f"{p99 * 1e3:.3f}"
+        values["cmd_latency_hist"] = " ".join(f"{b}:{c}" for b, c in sorted(self._link.latency_histogram().items()))
         if not self._link.connected.is_set():
             level, msg = ERROR, f"gateway {self._link.name} not connected: {self._link.last_error}"
         elif tel is None or stale:
@@ -328,15 +357,25 @@ class FleetProcess:
             link.add_telemetry_callback(self._route)
         self._diag_pub = self.manager.create_publisher(DiagnosticArray, "/diagnostics", 10)
         period = min((d.diagnostics_period_s for d in self.drivers.values()), default=0.5)
-        self.manager.create_timer(period, self._on_timer)
+        # Every module once per period, DIAG_CHUNK modules per message spread over the period:
+        # converting one array of 32 statuses held the GIL for milliseconds at a stretch, and a
+        # command arriving meanwhile waited for it.
+        ids = sorted(self.drivers)
+        self._diag_chunks = [ids[k:k + DIAG_CHUNK] for k in range(0, len(ids), DIAG_CHUNK)] or [[]]
+        self._diag_next = 0
+        self.manager.create_timer(period / len(self._diag_chunks), self._on_timer)
         for link in self.links.values():
             link.start()
 
     def _on_timer(self) -> None:
-        """One DiagnosticArray with a status per module."""
+        """One DiagnosticArray with the statuses of the next chunk of modules."""
+        chunk = self._diag_chunks[self._diag_next]
+        self._diag_next = (self._diag_next + 1) % len(self._diag_chunks)
+        if not chunk:
+            return
         arr = DiagnosticArray()
         arr.header.stamp = self.manager.get_clock().now().to_msg()
-        arr.status = [d.diagnostic_status() for d in self.drivers.values()]
+        arr.status = [self.drivers[m].diagnostic_status() for m in chunk]
         self._diag_pub.publish(arr)
 
     def _route(self, module: int, tel: p.Telemetry, t_rx: float) -> None:
@@ -356,26 +395,36 @@ class FleetProcess:
             n.destroy_node()
 
 
-def _spin(nodes: Sequence[Node], threads: int) -> None:
-    executor = MultiThreadedExecutor(num_threads=threads)
+def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver]) -> None:
+    """Spin until shutdown: the drivers' commands on a CommandThread, everything else on an executor."""
+    commands = CommandThread([s for d in drivers for s in d.command_subscriptions], nodes[0].context,
+                             logger=nodes[0].get_logger())
+    executor = SingleThreadedExecutor()
     for n in nodes:
         executor.add_node(n)
+    # Everything allocated so far (modules, message classes, the middleware's Python side)
+    # lives until exit: move it out of the collector's reach, so a full collection, which
+    # walks every tracked object, does not stall a command for milliseconds.
+    gc.collect()
+    gc.freeze()
+    commands.start()
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        commands.stop()
         executor.shutdown(timeout_sec=2.0)
 
 
 def main_fleet(args: list[str] | None = None) -> None:
     """`fleet --ros-args -p fleet_file:=F [-p ports_file:=P]`: every module of a fleet file in one process."""
-    sys.setswitchinterval(0.001)  # hand the GIL over sooner: lower command latency under telemetry load
+    sys.setswitchinterval(0.0002)  # hand the GIL over sooner: lower command latency under telemetry load
     rclpy.init(args=args if args is not None else sys.argv)
     fleet: FleetProcess | None = None
     try:
         fleet = FleetProcess()
-        _spin(fleet.nodes(), threads=4)
+        _spin(fleet.nodes(), list(fleet.drivers.values()))
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_fleet").fatal(str(err))
         sys.exit(1)
@@ -387,7 +436,7 @@ def main_fleet(args: list[str] | None = None) -> None:
 
 def main_driver(args: list[str] | None = None) -> None:
     """`driver --ros-args -p module_id:=N (-p port:=URL | -p fleet_file:=F)`: one module, its own link."""
-    sys.setswitchinterval(0.001)
+    sys.setswitchinterval(0.0002)
     rclpy.init(args=args if args is not None else sys.argv)
     node: ModuleDriver | None = None
     link: GatewayLink | None = None
@@ -413,7 +462,7 @@ def main_driver(args: list[str] | None = None) -> None:
         drv = node
         link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)
         link.start()
-        _spin([node], threads=2)
+        _spin([node], [node])
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_driver").fatal(str(err))
         sys.exit(1)

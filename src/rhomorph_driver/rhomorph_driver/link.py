@@ -87,6 +87,37 @@ def _quantiles(values: deque[float]) -> tuple[int, float, float]:
     return len(lat), lat[len(lat) // 2], lat[min(len(lat) - 1, math.ceil(0.99 * len(lat)) - 1)]
 
 
+LATENCY_BIN_S = 50e-6  # latency histogram: 50 µs bins up to 5 ms, then one bin per ms up to 50 ms
+
+
+def latency_bin(seconds: float) -> int:
+    """Histogram bin of a latency: 0..99 are 50 µs wide (0-5 ms), 100..144 one ms wide, 145 = 50 ms or more."""
+    if seconds < 100 * LATENCY_BIN_S:
+        return max(0, int(seconds / LATENCY_BIN_S))
+    return min(145, 100 + int((seconds - 100 * LATENCY_BIN_S) / 1e-3))
+
+
+def latency_bin_upper_s(index: int) -> float:
+    """Upper edge of a latency histogram bin [s] (inf for the last)."""
+    if index < 100:
+        return (index + 1) * LATENCY_BIN_S
+    return math.inf if index >= 145 else 100 * LATENCY_BIN_S + (index - 99) * 1e-3
+
+
+def histogram_quantile(hist: dict[int, int], q: float) -> float:
+    """Upper edge [s] of the bin holding quantile q of a latency histogram (conservative); nan if empty."""
+    total = sum(hist.values())
+    if not total:
+        return math.nan
+    rank = math.ceil(q * total)
+    seen = 0
+    for index in sorted(hist):
+        seen += hist[index]
+        if seen >= rank:
+            return latency_bin_upper_s(index)
+    return math.inf
+
+
 class GatewayLink:
     """One gateway: background I/O thread, telemetry callbacks, acknowledged command queue."""
 
@@ -118,6 +149,7 @@ class GatewayLink:
         self.gateway_status: p.GatewayStatus | None = None
         self.last_error = ""
         self._lat_cache: tuple[float, tuple[int, float, float, float]] | None = None
+        self._hist_cache: tuple[float, dict[int, int]] | None = None
         self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
 
     # ------------------------------------------------------------ public API
@@ -211,6 +243,22 @@ class GatewayLink:
         summary = (*_quantiles(self.stats.latencies_s), _quantiles(self.stats.direct_latencies_s)[2])
         self._lat_cache = (now, summary)
         return summary
+
+    def latency_histogram(self, max_age_s: float = 0.5) -> dict[int, int]:
+        """Request -> frame written latencies as {bin: count} (see latency_bin), so links can be pooled.
+
+        Recomputed at most every max_age_s (every module of the link reports the same one).
+        """
+        now = time.monotonic()
+        cached = self._hist_cache
+        if cached is not None and now - cached[0] < max_age_s:
+            return cached[1]
+        hist: dict[int, int] = {}
+        for lat in list(self.stats.latencies_s):
+            b = latency_bin(lat)
+            hist[b] = hist.get(b, 0) + 1
+        self._hist_cache = (now, hist)
+        return hist
 
     @property
     def window(self) -> int:

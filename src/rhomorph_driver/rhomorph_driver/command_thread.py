@@ -1,0 +1,111 @@
+"""CommandThread: serves the driver nodes' command subscriptions from one static wait set.
+
+Why not an rclpy executor: on every wake-up an executor rebuilds its wait set in Python from
+every entity of every node (parameter services, timers, QoS-event waitables...). In a fleet
+process that walk costs 0.3-1.5 ms per command, and with a MultiThreadedExecutor it also ran
+beside the callback and fought it for the GIL: 2.6 ms median, 17 ms p99 from the middleware's
+reception to the frame on the serial line (bench_link, 7 modules). The command subscriptions
+never change after start-up, so, like rclcpp's StaticSingleThreadedExecutor, this thread
+builds its wait set once per wake-up from a fixed list (the same low-level calls as
+rclpy.wait_for_message) and calls the callback at once. Everything else of the nodes
+(parameter services, timers) stays on an ordinary executor: the subscriptions are created in
+`COMMAND_GROUP`, which no executor may execute.
+"""
+from __future__ import annotations
+
+import logging
+import threading
+import traceback
+from collections.abc import Sequence
+from contextlib import ExitStack
+
+from rclpy.callback_groups import CallbackGroup
+from rclpy.context import Context
+from rclpy.guard_condition import GuardCondition
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.subscription import Subscription
+
+
+class ThreadServedCallbackGroup(CallbackGroup):
+    """Callback group whose entities executors skip: a CommandThread serves them."""
+
+    def can_execute(self, entity: object) -> bool:
+        return False
+
+    def beginning_execution(self, entity: object) -> bool:
+        return False
+
+    def ending_execution(self, entity: object) -> None:
+        pass
+
+
+class CommandThread:
+    """One thread taking messages of a fixed set of subscriptions and calling their callbacks."""
+
+    def __init__(self, subscriptions: Sequence[Subscription], context: Context,
+                 name: str = "commands", logger: object = None) -> None:
+        self._subs = list(subscriptions)
+        for sub in self._subs:
+            if not isinstance(sub.callback_group, ThreadServedCallbackGroup):
+                raise ValueError(f"subscription {sub.topic_name} is not in a ThreadServedCallbackGroup: "
+                                 "an executor would take its messages too")
+        self._context = context
+        self._log = logger or logging.getLogger("rhomorph_driver.commands")
+        self._stop = threading.Event()
+        self._wake = GuardCondition(None, None, context)
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.callback_errors = 0
+        context.on_shutdown(self.stop_async)
+
+    def start(self) -> None:
+        """Start serving."""
+        self._thread.start()
+
+    def stop_async(self) -> None:
+        """Ask the thread to stop (returns at once; safe from any thread and on context shutdown)."""
+        self._stop.set()
+        try:
+            self._wake.trigger()
+        except Exception:  # noqa: BLE001 - the guard condition may be gone with the context
+            pass
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop and join the thread."""
+        self.stop_async()
+        if self._thread.is_alive():
+            self._thread.join(timeout)
+
+    def _run(self) -> None:
+        subs = self._subs
+        with ExitStack() as handles:
+            for sub in subs:
+                handles.enter_context(sub.handle)
+            handles.enter_context(self._wake.handle)
+            with self._context.handle:
+                wait_set = _rclpy.WaitSet(len(subs), 1, 0, 0, 0, 0, self._context.handle)
+            while not self._stop.is_set():
+                wait_set.clear_entities()
+                for sub in subs:
+                    wait_set.add_subscription(sub.handle)
+                wait_set.add_guard_condition(self._wake.handle)
+                try:
+                    wait_set.wait(-1)
+                except Exception as err:  # noqa: BLE001 - context shut down under us
+                    if not self._stop.is_set():
+                        self._log.error(f"command wait failed: {err}")
+                    return
+                if self._stop.is_set():
+                    return
+                ready = wait_set.get_ready_entities("subscription")
+                for sub in subs:
+                    if sub.handle.pointer not in ready:
+                        continue
+                    taken = sub.handle.take_message(sub.msg_type, sub.raw)
+                    if taken is None:
+                        continue
+                    try:
+                        sub.callback(*taken) if sub._callback_type == Subscription.CallbackType.WithMessageInfo \
+                            else sub.callback(taken[0])
+                    except Exception:  # a bad callback must not stop every module's commands
+                        self.callback_errors += 1
+                        self._log.error(f"command callback on {sub.topic_name} failed: {traceback.format_exc()}")

@@ -1,0 +1,138 @@
+"""CommandThread over real DDS: it, not the executor, delivers the commands; it stops cleanly.
+
+Also the latency histogram the drivers publish in their diagnostics (pure).
+"""
+from __future__ import annotations
+
+import math
+import threading
+import time
+
+import pytest
+
+from rhomorph_driver.link import histogram_quantile, latency_bin, latency_bin_upper_s
+
+
+def _wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if pred():
+            return True
+        time.sleep(0.01)
+    return pred()
+
+
+@pytest.fixture
+def ros_context():  # type: ignore[no-untyped-def]
+    import rclpy
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        yield ctx
+    finally:
+        ctx.try_shutdown()
+
+
+def test_command_thread_delivers_each_message_once_with_reception_time(ros_context) -> None:  # type: ignore[no-untyped-def]
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Int32
+
+    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+    from rhomorph_driver.driver_node import received_monotonic
+
+    node = rclpy.create_node("cmd_thread_test", context=ros_context)
+    got: list[tuple[int, str, float, float]] = []
+
+    def on_msg(msg: Int32, info: object) -> None:
+        got.append((msg.data, threading.current_thread().name, received_monotonic(info), time.monotonic()))
+
+    sub = node.create_subscription(Int32, "cmd_thread_topic", on_msg, 10,
+                                   callback_group=ThreadServedCallbackGroup())
+    pub = node.create_publisher(Int32, "cmd_thread_topic", 10)
+    # the executor spins the same node: it must leave the subscription to the thread
+    executor = SingleThreadedExecutor(context=ros_context)
+    executor.add_node(node)
+    spin = threading.Thread(target=executor.spin, daemon=True)
+    spin.start()
+    commands = CommandThread([sub], ros_context, name="cmd-test")
+    commands.start()
+    try:
+        assert _wait(lambda: pub.get_subscription_count() == 1, 10.0)
+        for k in range(20):
+            pub.publish(Int32(data=k))
+            time.sleep(0.005)
+        assert _wait(lambda: len(got) >= 20, 10.0), got
+        time.sleep(0.2)
+        assert [g[0] for g in got] == list(range(20))  # each once, in order
+        assert {g[1] for g in got} == {"cmd-test"}
+        for _, _, received, called in got:  # reception time: before the callback, and recent
+            assert received <= called + 1e-4
+            assert called - received < 1.0
+    finally:
+        commands.stop()
+        executor.shutdown(timeout_sec=2.0)
+        spin.join(5.0)
+    assert not commands._thread.is_alive()
+    node.destroy_node()
+
+
+def test_command_thread_stops_on_context_shutdown(ros_context) -> None:  # type: ignore[no-untyped-def]
+    import rclpy
+    from std_msgs.msg import Int32
+
+    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+
+    node = rclpy.create_node("cmd_thread_stop", context=ros_context)
+    sub = node.create_subscription(Int32, "cmd_stop_topic", lambda m, i: None, 10,
+                                   callback_group=ThreadServedCallbackGroup())
+    commands = CommandThread([sub], ros_context)
+    commands.start()
+    time.sleep(0.1)
+    assert commands._thread.is_alive()
+    ros_context.try_shutdown()  # Ctrl-C path: rclpy shuts the context down
+    assert _wait(lambda: not commands._thread.is_alive(), 5.0)
+
+
+def test_command_thread_refuses_a_subscription_an_executor_would_also_take(ros_context) -> None:  # type: ignore[no-untyped-def]
+    import rclpy
+    from std_msgs.msg import Int32
+
+    from rhomorph_driver.command_thread import CommandThread
+
+    node = rclpy.create_node("cmd_thread_refuse", context=ros_context)
+    sub = node.create_subscription(Int32, "cmd_refuse_topic", lambda m: None, 10)
+    with pytest.raises(ValueError, match="ThreadServedCallbackGroup"):
+        CommandThread([sub], ros_context)
+    node.destroy_node()
+
+
+def test_received_monotonic_falls_back_to_now_without_a_reception_time() -> None:
+    from rhomorph_driver.driver_node import received_monotonic
+
+    for info in (None, {}, {"received_timestamp": 0}, {"received_timestamp": time.time_ns() + 10 ** 12}):
+        t = received_monotonic(info)
+        assert abs(t - time.monotonic()) < 0.01
+    t = received_monotonic({"received_timestamp": time.time_ns() - 50_000_000})
+    assert 0.04 < time.monotonic() - t < 0.2
+
+
+def test_latency_histogram_bins_and_pooled_quantile() -> None:
+    assert latency_bin(0.0) == 0
+    assert latency_bin(49e-6) == 0 and latency_bin(51e-6) == 1
+    assert latency_bin(4.99e-3) == 99 and latency_bin(5.0e-3) == 100
+    assert latency_bin(5.5e-3) == 100 and latency_bin(6.1e-3) == 101
+    assert latency_bin(1.0) == 145 and latency_bin_upper_s(145) == math.inf
+    for lat in (1e-5, 3.3e-4, 1.9e-3, 4.97e-3, 7.2e-3, 0.0449):  # a bin's upper edge bounds its values
+        b = latency_bin(lat)
+        assert lat < latency_bin_upper_s(b)
+        assert b == 0 or lat >= latency_bin_upper_s(b - 1)
+    # two links pooled: 990 fast commands on one, 10 slow ones on the other
+    fast = {latency_bin(3.2e-4): 990}
+    slow = {latency_bin(8e-3): 10}
+    pooled = {**fast, **slow}
+    assert histogram_quantile(pooled, 0.99) == pytest.approx(3.5e-4)
+    assert histogram_quantile(pooled, 0.995) == pytest.approx(9e-3)
+    assert histogram_quantile(slow, 0.5) == pytest.approx(9e-3)
+    assert math.isnan(histogram_quantile({}, 0.99))
