@@ -8,7 +8,9 @@ For each scenario:
   result (dry run included), median;
 - physical minimum, from the simulator's own servo model: per phase the slowest module's
   servo counts (cable travel |ΔL| over the true winch, plus the cable slack taken up at
-  each reversal) at the servo speed limit with its acceleration ramp, plus one radio
+  each reversal) at the servo speed limit with its acceleration ramp, until θ is within the
+  planner's tolerance of the target (the last tolerance's worth of counts is covered during
+  the deceleration, so that part of the ramp is not needed), plus one radio
   command slot (telemetry period) per magnet switch (latch and release).
 Prints the figures and the ratio wall / minimum (target 1.05).
 """
@@ -29,6 +31,7 @@ SLACK = 1500.0              # counts: fake_hardware default cable slack
 TRUE_WINCH_MM = 5.1         # fake_hardware default (the driver assumes 5.0)
 TELEMETRY_S = 0.02          # one radio command slot ≈ one telemetry period
 PLANNER_PARAMS = {"theta_tol_deg": float(os.environ.get("RHOMORPH_BENCH_TOL_DEG", "0.5"))}
+TOL_RAD = math.radians(PLANNER_PARAMS["theta_tol_deg"])
 
 
 def _counts_per_mm(winch_mm: float) -> float:
@@ -66,7 +69,10 @@ def physical_minimum(plan: object) -> float:
                 elif m not in last_dir:
                     counts += SLACK / 2.0
                 last_dir[m] = direction
-                worst = max(worst, _servo_time(counts))
+                # arrival = θ within the tolerance (the planner's own criterion): the last
+                # tol_counts of the stroke are covered while the servo decelerates
+                tol_counts = min(counts, TOL_RAD * 2.0 * 140.0 * math.sin(target / 2.0) * cpm)
+                worst = max(worst, _servo_time(counts) - math.sqrt(2.0 * tol_counts / SERVO_ACCEL))
             total += worst
         total += 2.0 * TELEMETRY_S
     return total
@@ -129,6 +135,8 @@ def main() -> int:
                     if not o.result.success:
                         for name in ("planner", "fleet", "fake_hardware"):
                             print(f"----- {name} -----\n{sup.log_tail(name, 2500)}")
+                    if os.environ.get("RHOMORPH_BENCH_SHOW_DRY"):
+                        print("\n".join(ln for ln in sup.log_tail("planner", 20000).splitlines() if "dry run" in ln))
                     phase_line = next((ln.split("phase times: ")[1] for ln in
                                        sup.log_tail("planner", 20000).splitlines()
                                        if "phase times: " in ln), "")

@@ -107,6 +107,13 @@ class ControllerConfig:
     max_corrections: int = 12
     timeout_s: float = 20.0
     correction_gain: float = 0.9
+    # in-flight re-aim: once θ has moved this far on a taut cable, the measured servo counts
+    # per model count (the real winch and gearing against the nominal) re-aim the servo
+    # while it still travels, and are remembered for the next move's feed-forward
+    reaim_after: float = math.radians(4.0)
+    reaim_min_counts: float = 12.0
+    reaim_max: int = 4
+    scale_limits: tuple[float, float] = (0.8, 1.25)
 
 
 @dataclass
@@ -127,6 +134,10 @@ class ThetaController:
     _dir: int = 0
     _started: float = 0.0
     _history: list[float] = field(default_factory=list)
+    scale: float = 1.0  # learned servo counts per nominal model count
+    reaims: int = 0
+    _ref: tuple[float, float] | None = None  # (θ, servo) where the cable went taut this move
+    _theta0: float = math.nan
 
     @property
     def active(self) -> bool:
@@ -142,16 +153,51 @@ class ThetaController:
         self.corrections = 0
         self._started = now
         self._history.clear()
-        offset = servo_position - self.model.counts(theta)
         direction = 1 if target > theta else -1
+        slack = 0.0
         if self._last_dir == 0:
-            offset += direction * self.config.slack_counts / 2.0
+            slack = direction * self.config.slack_counts / 2.0
         elif direction != self._last_dir:
-            offset += direction * self.config.slack_counts
+            slack = direction * self.config.slack_counts
         self._dir = direction
         self._last_dir = direction
-        self.servo_command = round(self.model.counts(target) + offset)
+        self._ref = None
+        self._theta0 = theta
+        self.reaims = 0
+        travel = self.scale * (self.model.counts(target) - self.model.counts(theta))
+        self.servo_command = round(servo_position + travel + slack)
         return self.servo_command
+
+    def _reaim(self, theta: float, servo_position: int) -> int | None:
+        """While travelling on a taut cable: learn the scale, maybe re-aim the servo target."""
+        cfg = self.config
+        if self._ref is None:
+            if self._dir * (theta - self._theta0) >= math.radians(1.0):
+                self._ref = (theta, float(servo_position))  # the slack is taken up: θ follows
+            return None
+        theta_ref, servo_ref = self._ref
+        if self._dir * (theta - theta_ref) < cfg.reaim_after or self.reaims >= cfg.reaim_max:
+            return None
+        model_moved = self.model.counts(theta) - self.model.counts(theta_ref)
+        if abs(model_moved) < 1e-9:
+            return None
+        k = (servo_position - servo_ref) / model_moved
+        lo, hi = cfg.scale_limits
+        if not lo <= k <= hi:
+            return None
+        remaining = self.model.counts(self.target) - self.model.counts(theta)
+        if self._dir * remaining <= 0:
+            return None
+        if abs(self.target - theta) < 0.4 * abs(self.target - self._theta0):
+            self.scale = k  # too late to re-aim smoothly (the servo decelerates): only learn
+            return None
+        aim = round(servo_position + k * remaining)
+        self.scale = k
+        if abs(aim - (self.servo_command or 0)) < cfg.reaim_min_counts:
+            return None
+        self.reaims += 1
+        self.servo_command = aim
+        return aim
 
     def stop(self) -> None:
         """Stop tracking (idle)."""
@@ -173,6 +219,8 @@ class ThetaController:
             self.failed = f"θ target not reached within {cfg.timeout_s:.0f} s (error {math.degrees(error):.2f}°)"
             return None
         if servo_target_echo != self.servo_command or abs(servo_position - self.servo_command) > cfg.settle_counts:
+            if servo_target_echo == self.servo_command and not self.corrections:
+                return self._reaim(theta, servo_position)
             return None  # still travelling (or the command has not reached the module yet)
         if len(self._history) < cfg.settle_samples:
             return None

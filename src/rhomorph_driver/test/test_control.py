@@ -96,3 +96,39 @@ def test_feed_forward_alone_misses_by_the_slack() -> None:
         for _ in range(2000):
             mod.step(0.004)
     assert abs(mod.theta - D(80)) > D(1.5)
+
+
+def test_reaim_learns_the_real_winch_and_arrives_without_stop_and_go() -> None:
+    """The simulated winch is 2 % larger than the nominal 5 mm: the controller measures the
+    servo counts per model count while the servo still travels, re-aims, and remembers it.
+    Afterwards moves land within the tolerance on the first stroke (no settle-and-correct)."""
+    cal = Calibration()
+    mod = SimModule(1, D(90), cal, PhysicsParams(), random.Random(5), servo_zero=0.0)
+    assert mod.physics.winch_radius_mm == pytest.approx(5.1)
+    ctl = ThetaController()
+    t, seq = 0.0, 0
+    per_move = []
+    for target in (D(120), D(90), D(125), D(60), D(100)):
+        tel = mod.telemetry()
+        seq += 1
+        mod.apply(p.MsgType.SERVO_TARGET, seq, p.ServoTarget(ctl.start(target, cal.theta(tel.raw_count),
+                                                                        tel.servo_position, t)))
+        overshoot = 0.0
+        for _ in range(int(6 / 0.02)):
+            for _ in range(5):
+                mod.step(0.004)
+            t += 0.02
+            tel = mod.telemetry()
+            overshoot = max(overshoot, (mod.theta - target) * (1 if ctl._dir > 0 else -1))
+            new = ctl.update(cal.theta(tel.raw_count), tel.servo_position, tel.servo_target, t)
+            if new is not None:
+                seq += 1
+                mod.apply(p.MsgType.SERVO_TARGET, seq, p.ServoTarget(new))
+            if tel.servo_position == tel.servo_target and mod.servo_vel == 0.0 and ctl.reached:
+                break
+        per_move.append((ctl.corrections, ctl.reaims, abs(mod.theta - target), overshoot))
+    assert ctl.scale == pytest.approx(5.0 / 5.1, rel=0.01)  # the learned winch ratio
+    assert per_move[0][1] >= 1  # the first move re-aimed in flight
+    for corrections, _, error, overshoot in per_move:
+        assert corrections == 0, per_move  # never stopped to correct
+        assert error <= D(0.5) and overshoot <= D(0.5), per_move

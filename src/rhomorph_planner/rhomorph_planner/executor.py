@@ -81,6 +81,7 @@ class ExecutionSettings:
 
     max_speed: float = 0.5
     theta_tol: float = math.radians(0.5)
+    slack_mm: float = 1500.0 * 2.0 * math.pi * 5.0 * 2.0 / 4096.0  # drivers' slack_counts default
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
     silent_timeout_s: float = 1.5
@@ -132,8 +133,25 @@ def _cable_speed_mm_s(max_speed: float) -> float:
     return max_speed * 2.0 * A_MM * math.sin(math.pi / 4.0)
 
 
+def slack_to_take_up_mm(last_dir: Mapping[int, int], start: Mapping[int, float],
+                        targets: Mapping[int, float], slack_mm: float) -> dict[int, float]:
+    """Cable slack [mm of cable-equivalent servo travel] each module's servo must take up first.
+
+    A move against the module's last winding direction takes up the whole slack, one in the
+    same direction none, a module's first move (direction unknown) half (the drivers' own
+    assumption, rhomorph_driver.control.ThetaController.start).
+    """
+    out = {}
+    for m, target in targets.items():
+        direction = 1 if target > start[m] else -1
+        prev = last_dir.get(m, 0)
+        out[m] = slack_mm / 2.0 if prev == 0 else (slack_mm if prev != direction else 0.0)
+    return out
+
+
 def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
-                        max_speed: float) -> tuple[dict[int, float], float]:
+                        max_speed: float, slack_mm: Mapping[int, float] | None = None
+                        ) -> tuple[dict[int, float], float]:
     """Per-module θ speed limits [rad/s, at each start θ] so every module arrives at once, and
     the duration [s].
 
@@ -141,9 +159,14 @@ def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float]
     start θ into a constant servo speed), so arrival is synchronised in cable length
     L(θ) = 4a cos(θ/2): the module with the longest cable travel winds at the speed limit
     (`max_speed` read as the θ speed at 90°), the others slower, all for the same duration.
+
+    Servo travel that only takes up cable slack (`slack_mm`, see slack_to_take_up_mm) counts
+    as travel: without it, a short move after a reversal crawled through its slack at the
+    short move's low speed and arrived long after the others.
     """
+    slack = slack_mm or {}
     travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
-              for m in targets}
+              + slack.get(m, 0.0) for m in targets}
     longest = max(travel.values(), default=0.0)
     if longest <= 1e-9:
         return {m: max_speed for m in targets}, 0.0
@@ -171,8 +194,11 @@ class Executor:
     """Drive a Plan on the fleet; `run` returns an ExecutionResult and never raises."""
 
     def __init__(self, io: FleetIO, settings: ExecutionSettings | None = None,
-                 planner: Planner | None = None) -> None:
+                 planner: Planner | None = None, wind_dir: dict[int, int] | None = None) -> None:
         self.io = io
+        # last commanded winding direction per module (+1 wind, -1 unwind): the caller keeps
+        # it across goals, so the slack estimate follows the modules
+        self.wind_dir = wind_dir if wind_dir is not None else {}
         self.settings = settings or ExecutionSettings()
         self.planner = planner or Planner()
         self._released: list[tuple[int, int]] = []
@@ -292,7 +318,10 @@ class Executor:
         if not targets:
             return
         start = {m: self._read(i, m).theta for m in targets}
-        speeds, duration = synchronised_speeds(start, targets, speed)
+        slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm)
+        speeds, duration = synchronised_speeds(start, targets, speed, slack)
+        for m in targets:
+            self.wind_dir[m] = 1 if targets[m] > start[m] else -1
         self._moving = set(targets)
         for m in sorted(targets):
             self.io.send_servo(m, targets[m], speeds[m])

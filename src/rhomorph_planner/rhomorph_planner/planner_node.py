@@ -25,6 +25,8 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
+from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+from rhomorph_driver.control import CableModel
 from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_msgs import msg as rm
 from rhomorph_msgs.action import Reconfigure
@@ -62,6 +64,9 @@ PARAMS: dict[str, Param] = {
                            0.5, 100.0),
     "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
     "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
+    "slack_counts": Param(1500.0, "cable slack [servo counts] the drivers take up at a reversal "
+                          "(same as their slack_counts); morph speeds count it as travel",
+                          0.0, 20000.0),
     "latch_source": Param("ground_truth", "latch confirmation: 'ground_truth' "
                           "(/rhomorph/ground_truth_latches) or 'fk' (measured θ only)"),
     "collision_samples": Param(24, "samples per morph in the dry-run collision check", 2, 1000),
@@ -110,6 +115,7 @@ class PlannerNode(Node):
         self._exec_settings = ExecutionSettings(
             max_speed=float(self._p["max_speed"]),
             theta_tol=math.radians(float(self._p["theta_tol_deg"])),
+            slack_mm=float(self._p["slack_counts"]) * CableModel().mm_per_count,
             deadline_factor=float(self._p["deadline_factor"]),
             deadline_margin_s=float(self._p["deadline_margin_s"]),
             silent_timeout_s=float(self._p["silent_timeout_s"]),
@@ -119,7 +125,13 @@ class PlannerNode(Node):
             latch_timeout_s=float(self._p["latch_timeout_s"]),
             magnet_switch_s=float(self._p["magnet_switch_s"]))
 
+        self._wind_dir: dict[int, int] = {}
         sensors = MutuallyExclusiveCallbackGroup()
+        # telemetry (every module at 50 Hz) on its own static wait set: through the executor
+        # each message cost a Python wait-set rebuild that fought the dry run for the GIL
+        # (the dry run of (b) took 0.1-1.9 s instead of 0.1 s; see rhomorph_driver.command_thread)
+        streams = ThreadServedCallbackGroup()
+        self.stream_subscriptions = []
         self._action_group = ReentrantCallbackGroup()
         self._servo_pubs: dict[int, Any] = {}
         self._magnet_pubs: dict[int, Any] = {}
@@ -128,12 +140,13 @@ class PlannerNode(Node):
             self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, f"{ns}/servo_command", 10)
             self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, f"{ns}/magnet_command",
                                                          10)
-            self.create_subscription(rm.ModuleTelemetry, f"{ns}/telemetry",
-                                     lambda msg, m=m: self._on_telemetry(m, msg), _SENSOR_QOS,
-                                     callback_group=sensors)
+            self.stream_subscriptions.append(self.create_subscription(
+                rm.ModuleTelemetry, f"{ns}/telemetry", lambda msg, m=m: self._on_telemetry(m, msg),
+                _SENSOR_QOS, callback_group=streams))
         if self._p["latch_source"] == "ground_truth":
-            self.create_subscription(rm.FleetConfiguration, "/rhomorph/ground_truth_latches",
-                                     self._on_latches, _SENSOR_QOS, callback_group=sensors)
+            self.stream_subscriptions.append(self.create_subscription(
+                rm.FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches,
+                _SENSOR_QOS, callback_group=streams))
         self._config_pub = self.create_publisher(rm.FleetConfiguration, "/rhomorph/configuration",
                                                  _LATCHED_QOS)
         self._publish_configuration()
@@ -329,7 +342,7 @@ class PlannerNode(Node):
             # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
             return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
-        result = Executor(self, self._exec_settings, self._planner).run(
+        result = Executor(self, self._exec_settings, self._planner, self._wind_dir).run(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
             cancel_requested=stop_requested, on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
@@ -361,7 +374,13 @@ def main(args: list[str] | None = None) -> None:
         node = PlannerNode()
         executor = MultiThreadedExecutor(num_threads=6)
         executor.add_node(node)
-        executor.spin()
+        streams = CommandThread(node.stream_subscriptions, node.context, name="telemetry",
+                                logger=node.get_logger())
+        streams.start()
+        try:
+            executor.spin()
+        finally:
+            streams.stop()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (ParameterError, PlannerError) as err:
