@@ -14,6 +14,7 @@ import math
 import sys
 import threading
 import time
+from typing import Any
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -67,6 +68,8 @@ class ReconfigureClient:
         self._thread.start()
         self._goal_handle = None
         self._send_future = None
+        self._telemetry_subs: dict[int, Any] = {}
+        self._telemetry_seen: dict[int, float] = {}
 
     def close(self) -> None:
         """Stop spinning and release the context."""
@@ -87,32 +90,33 @@ class ReconfigureClient:
         """Raise ClientError unless every module's telemetry arrives within `timeout` s."""
         from rhomorph_msgs.msg import ModuleTelemetry
 
-        last: dict[int, float] = {}
+        last = self._telemetry_seen
 
         def on_tel(msg: ModuleTelemetry, m: int) -> None:
             if not msg.fault_flags & ModuleTelemetry.FAULT_STALE:
                 last[m] = time.monotonic()
 
-        subs = [self.node.create_subscription(
-            ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
-            lambda msg, m=m: on_tel(msg, m), 10) for m in module_ids]
-        try:
-            deadline = time.monotonic() + timeout
-            steady_since: float | None = None
-            while True:  # every module fresh (< 0.3 s) for one second in a row
-                now = time.monotonic()
-                fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
-                steady_since = (steady_since or now) if fresh else None
-                if steady_since is not None and now - steady_since >= 1.0:
-                    return
-                if now > deadline:
-                    missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
-                    raise ClientError(f"no steady telemetry from modules {missing} within "
-                                      f"{timeout:.0f} s", EXIT_NO_SERVER)
-                time.sleep(0.02)
-        finally:
-            for sub in subs:
-                self.node.destroy_subscription(sub)
+        # kept until close(): destroying a subscription while the executor spins races with
+        # its wait-set rebuild in rclpy (InvalidHandle on the QoS-event waitable kills the
+        # spin thread, and the next goal never gets its answer)
+        for m in module_ids:
+            if m not in self._telemetry_subs:
+                self._telemetry_subs[m] = self.node.create_subscription(
+                    ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+                    lambda msg, m=m: on_tel(msg, m), 10)
+        deadline = time.monotonic() + timeout
+        steady_since: float | None = None
+        while True:  # every module fresh (< 0.3 s) for one second in a row
+            now = time.monotonic()
+            fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
+            steady_since = (steady_since or now) if fresh else None
+            if steady_since is not None and now - steady_since >= 1.0:
+                return
+            if now > deadline:
+                missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
+                raise ClientError(f"no steady telemetry from modules {missing} within "
+                                  f"{timeout:.0f} s", EXIT_NO_SERVER)
+            time.sleep(0.02)
 
     def send(self, goal: Reconfigure.Goal, timeout: float,
              on_feedback: Callable[[Reconfigure.Feedback], None] | None = None,

@@ -164,3 +164,24 @@ def test_mu_to_f_runs_on_the_simulated_fleet_with_fk_confirmation() -> None:
     assert result.steps_executed == 2
     assert result.configuration.connections == plan.final.connections
     assert sorted(fleet.releases()) == [(6, 2), (7, 3)]
+
+
+def test_synchronised_speeds_count_the_slack_a_module_takes_up() -> None:
+    from rhomorph_kinematics.mechanics import cable_length_mm
+
+    from rhomorph_planner.executor import slack_to_take_up_mm
+
+    start = {1: math.radians(90), 2: math.radians(100), 3: math.radians(100)}
+    target = {1: math.radians(120), 2: math.radians(95), 3: math.radians(105)}
+    # M1 winds again (no slack), M2 reverses (the whole slack), M3 has never moved (half)
+    slack = slack_to_take_up_mm({1: 1, 2: 1}, start, target, 23.0)
+    assert slack == {1: 0.0, 2: 23.0, 3: 11.5}
+    speeds, duration = synchronised_speeds(start, target, 0.5, slack)
+    for m in start:  # servo travel including the slack, at each module's constant speed
+        cable_speed = speeds[m] * 280.0 * math.sin(start[m] / 2.0)
+        travel = abs(cable_length_mm(target[m]) - cable_length_mm(start[m])) + slack[m]
+        assert travel / cable_speed == pytest.approx(duration)
+    # without the slack M2 would be given the speed of a 5° move and arrive late
+    plain, plain_duration = synchronised_speeds(start, target, 0.5)
+    assert plain_duration == pytest.approx(duration)  # M1 (no slack) is the longest either way
+    assert speeds[2] > 2.0 * plain[2]
