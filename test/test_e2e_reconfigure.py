@@ -52,11 +52,14 @@ def test_paper_a_three_module_morphpivoting(processes: ProcessGroup, ros_node: R
     targets = sorted({round(math.degrees(t)) for _, t in probe.servo})
     assert targets == [90, 120]
     assert probe.releases() == [(3, 3)]  # M3 releases its own P3 (single-sided)
-    # feedback per phase (it travels apart from the result: wait for the last one)
-    wait_for(lambda: any(f.phase == 5 for f in feedback), 5.0, what="the DONE feedback")
+    # feedback per phase, in order. The final DONE feedback may be lost: rclpy's ActionClient
+    # drops feedback that it takes after the goal's result (it deletes the goal's feedback
+    # callback then), and the two travel on separate topics; the result is what says "done".
+    wait_for(lambda: any(f.phase == 4 for f in feedback), 5.0, what="the MORPH_BACK feedback")
     phases = [f.phase for f in feedback]
     assert phases[0] == 0
-    assert phases.index(1) < phases.index(2) < phases.index(3) < phases.index(4) < phases.index(5)
+    assert phases.index(1) < phases.index(2) < phases.index(3) < phases.index(4)
+    assert 5 not in phases or phases.index(5) == len(phases) - 1
     # persisted atomically, and published transient_local for late joiners
     saved = yaml.safe_load(state.read_text())
     assert sorted(tuple(c) for c in saved["connections"]) == sorted(A_FINAL)
