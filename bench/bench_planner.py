@@ -135,8 +135,6 @@ def main() -> int:
                     if not o.result.success:
                         for name in ("planner", "fleet", "fake_hardware"):
                             print(f"----- {name} -----\n{sup.log_tail(name, 2500)}")
-                    if os.environ.get("RHOMORPH_BENCH_SHOW_DRY"):
-                        print("\n".join(ln for ln in sup.log_tail("planner", 20000).splitlines() if "dry run" in ln))
                     phase_line = next((ln.split("phase times: ")[1] for ln in
                                        sup.log_tail("planner", 20000).splitlines()
                                        if "phase times: " in ln), "")

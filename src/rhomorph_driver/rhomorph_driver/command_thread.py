@@ -1,4 +1,5 @@
-"""CommandThread: serves the driver nodes' command subscriptions from one static wait set.
+"""CommandThread: serves a fixed set of subscriptions (the drivers' commands, the planner's
+telemetry) from one static wait set.
 
 Why not an rclpy executor: on every wake-up an executor rebuilds its wait set in Python from
 every entity of every node (parameter services, timers, QoS-event waitables...). In a fleet
@@ -9,7 +10,7 @@ never change after start-up, so, like rclcpp's StaticSingleThreadedExecutor, thi
 builds its wait set once per wake-up from a fixed list (the same low-level calls as
 rclpy.wait_for_message) and calls the callback at once. Everything else of the nodes
 (parameter services, timers) stays on an ordinary executor: the subscriptions are created in
-`COMMAND_GROUP`, which no executor may execute.
+a ThreadServedCallbackGroup, which no executor may execute.
 """
 from __future__ import annotations
 
@@ -54,7 +55,6 @@ class CommandThread:
         self._stop = threading.Event()
         self._wake = GuardCondition(None, None, context)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
-        self.callback_errors = 0
         context.on_shutdown(self.stop_async)
 
     def start(self) -> None:
@@ -107,5 +107,4 @@ class CommandThread:
                         sub.callback(*taken) if sub._callback_type == Subscription.CallbackType.WithMessageInfo \
                             else sub.callback(taken[0])
                     except Exception:  # a bad callback must not stop every module's commands
-                        self.callback_errors += 1
                         self._log.error(f"command callback on {sub.topic_name} failed: {traceback.format_exc()}")

@@ -84,6 +84,17 @@ class Calibration:
         return (self.zero_offset_count + self.direction * steps) % self.counts_per_turn
 
 
+def slack_to_take_up(last_dir: int, direction: int, slack: float) -> float:
+    """Cable slack (unsigned, same unit as `slack`) a move in `direction` takes up first.
+
+    Against the last winding direction: all of it; the same direction: none; the first move
+    (last_dir 0, the slack's side unknown): half.
+    """
+    if last_dir == 0:
+        return slack / 2.0
+    return slack if direction != last_dir else 0.0
+
+
 def validate_theta_target(theta: float, max_speed: float = 0.0) -> None:
     """Raise CommandRejectedError unless θ [rad] is finite and in [45°, 135°] and max_speed [rad/s] >= 0."""
     if not math.isfinite(theta):
@@ -154,11 +165,7 @@ class ThetaController:
         self._started = now
         self._history.clear()
         direction = 1 if target > theta else -1
-        slack = 0.0
-        if self._last_dir == 0:
-            slack = direction * self.config.slack_counts / 2.0
-        elif direction != self._last_dir:
-            slack = direction * self.config.slack_counts
+        slack = direction * slack_to_take_up(self._last_dir, direction, self.config.slack_counts)
         self._dir = direction
         self._last_dir = direction
         self._ref = None
@@ -188,11 +195,10 @@ class ThetaController:
         remaining = self.model.counts(self.target) - self.model.counts(theta)
         if self._dir * remaining <= 0:
             return None
-        if abs(self.target - theta) < 0.4 * abs(self.target - self._theta0):
-            self.scale = k  # too late to re-aim smoothly (the servo decelerates): only learn
-            return None
-        aim = round(servo_position + k * remaining)
         self.scale = k
+        if abs(self.target - theta) < 0.4 * abs(self.target - self._theta0):
+            return None  # too late to re-aim smoothly (the servo decelerates): only learn
+        aim = round(servo_position + k * remaining)
         if abs(aim - (self.servo_command or 0)) < cfg.reaim_min_counts:
             return None
         self.reaims += 1

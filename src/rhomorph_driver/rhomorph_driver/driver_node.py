@@ -90,9 +90,9 @@ class ModuleDriver(Node):
         self._tel_msg = ModuleTelemetry()
         self._link_key: tuple[object, int] = (object(), -1)
         self._link_msg = cv.link_stats(None, 0)
-        # No QoS-event handlers: each is a waitable the executor re-walks on every wake-up
-        # (in Python), which cost a 20-module fleet ~1 ms per command. The peers' own
-        # handlers still report incompatible QoS.
+        # No QoS-event handlers: each is a waitable the executor re-walks (in Python) on every
+        # wake-up, ~1 ms per wake-up for a 20-module fleet. The peers' own handlers still
+        # report incompatible QoS.
         pub_ev, sub_ev = (PublisherEventCallbacks(use_default_callbacks=False),
                           SubscriptionEventCallbacks(use_default_callbacks=False))
         self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS, event_callbacks=pub_ev)

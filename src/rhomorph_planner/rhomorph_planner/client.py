@@ -14,9 +14,9 @@ import math
 import sys
 import threading
 import time
-from typing import Any
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import rclpy
 from rhomorph_planner.action_client import ThreadSafeActionClient

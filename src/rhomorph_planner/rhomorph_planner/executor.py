@@ -16,6 +16,7 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
 
+from rhomorph_driver.control import DEFAULT_SLACK_COUNTS, CableModel, slack_to_take_up
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection
@@ -81,7 +82,7 @@ class ExecutionSettings:
 
     max_speed: float = 0.5
     theta_tol: float = math.radians(0.5)
-    slack_mm: float = 1500.0 * 2.0 * math.pi * 5.0 * 2.0 / 4096.0  # drivers' slack_counts default
+    slack_mm: float = DEFAULT_SLACK_COUNTS * CableModel().mm_per_count  # the drivers' default
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
     silent_timeout_s: float = 1.5
@@ -137,16 +138,11 @@ def slack_to_take_up_mm(last_dir: Mapping[int, int], start: Mapping[int, float],
                         targets: Mapping[int, float], slack_mm: float) -> dict[int, float]:
     """Cable slack [mm of cable-equivalent servo travel] each module's servo must take up first.
 
-    A move against the module's last winding direction takes up the whole slack, one in the
-    same direction none, a module's first move (direction unknown) half (the drivers' own
-    assumption, rhomorph_driver.control.ThetaController.start).
+    The drivers' own rule (rhomorph_driver.control.slack_to_take_up) on the planner's record
+    of each module's last commanded direction.
     """
-    out = {}
-    for m, target in targets.items():
-        direction = 1 if target > start[m] else -1
-        prev = last_dir.get(m, 0)
-        out[m] = slack_mm / 2.0 if prev == 0 else (slack_mm if prev != direction else 0.0)
-    return out
+    return {m: slack_to_take_up(last_dir.get(m, 0), 1 if target > start[m] else -1, slack_mm)
+            for m, target in targets.items()}
 
 
 def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],

@@ -26,7 +26,7 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
-from rhomorph_driver.control import CableModel
+from rhomorph_driver.control import DEFAULT_SLACK_COUNTS, CableModel
 from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_msgs import msg as rm
 from rhomorph_msgs.action import Reconfigure
@@ -64,7 +64,7 @@ PARAMS: dict[str, Param] = {
                            0.5, 100.0),
     "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
     "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
-    "slack_counts": Param(1500.0, "cable slack [servo counts] the drivers take up at a reversal "
+    "slack_counts": Param(DEFAULT_SLACK_COUNTS, "cable slack [servo counts] the drivers take up at a reversal "
                           "(same as their slack_counts); morph speeds count it as travel",
                           0.0, 20000.0),
     "latch_source": Param("ground_truth", "latch confirmation: 'ground_truth' "
