@@ -68,8 +68,6 @@ class ReconfigureClient:
         self._thread.start()
         self._goal_handle = None
         self._send_future = None
-        self._telemetry_subs: dict[int, Any] = {}
-        self._telemetry_seen: dict[int, float] = {}
 
     def close(self) -> None:
         """Stop spinning and release the context."""
@@ -87,36 +85,47 @@ class ReconfigureClient:
                               EXIT_NO_SERVER)
 
     def wait_for_telemetry(self, module_ids: list[int], timeout: float) -> None:
-        """Raise ClientError unless every module's telemetry arrives within `timeout` s."""
+        """Raise ClientError unless every module's telemetry arrives within `timeout` s.
+
+        The subscriptions live on a short-lived node spun here, in the calling thread, and are
+        gone when this returns: kept on the client's node, every module's 50 Hz telemetry kept
+        a Python executor busy for the whole goal (about one core of two in the planner bench,
+        taken from the fleet and the planner), and destroying them while that executor spins
+        races with its wait-set rebuild in rclpy (InvalidHandle kills the spin thread).
+        """
+        from rclpy.executors import SingleThreadedExecutor
+
         from rhomorph_msgs.msg import ModuleTelemetry
 
-        last = self._telemetry_seen
+        last: dict[int, float] = {}
 
         def on_tel(msg: ModuleTelemetry, m: int) -> None:
             if not msg.fault_flags & ModuleTelemetry.FAULT_STALE:
                 last[m] = time.monotonic()
 
-        # kept until close(): destroying a subscription while the executor spins races with
-        # its wait-set rebuild in rclpy (InvalidHandle on the QoS-event waitable kills the
-        # spin thread, and the next goal never gets its answer)
-        for m in module_ids:
-            if m not in self._telemetry_subs:
-                self._telemetry_subs[m] = self.node.create_subscription(
-                    ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
-                    lambda msg, m=m: on_tel(msg, m), 10)
-        deadline = time.monotonic() + timeout
-        steady_since: float | None = None
-        while True:  # every module fresh (< 0.3 s) for one second in a row
-            now = time.monotonic()
-            fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
-            steady_since = (steady_since or now) if fresh else None
-            if steady_since is not None and now - steady_since >= 1.0:
-                return
-            if now > deadline:
-                missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
-                raise ClientError(f"no steady telemetry from modules {missing} within "
-                                  f"{timeout:.0f} s", EXIT_NO_SERVER)
-            time.sleep(0.02)
+        probe = rclpy.create_node(f"{self.node.get_name()}_telemetry_probe", context=self.context)
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(probe)
+        try:
+            for m in module_ids:
+                probe.create_subscription(ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+                                          lambda msg, m=m: on_tel(msg, m), 10)
+            deadline = time.monotonic() + timeout
+            steady_since: float | None = None
+            while True:  # every module fresh (< 0.3 s) for one second in a row
+                executor.spin_once(timeout_sec=0.02)
+                now = time.monotonic()
+                fresh = all(now - last.get(m, -1e9) < 0.3 for m in module_ids)
+                steady_since = (steady_since or now) if fresh else None
+                if steady_since is not None and now - steady_since >= 1.0:
+                    return
+                if now > deadline:
+                    missing = sorted(m for m in module_ids if now - last.get(m, -1e9) >= 0.3)
+                    raise ClientError(f"no steady telemetry from modules {missing} within "
+                                      f"{timeout:.0f} s", EXIT_NO_SERVER)
+        finally:
+            executor.shutdown(timeout_sec=1.0)
+            probe.destroy_node()
 
     def send(self, goal: Reconfigure.Goal, timeout: float,
              on_feedback: Callable[[Reconfigure.Feedback], None] | None = None,
@@ -127,11 +136,13 @@ class ReconfigureClient:
         send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
         self._send_future = send_future
         deadline = t0 + 10.0
-        while not send_future.done():
+        # woken by the future's done callback, not by polling: the wall time of a goal is
+        # what the bench measures against the physical minimum
+        sent = _done_event(send_future)
+        while not sent.wait(0.05):
             if time.monotonic() > deadline:
                 raise ClientError("the planner did not answer the goal within 10 s",
                                   EXIT_NO_RESULT)
-            time.sleep(0.005)
         handle = send_future.result()
         if handle is None or not handle.accepted:
             raise ClientError("the planner rejected the goal", EXIT_NO_RESULT)
@@ -139,16 +150,26 @@ class ReconfigureClient:
         result_future = handle.get_result_async()
         deadline = t0 + timeout
         canceled = False
-        while not result_future.done():
+        finished = _done_event(result_future)
+        while not finished.wait(0.05):
             if cancel_event is not None and cancel_event.is_set() and not canceled:
                 handle.cancel_goal_async()
                 canceled = True
                 deadline = time.monotonic() + 30.0  # the safe stop is quick; bounded wait
             if time.monotonic() > deadline:
                 raise ClientError(f"no result within {timeout:.0f} s", EXIT_NO_RESULT)
-            time.sleep(0.005)
         res = result_future.result()
         return Outcome(res.result, res.status, time.monotonic() - t0)
+
+
+def _done_event(future: Any) -> threading.Event:
+    """An Event set when the rclpy future is done (at once if it already is)."""
+    done = threading.Event()
+    if future.done():
+        done.set()
+    else:
+        future.add_done_callback(lambda _f: done.set())  # the executor's thread runs it
+    return done
 
 
 def _bar(progress: float, width: int = 30) -> str:
