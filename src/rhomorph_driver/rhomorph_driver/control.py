@@ -118,12 +118,15 @@ class ControllerConfig:
     max_corrections: int = 12
     timeout_s: float = 20.0
     correction_gain: float = 0.9
-    # in-flight re-aim: once θ has moved this far on a taut cable, the measured servo counts
-    # per model count (the real winch and gearing against the nominal) re-aim the servo
-    # while it still travels, and are remembered for the next move's feed-forward
+    # in-flight re-aim: once θ has moved this far on a taut cable, a least-squares line
+    # through every taut sample (servo counts against model counts) gives the real servo
+    # counts per model count (winch and gearing against the nominal) and the servo count of
+    # the target; the servo is re-aimed while it still travels, and the scale is remembered
+    # for the next move's feed-forward
     reaim_after: float = math.radians(4.0)
-    reaim_min_counts: float = 12.0
-    reaim_max: int = 4
+    reaim_until: float = 0.15  # no re-aim once less than this fraction of the move remains
+    reaim_min_counts: float = 15.0
+    reaim_max: int = 8
     scale_limits: tuple[float, float] = (0.8, 1.25)
 
 
@@ -147,7 +150,9 @@ class ThetaController:
     _history: list[float] = field(default_factory=list)
     scale: float = 1.0  # learned servo counts per nominal model count
     reaims: int = 0
-    _ref: tuple[float, float] | None = None  # (θ, servo) where the cable went taut this move
+    _taut: bool = False  # the cable is taut on this move's side (θ follows the servo)
+    _fit: list[float] = field(default_factory=lambda: [0.0] * 5)  # n, Σx, Σy, Σxx, Σxy
+    _x0: float = math.nan  # model counts where the cable went taut this move
     _theta0: float = math.nan
 
     @property
@@ -168,7 +173,9 @@ class ThetaController:
         slack = direction * slack_to_take_up(self._last_dir, direction, self.config.slack_counts)
         self._dir = direction
         self._last_dir = direction
-        self._ref = None
+        self._taut = False
+        self._fit = [0.0] * 5
+        self._x0 = math.nan
         self._theta0 = theta
         self.reaims = 0
         travel = self.scale * (self.model.counts(target) - self.model.counts(theta))
@@ -176,29 +183,46 @@ class ThetaController:
         return self.servo_command
 
     def _reaim(self, theta: float, servo_position: int) -> int | None:
-        """While travelling on a taut cable: learn the scale, maybe re-aim the servo target."""
+        """While travelling on a taut cable: fit the scale, maybe re-aim the servo target.
+
+        servo = c + k * model_counts(θ) on the taut part of the move; the fit over every
+        sample averages the encoder noise (a two-point estimate put the landing up to 0.6°
+        off with the simulator's 0.5-count noise).
+        """
         cfg = self.config
-        if self._ref is None:
-            if self._dir * (theta - self._theta0) >= math.radians(1.0):
-                self._ref = (theta, float(servo_position))  # the slack is taken up: θ follows
+        if not self._taut:
+            if self._dir * (theta - self._theta0) < math.radians(1.0):
+                return None
+            self._taut = True  # the slack is taken up: θ follows the servo from here
+        x = self.model.counts(theta)
+        y = float(servo_position)
+        if not math.isfinite(self._x0):
+            self._x0 = x
+        xr = x - self._x0  # centred for numerical conditioning
+        f = self._fit
+        f[0] += 1.0
+        f[1] += xr
+        f[2] += y
+        f[3] += xr * xr
+        f[4] += xr * y
+        if self.reaims >= cfg.reaim_max or abs(xr) < cfg.reaim_after * self.model.counts_per_rad(theta):
             return None
-        theta_ref, servo_ref = self._ref
-        if self._dir * (theta - theta_ref) < cfg.reaim_after or self.reaims >= cfg.reaim_max:
+        n, sx, sy, sxx, sxy = f
+        den = n * sxx - sx * sx
+        if n < 3 or den <= 1e-9:
             return None
-        model_moved = self.model.counts(theta) - self.model.counts(theta_ref)
-        if abs(model_moved) < 1e-9:
-            return None
-        k = (servo_position - servo_ref) / model_moved
+        k = (n * sxy - sx * sy) / den
         lo, hi = cfg.scale_limits
         if not lo <= k <= hi:
             return None
-        remaining = self.model.counts(self.target) - self.model.counts(theta)
+        c = (sy - k * sx) / n
+        remaining = self.model.counts(self.target) - x
         if self._dir * remaining <= 0:
             return None
         self.scale = k
-        if abs(self.target - theta) < 0.4 * abs(self.target - self._theta0):
+        if abs(self.target - theta) < cfg.reaim_until * abs(self.target - self._theta0):
             return None  # too late to re-aim smoothly (the servo decelerates): only learn
-        aim = round(servo_position + k * remaining)
+        aim = round(c + k * (self.model.counts(self.target) - self._x0))
         if abs(aim - (self.servo_command or 0)) < cfg.reaim_min_counts:
             return None
         self.reaims += 1
