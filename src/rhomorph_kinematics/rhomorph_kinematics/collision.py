@@ -41,21 +41,47 @@ def penetration_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> fl
     return best
 
 
+def _unit_normals(polys: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """Unit edge normals (K, N, 2) of K convex polygons (K, N, 2)."""
+    edges = np.roll(polys, -1, axis=1) - polys
+    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
+    return normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+
+
+def penetrations_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+    """`penetration_mm` of K polygon pairs at once: p (K, N, 2), q (K, M, 2) -> (K,) [mm]."""
+    axes = np.concatenate([_unit_normals(p), _unit_normals(q)], axis=1)  # (K, N+M, 2)
+    pp = np.einsum("kvd,kad->kva", p, axes)
+    qq = np.einsum("kvd,kad->kva", q, axes)
+    overlap = np.minimum(pp.max(axis=1), qq.max(axis=1)) - np.maximum(pp.min(axis=1), qq.min(axis=1))
+    return overlap.min(axis=1)
+
+
 def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
-    """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted."""
+    """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted.
+
+    Only pairs whose centres are closer than two circumradii are tested, all in one
+    vectorised separating-axis pass (the planner's dry run checks every morph at 40+ samples).
+    """
     verts = poses.vertex_array
     centres = poses.center_array
     ids = poses.ids
     reach = EDGE_MM * 2.0  # two circumradii, each ≤ half the long diagonal < 2a
-    out = []
     n = len(ids)
-    for i in range(n - 1):
-        d = np.hypot(*(centres[i + 1:] - centres[i]).T)
-        for j in np.nonzero(d < reach)[0] + i + 1:
-            depth = penetration_mm(verts[i], verts[j])
-            if depth > tol_mm:
-                a, b = sorted((ids[i], ids[j]))
-                out.append((a, b, depth))
+    if n < 2:
+        return []
+    ii, jj = np.triu_indices(n, k=1)
+    d = np.hypot(*(centres[jj] - centres[ii]).T)
+    near = d < reach
+    ii, jj = ii[near], jj[near]
+    if not len(ii):
+        return []
+    depths = penetrations_mm(verts[ii], verts[jj])
+    out = []
+    for i, j, depth in zip(ii.tolist(), jj.tolist(), depths.tolist()):
+        if depth > tol_mm:
+            a, b = sorted((ids[i], ids[j]))
+            out.append((a, b, depth))
     return sorted(out)
 
 

@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from rhomorph_kinematics.collision import check_morph_path, penetration_mm, require_collision_free
+from rhomorph_kinematics.collision import (check_morph_path, penetration_mm, penetrations_mm,
+                                           require_collision_free)
 from rhomorph_kinematics.configuration import Connection
 from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
 from rhomorph_kinematics.contacts import find_contacts
@@ -153,6 +154,28 @@ def test_penetration_of_shared_edge_and_vertex_is_zero():
     assert penetration_mm(sq, sq + [1, 0]) == pytest.approx(0.0)  # shared edge
     assert penetration_mm(sq, sq + [1, 1]) == pytest.approx(0.0)  # touching vertex
     assert penetration_mm(sq, sq + [0.75, 0]) == pytest.approx(0.25)
+
+
+def test_vectorised_penetration_equals_the_pairwise_one():
+    """The dry run's batched separating-axis test gives the per-pair depth on random rhombi
+    (overlapping, touching-free and apart), to rounding."""
+    rng = np.random.default_rng(7)
+
+    def rhombus(c: np.ndarray, th: float, yaw: float) -> np.ndarray:
+        a = 140.0
+        v = np.array([[0, 0], [a, 0], [a + a * math.cos(th), a * math.sin(th)],
+                      [a * math.cos(th), a * math.sin(th)]])
+        r = np.array([[math.cos(yaw), -math.sin(yaw)], [math.sin(yaw), math.cos(yaw)]])
+        return v @ r.T + c
+
+    p = np.array([rhombus(rng.uniform(-150, 150, 2), rng.uniform(THETA_MIN, THETA_MAX),
+                          rng.uniform(0, 2 * math.pi)) for _ in range(500)])
+    q = np.array([rhombus(rng.uniform(-150, 150, 2), rng.uniform(THETA_MIN, THETA_MAX),
+                          rng.uniform(0, 2 * math.pi)) for _ in range(500)])
+    batched = penetrations_mm(p, q)
+    pairwise = np.array([penetration_mm(a, b) for a, b in zip(p, q)])
+    assert 0.2 < (pairwise > 0).mean() < 0.8  # both overlapping and separated pairs
+    assert_allclose(batched, pairwise, atol=1e-9)
 
 
 def test_collision_first_pair_and_fraction():
