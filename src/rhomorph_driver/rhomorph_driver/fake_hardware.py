@@ -63,8 +63,12 @@ class FakeHardware(Node):
             gateways[gw.name] = SimGateway(gw.name, {m: modules[m] for m in gw.modules}, radio,
                                            random.Random(self.rng.randrange(2 ** 31)))
         world = World(self.config, capture_tol_mm=self.p["capture_tol_mm"], capture_tol_deg=self.p["capture_tol_deg"])
+        # latch changes are published at once (a guard condition wakes the executor from the
+        # sim thread), not at the next ground-truth tick: the planner waits for them
+        self._latch_wake = self.create_guard_condition(self._publish_latches)
         self.sim = SimRunner(modules, gateways, world, str(self.p["transport"]), int(self.p["tcp_port"]),
-                             str(self.p["ports_file"]), on_event=lambda s: self.get_logger().info(s))
+                             str(self.p["ports_file"]), on_event=lambda s: self.get_logger().info(s),
+                             on_latch_change=self._latch_wake.trigger)
         self._apply_faults(self.p)
         qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
         latch_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
@@ -115,8 +119,6 @@ class FakeHardware(Node):
         with sim.lock:
             assert sim.world is not None
             frames = {m: f.copy() for m, f in sim.world.frames.items()}
-            conns = sorted(sim.world.connections)
-            thetas = {m: mod.theta for m, mod in sim.modules.items()}
         stamp = self.get_clock().now().to_msg()
         arr = PoseArray()
         arr.header.stamp = stamp
@@ -131,6 +133,16 @@ class FakeHardware(Node):
             pose.orientation.w = math.cos(yaw / 2.0)
             arr.poses.append(pose)
         self._gt_pub.publish(arr)
+        self._publish_latches()
+
+    def _publish_latches(self) -> None:
+        """The simulator's latched connections: on change and at least once a second."""
+        sim = self.sim
+        with sim.lock:
+            assert sim.world is not None
+            conns = sorted(sim.world.connections)
+            thetas = {m: mod.theta for m, mod in sim.modules.items()}
+        stamp = self.get_clock().now().to_msg()
         key = frozenset(conns)
         wall = time.monotonic()
         if key == self._last_latches and wall - self._last_latch_pub < 1.0:

@@ -80,6 +80,7 @@ class SimModule:
     _charge_as: float = 0.0
     _recent: deque[int] = field(default_factory=lambda: deque(maxlen=16))
     theta_limit_hit: bool = False
+    magnets_changed: bool = False  # a command switched a magnet (the world steps at once)
 
     def __post_init__(self) -> None:
         self.model = CableModel(winch_radius_mm=self.physics.winch_radius_mm)
@@ -107,11 +108,13 @@ class SimModule:
             self.speed = float(body.max_speed) if body.max_speed else self.physics.servo_speed_counts_s
             self.speed = min(self.speed, self.physics.servo_speed_counts_s)
         elif isinstance(body, p.MagnetCmd):
+            before = list(self.magnets)
             for k, act in enumerate(body.actions):
                 if act == p.MagnetAction.HOLD:
                     self.magnets[k] = True
                 elif act == p.MagnetAction.RELEASE:
                     self.magnets[k] = False
+            self.magnets_changed = self.magnets_changed or self.magnets != before
         return True
 
     # ------------------------------------------------------------ physics

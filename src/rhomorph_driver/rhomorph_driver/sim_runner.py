@@ -156,11 +156,12 @@ class SimRunner:
     """The simulation loop over endpoints; `lock` guards modules/world/gateways for readers."""
 
     PHYSICS_DT = 0.004
-    WORLD_DT = 0.05
+    WORLD_DT = 0.02  # latching / release checks (and at once after a magnet switched)
 
     def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
                  transport: str = "pty", tcp_port: int = 0, ports_file: str = "",
-                 on_event: Callable[[str], None] | None = None) -> None:
+                 on_event: Callable[[str], None] | None = None,
+                 on_latch_change: Callable[[], None] | None = None) -> None:
         self.modules = modules
         self.gateways = gateways
         self.world = world
@@ -170,6 +171,7 @@ class SimRunner:
         self.dropout: set[int] = set()
         self.dropout_after_s = 0.0
         self._on_event = on_event or (lambda s: None)
+        self._on_latch_change = on_latch_change or (lambda: None)  # called in the sim thread
         self._unplug_until = 0.0
         self._stop = threading.Event()
         self.t0 = time.monotonic()
@@ -251,12 +253,20 @@ class SimRunner:
                         mod.step(self.PHYSICS_DT)
                 if steps == 50:
                     last_phys = wall  # fell behind (machine busy): do not try to catch up forever
-                if self.world is not None and wall - last_world >= self.WORLD_DT:
+                switched = False
+                for mod in self.modules.values():
+                    switched = switched or mod.magnets_changed
+                    mod.magnets_changed = False
+                # periodically, and at once when a magnet switched: a release is not held up
+                # by the next periodic step (the planner morphs back as soon as it is reported)
+                if self.world is not None and (switched or wall - last_world >= self.WORLD_DT):
                     last_world = wall
                     events = self.world.step(now, {m: mod.theta for m, mod in self.modules.items()},
                                              {m: mod.magnets for m, mod in self.modules.items()})
                     for e in events:
                         self._on_event(f"{e.kind} {e.connection} {e.detail}")
+                    if any(e.kind != "refused" for e in events):
+                        self._on_latch_change()
                 for name, ep in self.endpoints.items():
                     gw = self.gateways[name]
                     gw.advance(now)
