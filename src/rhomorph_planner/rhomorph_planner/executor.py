@@ -63,6 +63,9 @@ class FleetIO(Protocol):
     def sleep(self, seconds: float) -> None:
         """Wait `seconds` [s]."""
 
+    def wait_update(self, seconds: float) -> None:
+        """Wait at most `seconds` [s], less when new telemetry or latch data arrives."""
+
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         """Command module θ to `target_theta` [rad] at most `max_speed` [rad/s] (> 0)."""
 
@@ -74,6 +77,9 @@ class FleetIO(Protocol):
 
     def latched(self) -> frozenset[Connection] | None:
         """Latched connections reported by a latch sensor (None: no such source)."""
+
+    def magnets(self, module: int) -> tuple[bool, ...] | None:
+        """Holding state of P0..P3 in the module's latest telemetry (None: nothing reported)."""
 
 
 @dataclass(frozen=True)
@@ -90,7 +96,8 @@ class ExecutionSettings:
     align_tol_deg: float = 3.0
     separation_mm: float = 15.0
     latch_timeout_s: float = 2.0
-    magnet_switch_s: float = 0.05
+    magnet_switch_s: float = 0.05  # wait after a release when the module does not report it
+    magnet_settle_s: float = 0.005  # after the module reports the release: the field decays
     poll_s: float = 0.005
     feedback_period_s: float = 0.1
 
@@ -282,7 +289,7 @@ class Executor:
                                  ErrorCode.TORQUE_INSUFFICIENT) from err
         self._released.append((rel, rel_edge))
         self._magnet(rel, rel_edge, Magnet.RELEASE)
-        self.io.sleep(s.magnet_switch_s)
+        self._wait_magnet(i, rel, rel_edge, holding=False)
         self._mark(i, "disconnect")
 
         # Morph back; then the released edges must have separated.
@@ -338,7 +345,7 @@ class Executor:
                     + f" after {self.io.now() - t0:.1f} s", i, ErrorCode.TIMEOUT)
             frac = min(1.0, (self.io.now() - t0) / duration) if duration > 0 else 1.0
             self._emit(self._fb(step, total, phase, targets, frac, measured))
-            self.io.sleep(s.poll_s)
+            self.io.wait_update(s.poll_s)
         self._moving = set()
         self._current = self._current.with_thetas(self._measured_thetas())
         self._emit(self._fb(step, total, phase, targets, 1.0,
@@ -357,7 +364,34 @@ class Executor:
                 code = ErrorCode.LATCH_NOT_CONFIRMED if present else ErrorCode.SEPARATION_FAILED
                 raise ExecutionError(f"step {index + 1}: {what} not confirmed within "
                                      f"{s.latch_timeout_s:.1f} s", index, code)
-            self.io.sleep(s.poll_s)
+            self.io.wait_update(s.poll_s)
+
+    def _wait_magnet(self, index: int, module: int, edge: int, holding: bool) -> None:
+        """Wait for the module's telemetry to report connector `edge` in the commanded state,
+        then `magnet_settle_s`; a module that reports no magnet states: `magnet_switch_s`.
+
+        The report arrives one telemetry period after the command at most (20 ms at 50 Hz);
+        the fixed 50 ms wait it replaces was most of the gap to the physical minimum.
+        """
+        s = self.settings
+        if self.io.magnets(module) is None:
+            self.io.sleep(s.magnet_switch_s)
+            return
+        deadline = self.io.now() + s.latch_timeout_s
+        while True:
+            state = self.io.magnets(module)
+            if state is not None and state[edge] == holding:
+                self.io.sleep(s.magnet_settle_s)
+                return
+            self._check_cancel(index, Phase.DISCONNECT)
+            self._check_alive(index, [module])
+            if self.io.now() > deadline:
+                what = "holding" if holding else "released"
+                raise ExecutionError(f"step {index + 1}: M{module} did not report connector P{edge} "
+                                     f"{what} within {s.latch_timeout_s:.1f} s", index,
+                                     ErrorCode.SEPARATION_FAILED if not holding
+                                     else ErrorCode.LATCH_NOT_CONFIRMED)
+            self.io.wait_update(s.poll_s)
 
     def _wait_connections(self, index: int, expected: frozenset[Connection]) -> None:
         """Wait until the latch source shows exactly the planned connections (auto-latches too)."""
@@ -374,7 +408,7 @@ class Executor:
                                      f"(missing: {missing}; unexpected: {extra})", index,
                                      ErrorCode.LATCH_NOT_CONFIRMED)
             self._check_cancel(index, Phase.MORPH_BACK)
-            self.io.sleep(s.poll_s)
+            self.io.wait_update(s.poll_s)
 
     # ---------------------------------------------------------------- safety
     def _safe_stop(self) -> None:
@@ -405,7 +439,7 @@ class Executor:
                 if self.io.now() > deadline:
                     raise
             self._check_cancel(index, Phase.MORPH)
-            self.io.sleep(self.settings.poll_s)
+            self.io.wait_update(self.settings.poll_s)
 
     def _check_alive(self, index: int, modules: Sequence[int]) -> None:
         now = self.io.now()

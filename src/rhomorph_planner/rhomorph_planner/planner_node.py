@@ -63,7 +63,10 @@ PARAMS: dict[str, Param] = {
     "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
                            0.5, 100.0),
     "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
-    "magnet_switch_s": Param(0.05, "time a connector needs to switch [s]", 0.0, 5.0),
+    "magnet_switch_s": Param(0.05, "wait after a release for modules that report no magnet "
+                             "states [s]", 0.0, 5.0),
+    "magnet_settle_s": Param(0.005, "wait after a module reports a release (field decay) [s]",
+                             0.0, 5.0),
     "slack_counts": Param(DEFAULT_SLACK_COUNTS, "cable slack [servo counts] the drivers take up at a reversal "
                           "(same as their slack_counts); morph speeds count it as travel",
                           0.0, 20000.0),
@@ -93,6 +96,8 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._busy = False
         self._thetas: dict[int, ThetaReading] = {}
+        self._magnets: dict[int, tuple[bool, ...]] = {}
+        self._news = threading.Event()  # set by every fresh telemetry / latch message
         self._sequence: dict[int, int] = {}
         self._latched: frozenset[Connection] | None = None
         fleet_file = str(self._p["fleet_file"])
@@ -123,7 +128,8 @@ class PlannerNode(Node):
             align_tol_deg=float(self._p["align_tol_deg"]),
             separation_mm=float(self._p["separation_mm"]),
             latch_timeout_s=float(self._p["latch_timeout_s"]),
-            magnet_switch_s=float(self._p["magnet_switch_s"]))
+            magnet_switch_s=float(self._p["magnet_switch_s"]),
+            magnet_settle_s=float(self._p["magnet_settle_s"]))
 
         self._wind_dir: dict[int, int] = {}
         sensors = MutuallyExclusiveCallbackGroup()
@@ -197,6 +203,9 @@ class PlannerNode(Node):
             if fresh:
                 self._sequence[module] = msg.sequence
                 self._thetas[module] = ThetaReading(theta, time.monotonic())
+                self._magnets[module] = tuple(int(v) == rm.ModuleTelemetry.MAGNET_HOLDING
+                                              for v in msg.magnets)
+                self._news.set()
             elif prev is not None:
                 self._thetas[module] = ThetaReading(theta, prev.stamp)
 
@@ -204,6 +213,7 @@ class PlannerNode(Node):
         latched = conversions.connections_from_msg(msg)
         with self._lock:
             self._latched = latched
+        self._news.set()
 
     def _tree_parents(self) -> None:
         tree = self._planner.initialize_ktree(self._config, self._parents)
@@ -239,6 +249,12 @@ class PlannerNode(Node):
         """Sleep in the action thread (subscriptions run on other executor threads)."""
         time.sleep(max(0.0, seconds))
 
+    def wait_update(self, seconds: float) -> None:
+        """Wait for the next telemetry or latch message, at most `seconds`: the executor sees
+        an arrival as it comes in, not at its next poll."""
+        self._news.wait(max(0.0, seconds))
+        self._news.clear()
+
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
         msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))
@@ -266,6 +282,11 @@ class PlannerNode(Node):
         """Latches seen by the simulator (None with latch_source 'fk' or before any message)."""
         with self._lock:
             return self._latched
+
+    def magnets(self, module: int) -> tuple[bool, ...] | None:
+        """Holding state of P0..P3 in the module's latest fresh telemetry."""
+        with self._lock:
+            return self._magnets.get(module)
 
     # ---------------------------------------------------------------- action
     def goal_callback(self, goal: Reconfigure.Goal) -> GoalResponse:

@@ -29,6 +29,8 @@ class SimFleet:
         self.stuck: set[int] = set()
         self.latches: frozenset[Connection] | None = None
         self.stamp = {m: 0.0 for m in thetas}
+        self.magnet_report_delay_s: float | None = None  # telemetry reports a switch this late
+        self.magnet_stuck: dict[int, set[int]] = {}  # connectors that never switch
 
     def now(self) -> float:
         return self.t
@@ -45,6 +47,9 @@ class SimFleet:
                 if self.t < self.silent_after.get(m, math.inf):
                     self.stamp[m] = self.t
 
+    def wait_update(self, seconds: float) -> None:
+        self.sleep(seconds)  # telemetry "arrives" every tick: no earlier wake-up to model
+
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         assert max_speed > 0
         self.target[module], self.speed[module] = target_theta, max_speed
@@ -58,6 +63,17 @@ class SimFleet:
 
     def latched(self) -> frozenset[Connection] | None:
         return self.latches
+
+    def magnets(self, module: int) -> tuple[bool, ...] | None:
+        if self.magnet_report_delay_s is None:
+            return None  # modules that report no magnet states: the planner waits magnet_switch_s
+        state = [True] * 4
+        for t, kind, m, edges in self.log:
+            if kind == "magnet" and m == module and self.t >= t + self.magnet_report_delay_s:
+                for k, e in enumerate(edges):  # type: ignore[arg-type]
+                    if e != Magnet.KEEP and k not in self.magnet_stuck.get(module, ()):
+                        state[k] = e == Magnet.HOLD
+        return tuple(state)
 
     def releases(self) -> list[tuple[int, int]]:
         return [(m, e.index(Magnet.RELEASE)) for _, k, m, e in self.log
@@ -112,6 +128,50 @@ def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
     # two phases of |ΔL| = 4a(cos 45° − cos 60°) at 0.5 rad/s × 2a sin 45° of cable per second
     phase = 560.0 * (math.cos(math.pi / 4) - 0.5) / (0.5 * 280.0 * math.sin(math.pi / 4))
     assert physical_minimum_s(plan, 0.5, 0.05) == pytest.approx(2 * phase + 0.1)
+
+
+def _three_with_latch_sensor(plan):  # type: ignore[no-untyped-def]
+    fleet = SimFleet(three().thetas())
+    fleet.latches = frozenset(three().connections)
+
+    def sensor() -> bool:  # the new latch appears at 120°, the old one goes with the release
+        if all(abs(fleet.th[m] - math.radians(120)) < 0.01 for m in (1, 2, 3)):
+            fleet.latches = frozenset(fleet.latches | {PAIR_A.connect})  # type: ignore[operator]
+        if fleet.releases() and fleet.magnets(3) != (True,) * 4:
+            fleet.latches = frozenset(plan.final.connections)
+        return False
+    return fleet, sensor
+
+
+def test_the_morph_back_starts_once_the_module_reports_the_release() -> None:
+    """Not after a fixed wait: 20 ms after the command the telemetry shows P3 released, the
+    morph back starts magnet_settle_s later (the blind magnet_switch_s is only a fallback)."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet, sensor = _three_with_latch_sensor(plan)
+    fleet.magnet_report_delay_s = 0.02
+    settings = ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2, magnet_switch_s=0.5,
+                                 magnet_settle_s=0.005, poll_s=0.001)
+    fleet.dt = 0.001
+    result = Executor(fleet, settings).run(plan, cancel_requested=sensor)
+    assert result.success, result.message
+    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    t_back = min(t for t, k, m, _ in fleet.log if k == "servo" and t > t_release)
+    assert 0.02 + 0.005 <= t_back - t_release < 0.04, t_back - t_release
+    assert dict((ph, d) for _, ph, d in result.timings)["disconnect"] < 0.04
+
+
+def test_a_release_the_module_never_reports_stops_safely() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet, sensor = _three_with_latch_sensor(plan)
+    fleet.magnet_report_delay_s = 0.02
+    fleet.magnet_stuck = {3: {3}}  # M3's P3 keeps holding whatever it is told
+    settings = ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2, latch_timeout_s=0.3)
+    result = Executor(fleet, settings).run(plan, cancel_requested=sensor)
+    assert result.code == ErrorCode.SEPARATION_FAILED and "M3" in result.message, result.message
+    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    assert not [1 for t, k, _, _ in fleet.log if k == "servo" and t > t_release]  # no morph back
+    last_m3 = [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1]
+    assert last_m3[3] == Magnet.HOLD  # the safe stop sets the connector back to holding
 
 
 def test_cancel_mid_morph_holds_theta_and_releases_nothing() -> None:
