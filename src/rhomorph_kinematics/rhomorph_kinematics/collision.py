@@ -110,25 +110,43 @@ def check_morph_path(
     def hits(f: float) -> list[tuple[int, int, float]]:
         return overlapping_pairs(tree.forward(a + f * (b - a)), tol_mm)
 
-    prev = 0.0
-    for s in range(samples + 1):
-        f = s / samples
-        found = hits(f)
-        if found:
-            if s == 0:
-                ma, mb, depth = found[0]
-                return Collision(ma, mb, 0.0, depth)
-            lo, hi = prev, f
-            for _ in range(refine):
-                mid = 0.5 * (lo + hi)
-                if hits(mid):
-                    hi = mid
-                else:
-                    lo = mid
-            ma, mb, depth = hits(hi)[0]
-            return Collision(ma, mb, hi, depth)
-        prev = f
-    return None
+    s = _first_colliding_sample(tree, a, b, samples, tol_mm)
+    if s is None:
+        return None
+    if s == 0:
+        ma, mb, depth = hits(0.0)[0]
+        return Collision(ma, mb, 0.0, depth)
+    lo, hi = (s - 1) / samples, s / samples
+    for _ in range(refine):
+        mid = 0.5 * (lo + hi)
+        if hits(mid):
+            hi = mid
+        else:
+            lo = mid
+    ma, mb, depth = hits(hi)[0]
+    return Collision(ma, mb, hi, depth)
+
+
+def _first_colliding_sample(tree: KinematicTree, a: npt.NDArray[np.float64],
+                            b: npt.NDArray[np.float64], samples: int, tol_mm: float) -> int | None:
+    """Index of the first of samples + 1 evenly spaced θ on a -> b with an overlap > tol_mm.
+
+    Every sample in one vectorised pass (FK, centre distances, separating axes); the same
+    verdict as `overlapping_pairs` sample by sample.
+    """
+    f = np.arange(samples + 1, dtype=float)[:, None] / samples
+    verts, centres = tree.outlines_batch(a + f * (b - a))  # (S, N, 4, 2), (S, N, 2)
+    n = verts.shape[1]
+    if n < 2:
+        return None
+    ii, jj = np.triu_indices(n, k=1)
+    d = np.hypot(*np.moveaxis(centres[:, jj] - centres[:, ii], -1, 0))  # (S, P)
+    ks, ps = np.nonzero(d < EDGE_MM * 2.0)
+    if not len(ks):
+        return None
+    depth = penetrations_mm(verts[ks, ii[ps]], verts[ks, jj[ps]])
+    hit = ks[depth > tol_mm]
+    return int(hit.min()) if len(hit) else None
 
 
 def require_collision_free(config: Configuration, thetas_from: Mapping[int, float],

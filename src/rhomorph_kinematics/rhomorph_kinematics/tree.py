@@ -330,6 +330,27 @@ class KinematicTree:
             u = ua * u
         return u, z
 
+    def outlines_batch(self, theta: npt.NDArray[np.float64]
+                       ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+        """Vertices (S, N, 4, 2) and centres (S, N, 2) [mm] for S θ rows (S, N) in BFS order.
+
+        The same FK as `forward` (Poses.vertex_array / center_array), for many θ at once: a
+        morph's collision check evaluates every sample of the path in one pass.
+        """
+        th = np.asarray(theta, dtype=float)
+        if th.ndim != 2 or th.shape[1] != len(self.order):
+            raise UnknownModuleError(f"θ batch has shape {th.shape}, expected (S, {len(self.order)})")
+        sigma = np.where(self._odd_e0, np.pi - th, th)
+        u, z = self._compose(sigma)
+        w = np.exp(1j * sigma)
+        a = A_MM
+        local = np.stack([np.full_like(w, -a), np.full_like(w, a), a + 2 * a * w, -a + 2 * a * w],
+                         axis=-1)
+        world = z[..., None] + u[..., None] * local
+        centres = z + u * (a * w)
+        return (np.stack([world.real, world.imag], axis=-1),
+                np.stack([centres.real, centres.imag], axis=-1))
+
     def forward_naive(self, thetas: Mapping[int, float] | None = None) -> dict[int, SE2]:
         """Return id -> 3x3 frame by a per-module Python loop of 3x3 matmuls (reference/baseline)."""
         from .geometry import edge_transform, sigma_from_theta

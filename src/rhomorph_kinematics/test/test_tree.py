@@ -68,6 +68,37 @@ def test_fk_matches_independent_vertex_construction(config):
         assert_allclose(poses.centers[m], ref[m].mean(axis=0), atol=1e-6)
 
 
+@settings(max_examples=60, deadline=None)
+@given(random_trees(), st.lists(st.floats(THETA_MIN, THETA_MAX), min_size=12, max_size=12))
+def test_batched_outlines_equal_forward_row_by_row(config, extra):
+    """outlines_batch (the collision check's path FK) gives forward()'s vertices and centres."""
+    tree = KinematicTree.build(config)
+    n = len(tree.order)
+    rows = np.array([[extra[(k + i) % len(extra)] for i in range(n)] for k in range(5)])
+    verts, centres = tree.outlines_batch(rows)
+    assert verts.shape == (5, n, 4, 2) and centres.shape == (5, n, 2)
+    for k in range(5):
+        poses = tree.forward(rows[k])
+        assert_allclose(verts[k], poses.vertex_array, atol=1e-9)
+        assert_allclose(centres[k], poses.center_array, atol=1e-9)
+    with pytest.raises(UnknownModuleError):
+        tree.outlines_batch(rows[:, :-1] if n > 1 else np.zeros((2, 2)))
+
+
+@settings(max_examples=60, deadline=None)
+@given(random_trees(), st.lists(st.floats(THETA_MIN, THETA_MAX), min_size=12, max_size=12))
+def test_batched_path_check_finds_the_first_overlapping_sample(config, goal):
+    """The vectorised path check stops at the same sample as overlapping_pairs one by one."""
+    from rhomorph_kinematics.collision import _first_colliding_sample, overlapping_pairs
+
+    tree = KinematicTree.build(config)
+    a = np.array([config.modules[m].theta for m in tree.order])
+    b = np.array(goal[:len(a)])
+    one_by_one = next((s for s in range(9)
+                       if overlapping_pairs(tree.forward(a + s / 8 * (b - a)), 0.5)), None)
+    assert _first_colliding_sample(tree, a, b, 8, 0.5) == one_by_one
+
+
 def test_root_frame_is_base_and_root_edge_relabels():
     c = make_configuration({1: D(70)}, [], root=1, root_edge=1)
     p = KinematicTree.build(c).forward()
