@@ -98,6 +98,7 @@ class PlannerNode(Node):
         self._thetas: dict[int, ThetaReading] = {}
         self._magnets: dict[int, tuple[bool, ...]] = {}
         self._news = threading.Event()  # set by every fresh telemetry / latch message
+        self._saved = False  # the current configuration is in the state file
         self._sequence: dict[int, int] = {}
         self._latched: frozenset[Connection] | None = None
         fleet_file = str(self._p["fleet_file"])
@@ -222,12 +223,17 @@ class PlannerNode(Node):
     def _set_configuration(self, config: Configuration,
                            parents: Mapping[int, Connection | None]) -> None:
         with self._lock:
+            unchanged = config == self._config and dict(parents) == self._parents
             self._config = config
             self._parents = dict(parents)
+        if unchanged and self._saved:
+            return  # the executor's last step already saved and published exactly this
         if self._state_file is not None:
             try:
                 save_configuration(self._state_file, config, parents)
+                self._saved = True
             except PlannerError as err:
+                self._saved = False
                 self.get_logger().error(str(err))
         self._publish_configuration()
 
