@@ -11,7 +11,11 @@ For each scenario:
   each reversal) at the servo speed limit with its acceleration ramp, until θ is within the
   planner's tolerance of the target (the last tolerance's worth of counts is covered during
   the deceleration, so that part of the ramp is not needed), plus one radio
-  command slot (telemetry period) per magnet switch (latch and release).
+  command slot (telemetry period) per magnet switch (latch and release). Two figures: the
+  loose bound lets every phase start from rest at the previous arrival; the tight one also
+  makes a servo that reverses stop first (it cannot reverse while it still decelerates).
+  Both use the noise-free θ: with the simulator's 0.5-count encoder noise a reading can enter
+  the tolerance ~1.5 counts early, up to ~10 ms per phase before the bound says it can.
 Prints the figures and the ratio wall / minimum (target 1.05).
 """
 from __future__ import annotations
@@ -30,7 +34,9 @@ SERVO_ACCEL = 40000.0       # counts/s²: fake_hardware default
 SLACK = 1500.0              # counts: fake_hardware default cable slack
 TRUE_WINCH_MM = 5.1         # fake_hardware default (the driver assumes 5.0)
 TELEMETRY_S = 0.02          # one radio command slot ≈ one telemetry period
-PLANNER_PARAMS = {"theta_tol_deg": float(os.environ.get("RHOMORPH_BENCH_TOL_DEG", "0.5"))}
+# the fake hardware's magnets switch when the command arrives (no field to decay): no settle
+PLANNER_PARAMS = {"theta_tol_deg": float(os.environ.get("RHOMORPH_BENCH_TOL_DEG", "0.5")),
+                  "magnet_settle_s": 0.0}
 TOL_RAD = math.radians(PLANNER_PARAMS["theta_tol_deg"])
 
 
@@ -48,34 +54,56 @@ def _servo_time(counts: float) -> float:
     return 2.0 * math.sqrt(counts / SERVO_ACCEL)
 
 
-def physical_minimum(plan: object) -> float:
-    """Minimum execution time [s] of a plan on the simulated hardware (see module doc)."""
+def physical_minimum(plan: object, reversal_stops: bool = False) -> float:
+    """Minimum execution time [s] of a plan on the simulated hardware (see module doc).
+
+    Per phase, each module's servo makes its stroke (cable travel over the true winch plus the
+    slack it takes up) on the trapezoid of the speed and acceleration limits; the phase ends
+    when the last module's θ is within the tolerance, which it reaches while it still
+    decelerates through the last tolerance's worth of counts.
+
+    `reversal_stops`: a servo cannot reverse before it has stopped, so a module whose next
+    stroke goes the other way starts it no earlier than the end of its previous deceleration
+    (the magnet switching in between overlaps with it). At a θ limit the mechanical stop may
+    end the stroke early, so there the stroke counts as ended on arrival. Without it, every
+    phase starts from rest at the previous arrival: a looser bound.
+    """
+    from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
     from rhomorph_kinematics.mechanics import cable_length_mm
 
     cpm = _counts_per_mm(TRUE_WINCH_MM)
     last_dir: dict[int, int] = {}
-    total = 0.0
+    at_rest: dict[int, float] = {}  # when each module's servo has stopped [s]
+    t = 0.0
     for step in plan.steps:  # type: ignore[attr-defined]
         start = step.before.thetas()
-        for frm, to in ((start, step.morph_targets),
-                        (dict(step.morph_targets), step.back_targets)):
-            worst = 0.0
+        for k, (frm, to) in enumerate(((start, step.morph_targets),
+                                       (dict(step.morph_targets), step.back_targets))):
+            phase_end = t
             for m, target in to.items():
                 d_l = cable_length_mm(frm[m]) - cable_length_mm(target)  # > 0: cable wound in
                 direction = 1 if d_l > 0 else -1
                 counts = abs(d_l) * cpm
+                begin = t
                 if m in last_dir and last_dir[m] != direction:
                     counts += SLACK
+                    if reversal_stops:
+                        begin = max(t, at_rest.get(m, t))
                 elif m not in last_dir:
                     counts += SLACK / 2.0
                 last_dir[m] = direction
                 # arrival = θ within the tolerance (the planner's own criterion): the last
                 # tol_counts of the stroke are covered while the servo decelerates
                 tol_counts = min(counts, TOL_RAD * 2.0 * 140.0 * math.sin(target / 2.0) * cpm)
-                worst = max(worst, _servo_time(counts) - math.sqrt(2.0 * tol_counts / SERVO_ACCEL))
-            total += worst
-        total += 2.0 * TELEMETRY_S
-    return total
+                stroke = _servo_time(counts)
+                arrival = begin + stroke - math.sqrt(2.0 * tol_counts / SERVO_ACCEL)
+                at_limit = min(abs(target - THETA_MAX), abs(target - THETA_MIN)) < 1e-6
+                at_rest[m] = arrival if at_limit else begin + stroke
+                phase_end = max(phase_end, arrival)
+            t = phase_end
+            if k == 0:
+                t += 2.0 * TELEMETRY_S  # latch, then release, between the morph and the morph back
+    return t
 
 
 def main() -> int:
@@ -113,6 +141,7 @@ def main() -> int:
             times.append(time.perf_counter() - t0)
         plan_ms = 1e3 * statistics.median(times)
         minimum = physical_minimum(plan)
+        tight = physical_minimum(plan, reversal_stops=True)
         walls, dry_ms = [], []
         for run in range(RUNS):
             with tempfile.TemporaryDirectory(prefix="rhomorph_bench_") as tmp:
@@ -143,17 +172,19 @@ def main() -> int:
                     return 1
                 walls.append(o.wall_s)
         wall = statistics.median(walls)
-        rows.append((label, plan_ms, statistics.median(dry_ms), minimum, wall, wall / minimum,
-                     walls))
+        rows.append((label, plan_ms, statistics.median(dry_ms), minimum, tight, wall, walls))
         print(f"{label}: planner phase times of the last run: {phase_line}", flush=True)
     print()
-    print(f"{'scenario':<14} {'dry run':>9} {'dry run':>10} {'physical':>9} {'wall':>8} {'ratio':>6}")
-    print(f"{'':<14} {'in-proc':>9} {'(action)':>10} {'minimum':>9} {'median':>8} {'':>6}")
-    for label, p_ms, d_ms, mn, w, r, ws in rows:
-        print(f"{label:<14} {p_ms:7.1f}ms {d_ms:8.1f}ms {mn:8.2f}s {w:7.2f}s {r:6.3f}"
-              f"   runs: {', '.join(f'{x:.2f}' for x in ws)} s")
+    print(f"{'scenario':<14} {'dry run':>9} {'dry run':>10} {'minimum':>8} {'ratio':>6} "
+          f"{'minimum':>8} {'ratio':>6} {'wall':>8}")
+    print(f"{'':<14} {'in-proc':>9} {'(action)':>10} {'loose':>8} {'':>6} {'tight':>8} {'':>6} "
+          f"{'median':>8}")
+    for label, p_ms, d_ms, mn, tg, w, ws in rows:
+        print(f"{label:<14} {p_ms:7.1f}ms {d_ms:8.1f}ms {mn:7.3f}s {w / mn:6.3f} {tg:7.3f}s "
+              f"{w / tg:6.3f} {w:7.3f}s   runs: {', '.join(f'{x:.3f}' for x in ws)} s")
     print("\ntarget: wall <= 1.05 x physical minimum (wall includes the dry run and every "
-          "confirmation)")
+          "confirmation; loose: each phase from rest at the previous arrival, tight: a "
+          "reversing servo stops first)")
     return 0
 
 
