@@ -156,7 +156,7 @@ class SimRunner:
     """The simulation loop over endpoints; `lock` guards modules/world/gateways for readers."""
 
     PHYSICS_DT = 0.004
-    WORLD_DT = 0.02  # latching / release checks (and at once after a magnet switched)
+    WORLD_DT = 0.05  # latching / release checks (and at once after a magnet switched)
 
     def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
                  transport: str = "pty", tcp_port: int = 0, ports_file: str = "",
