@@ -9,6 +9,7 @@ from sensor_msgs.msg import JointState
 
 from rhomorph_msgs.msg import LinkStats, MagnetCommand, ModuleTelemetry
 
+from . import cdr
 from . import protocol as p
 from .errors import CommandRejectedError
 
@@ -40,6 +41,37 @@ def link_stats(status: p.ModuleStatus | None, corrupt: int) -> LinkStats:
     attempts = status.sent + status.retries
     msg.quality = float(status.acked / attempts) if attempts else math.nan
     return msg
+
+
+def link_tuple(link: LinkStats) -> tuple[int, int, int, int, int, int, float]:
+    """LinkStats as the tuple cdr.TelemetryPacker takes."""
+    return (link.sent, link.acked, link.retries, link.lost, link.duplicates, link.corrupt, link.quality)
+
+
+def packers_agree(module_id: int, js_pack: cdr.JointStatePacker, tel_pack: cdr.TelemetryPacker) -> bool:
+    """True if the middleware reads the packers' bytes as the messages built field by field.
+
+    Checked once per driver at start-up, on sample values, with the middleware's own
+    (de)serialiser (rclpy.serialization); padding bytes may differ, the values may not.
+    """
+    from rclpy.serialization import deserialize_message, serialize_message
+
+    stamp = Time(sec=1_700_000_123, nanosec=456_789)
+    tel = p.Telemetry(4_000_000_001, 3001, -123456, 0, 0b1010, 11870, 0, 0)
+    link = LinkStats(sent=7, acked=6, retries=5, lost=4, duplicates=3, corrupt=2, quality=0.75)
+    want_js = joint_state(module_id, 1.2345, stamp)
+    want_tel = telemetry_msg(module_id, tel, 2.25, tel.sequence, 1.75, True, 0x21, link, stamp)
+    try:
+        got_js = deserialize_message(js_pack.pack(stamp.sec, stamp.nanosec, 1.2345), JointState)
+        got_tel = deserialize_message(tel_pack.pack(
+            stamp.sec, stamp.nanosec, module_id, tel.sequence, 2.25, tel.raw_count, tel.servo_position, 1.75,
+            True, tel.magnets, tel.battery_mv / 1000.0, link_tuple(link), 0x21), ModuleTelemetry)
+    except Exception:  # noqa: BLE001 - any failure means: do not use the packers
+        return False
+    # the reference goes through the middleware too (float32 fields come back rounded)
+    want_js = deserialize_message(serialize_message(want_js), JointState)
+    want_tel = deserialize_message(serialize_message(want_tel), ModuleTelemetry)
+    return bool(got_js == want_js and got_tel == want_tel)
 
 
 def telemetry_msg(module_id: int, tel: p.Telemetry, theta: float, sequence: int, target: float,

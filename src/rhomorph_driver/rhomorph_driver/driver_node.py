@@ -13,6 +13,7 @@ import time
 from collections.abc import Sequence
 
 import rclpy
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
@@ -23,6 +24,7 @@ from sensor_msgs.msg import JointState
 
 from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
 
+from . import cdr
 from . import conversions as cv
 from . import protocol as p
 from .command_thread import CommandThread, ThreadServedCallbackGroup
@@ -90,6 +92,16 @@ class ModuleDriver(Node):
         self._tel_msg = ModuleTelemetry()
         self._link_key: tuple[object, int] = (object(), -1)
         self._link_msg = cv.link_stats(None, 0)
+        self._link_tuple = cv.link_tuple(self._link_msg)
+        # both per-telemetry messages as pre-compiled CDR (see cdr.py), if the middleware's own
+        # serialiser agrees; otherwise message objects
+        frame = f"module_{self.module_id}"
+        self._js_pack = cdr.JointStatePacker(frame, cv.joint_name(self.module_id))
+        self._tel_pack = cdr.TelemetryPacker(frame)
+        self._raw = cv.packers_agree(self.module_id, self._js_pack, self._tel_pack)
+        if not self._raw:
+            self.get_logger().warning("the middleware serialises JointState / ModuleTelemetry differently "
+                                      "from rhomorph_driver.cdr: publishing message objects (slower)")
         # No QoS-event handlers: each is a waitable the executor re-walks (in Python) on every
         # wake-up, ~1 ms per wake-up for a 20-module fleet. The peers' own handlers still
         # report incompatible QoS.
@@ -194,20 +206,30 @@ class ModuleDriver(Node):
         self._publish(tel, theta, target, reached, flags)
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
-        # the messages are reused (publish serialises at once): constructing rclpy messages is slow
         with self._pub_lock:
-            stamp = self.get_clock().now().to_msg()
-            self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp, self._js_msg))
+            clock = self.get_clock()
+            # a ROS clock without a sim-time override is the system clock: time_ns is ~40x
+            # cheaper than Clock.now() (use_sim_time switches the override on)
+            ns = clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
             status = self._link.module_status.get(self.module_id)
             corrupt = self._link.corrupt_frames
             if status is not self._link_key[0] or corrupt != self._link_key[1]:
                 self._link_key = (status, corrupt)
                 self._link_msg = cv.link_stats(status, corrupt)
-            link = self._link_msg
-            if math.isfinite(link.quality) and link.quality < 0.5:
+                self._link_tuple = cv.link_tuple(self._link_msg)
+            if math.isfinite(self._link_msg.quality) and self._link_msg.quality < 0.5:
                 flags |= ModuleTelemetry.FAULT_RADIO
+            sec, nanosec = divmod(ns, 1_000_000_000)
+            if self._raw:
+                self._joint_pub.publish(self._js_pack.pack(sec, nanosec, theta))
+                self._tel_pub.publish(self._tel_pack.pack(
+                    sec, nanosec, self.module_id, tel.sequence, theta, tel.raw_count, tel.servo_position,
+                    target, reached, tel.magnets, tel.battery_mv / 1000.0, self._link_tuple, flags))
+                return
+            stamp = Time(sec=sec, nanosec=nanosec)
+            self._joint_pub.publish(cv.joint_state(self.module_id, theta, stamp, self._js_msg))
             self._tel_pub.publish(cv.telemetry_msg(self.module_id, tel, theta, tel.sequence, target, reached,
-                                                   flags, link, stamp, self._tel_msg))
+                                                   flags, self._link_msg, stamp, self._tel_msg))
 
     # ------------------------------------------------------------ diagnostics
     def _on_timer(self) -> None:

@@ -1,0 +1,67 @@
+"""The pre-compiled CDR of JointState / ModuleTelemetry against the middleware's serialiser."""
+from __future__ import annotations
+
+import math
+
+from builtin_interfaces.msg import Time
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rclpy.serialization import deserialize_message, serialize_message
+from sensor_msgs.msg import JointState
+
+from rhomorph_driver import cdr
+from rhomorph_driver import conversions as cv
+from rhomorph_driver import protocol as p
+from rhomorph_msgs.msg import LinkStats, ModuleTelemetry
+
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+f32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
+u32 = st.integers(0, 2 ** 32 - 1)
+
+
+@settings(max_examples=200, deadline=None)
+@given(module=st.integers(0, 65535), sec=st.integers(0, 2 ** 31 - 1), nanosec=st.integers(0, 999_999_999),
+       theta=finite)
+def test_joint_state_bytes_read_back_as_the_message(module: int, sec: int, nanosec: int, theta: float) -> None:
+    packed = cdr.JointStatePacker(f"module_{module}", cv.joint_name(module)).pack(sec, nanosec, theta)
+    want = cv.joint_state(module, theta, Time(sec=sec, nanosec=nanosec))
+    assert deserialize_message(packed, JointState) == want
+    # the same bytes as the middleware's, up to the padding it leaves uninitialised
+    assert packed[:4] == serialize_message(want)[:4] == cdr.ENCAPSULATION_CDR_LE
+
+
+@settings(max_examples=200, deadline=None)
+@given(module=st.integers(0, 65535), sec=st.integers(0, 2 ** 31 - 1), nanosec=st.integers(0, 999_999_999),
+       seq=u32, theta=finite, raw=st.integers(0, 4095), servo=st.integers(-2 ** 31, 2 ** 31 - 1),
+       target=finite, reached=st.booleans(), magnets=st.integers(0, 15), battery_mv=st.integers(0, 65535),
+       link=st.tuples(u32, u32, u32, u32, u32, u32, f32), flags=st.integers(0, 65535))
+def test_telemetry_bytes_read_back_as_the_message(module: int, sec: int, nanosec: int, seq: int, theta: float,
+                                                  raw: int, servo: int, target: float, reached: bool,
+                                                  magnets: int, battery_mv: int,
+                                                  link: tuple[int, int, int, int, int, int, float],
+                                                  flags: int) -> None:
+    tel = p.Telemetry(seq, raw, servo, 0, magnets, battery_mv, 0, 0)
+    stats = LinkStats(sent=link[0], acked=link[1], retries=link[2], lost=link[3], duplicates=link[4],
+                      corrupt=link[5], quality=link[6])
+    packed = cdr.TelemetryPacker(f"module_{module}").pack(
+        sec, nanosec, module, seq, theta, raw, servo, target, reached, magnets, battery_mv / 1000.0,
+        cv.link_tuple(stats), flags)
+    want = cv.telemetry_msg(module, tel, theta, seq, target, reached, flags, stats, Time(sec=sec, nanosec=nanosec))
+    want = deserialize_message(serialize_message(want), ModuleTelemetry)  # float32 fields rounded alike
+    assert deserialize_message(packed, ModuleTelemetry) == want
+
+
+def test_nan_target_and_quality_survive() -> None:
+    """Idle modules publish target_theta NaN; a link without sends has quality NaN."""
+    packed = cdr.TelemetryPacker("module_3").pack(1, 2, 3, 4, 1.0, 5, 6, math.nan, False, 0, 12.0,
+                                                  (0, 0, 0, 0, 0, 0, math.nan), 0)
+    msg = deserialize_message(packed, ModuleTelemetry)
+    assert math.isnan(msg.target_theta) and math.isnan(msg.link.quality)
+    assert list(msg.magnets) == [ModuleTelemetry.MAGNET_RELEASED] * 4
+
+
+def test_the_start_up_check_refuses_a_layout_that_disagrees() -> None:
+    good_js, good_tel = cdr.JointStatePacker("module_7", cv.joint_name(7)), cdr.TelemetryPacker("module_7")
+    assert cv.packers_agree(7, good_js, good_tel)
+    assert not cv.packers_agree(7, cdr.JointStatePacker("module_7", "elbow"), good_tel)
+    assert not cv.packers_agree(7, good_js, cdr.TelemetryPacker("module_8"))
