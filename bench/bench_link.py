@@ -11,8 +11,9 @@ radio utilisation (gateway status), command latency ROS message in (the middlewa
 time, from the message info) -> frame written (median, p99; pooled over the gateways through
 the drivers' latency histograms) while this script publishes servo targets. The fake hardware
 runs at nice 10 (it stands in for radios that cost the PC no CPU); scenario C is repeated with
-it at normal priority ("C0") to show what sharing two cores with the simulator costs. Baseline measured in the same run:
-encode + write of one frame straight through pyserial on a pty, without ROS.
+it at normal priority ("C0") to show what sharing two cores with the simulator costs. Baselines measured in the same run:
+encode + write of one frame straight through pyserial on a pty, without ROS; and per scenario the
+machine's scheduling floor, the wake-up lateness of a separate idle process during the measurement.
 """
 from __future__ import annotations
 
@@ -44,6 +45,28 @@ LIB = WS / "install" / "rhomorph_driver" / "lib" / "rhomorph_driver"
 WARMUP_S = 4.0
 MEASURE_S = 12.0
 SIM_NICE = 10  # the fake hardware stands in for radios that use no PC CPU: it yields the cores first
+
+
+PROBE = r"""
+import sys, time
+end = time.monotonic() + float(sys.argv[1]); late = []
+while time.monotonic() < end:
+    t0 = time.monotonic(); time.sleep(0.001); late.append(time.monotonic() - t0 - 0.001)
+late.sort(); print(late[len(late) // 2], late[int(0.99 * (len(late) - 1))])
+"""
+
+
+def start_probe(seconds: float) -> subprocess.Popen:
+    """The machine's scheduling floor in the same run: a separate, otherwise idle Python process
+    that sleeps 1 ms at a time and reports how late it woke (median, p99 [s]). No command
+    path on this machine can beat it."""
+    return subprocess.Popen([sys.executable, "-c", PROBE, str(seconds)], stdout=subprocess.PIPE, text=True)
+
+
+def probe_result(proc: subprocess.Popen) -> tuple[float, float]:
+    out, _ = proc.communicate(timeout=30)
+    med, p99 = (float(x) for x in out.split())
+    return med, p99
 
 
 def cpu_s(pid: int) -> float:
@@ -153,6 +176,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             obs.samples.clear()
             obs.recording = True
         cpu0 = [cpu_s(pr.pid) for pr in procs]
+        probe = start_probe(MEASURE_S)
         t0 = time.monotonic()
         k = 0
         step = 1.0 / (cmd_hz_per_module * n)
@@ -164,6 +188,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
         wall = time.monotonic() - t0
         cpu = [(cpu_s(pr.pid) - c) / wall for pr, c in zip(procs, cpu0)]
         load = os.getloadavg()[0]
+        floor_med, floor_p99 = probe_result(probe)
         time.sleep(1.2)  # the last diagnostics (period 0.5 s) carry the latency of the last commands
         with obs.lock:
             samples = {m: list(v) for m, v in obs.samples.items()}
@@ -208,7 +233,8 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             "deferred": sum(int(s["cmd_deferred"]) for s in last.values()),
             "lat_p99_direct": max(float(s["cmd_latency_direct_p99_ms"]) for s in last.values()),
             "cpu_sim": cpu[0], "cpu_fleet": sum(cpu[1:]), "load": load,
-            "fleet_us_per_tel": sum(cpu[1:]) / max(1e-9, sum(rates)) * 1e6}
+            "fleet_us_per_tel": sum(cpu[1:]) / max(1e-9, sum(rates)) * 1e6,
+            "floor_med": floor_med * 1e3, "floor_p99": floor_p99 * 1e3}
 
 
 def main() -> int:
@@ -265,7 +291,8 @@ def main() -> int:
               f"machine load average {r['load']:.1f} on {os.cpu_count()} cores; "
               f"{r['sent']} commands published, {r['cmds']} written, {r['deferred']} of them after waiting "
               f"for a window slot; p99 of those written at once {r['lat_p99_direct']:.3f} ms; "
-              f"worst single gateway's p99 {r['lat_p99_worst_gw']:.3f} ms")
+              f"worst single gateway's p99 {r['lat_p99_worst_gw']:.3f} ms; scheduling floor (an idle "
+              f"process's wake-up lateness) median {r['floor_med']:.3f} ms, p99 {r['floor_p99']:.3f} ms")
     print("targets: serial < 60 % of 1 Mbaud at the radio's limit (B); command latency p99 < 2 ms")
     return 0
 
