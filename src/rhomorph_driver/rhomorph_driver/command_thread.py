@@ -15,6 +15,7 @@ a ThreadServedCallbackGroup, which no executor may execute.
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import traceback
 from collections.abc import Sequence
@@ -44,7 +45,14 @@ class CommandThread:
     """One thread taking messages of a fixed set of subscriptions and calling their callbacks."""
 
     def __init__(self, subscriptions: Sequence[Subscription], context: Context,
-                 name: str = "commands", logger: object = None) -> None:
+                 name: str = "commands", logger: object = None, rt_priority: int = 0) -> None:
+        """`rt_priority` > 0: the thread asks for SCHED_FIFO at that priority (1..99) and stays at
+        normal scheduling if the OS refuses (see `scheduling`)."""
+        if not 0 <= rt_priority <= 99:
+            raise ValueError(f"rt_priority must be 0..99, got {rt_priority}")
+        self.rt_priority = rt_priority
+        self.scheduling = "not started"
+        self.realtime = False
         self._subs = list(subscriptions)
         for sub in self._subs:
             if not isinstance(sub.callback_group, ThreadServedCallbackGroup):
@@ -75,7 +83,29 @@ class CommandThread:
         if self._thread.is_alive():
             self._thread.join(timeout)
 
+    def _set_scheduling(self) -> None:
+        """SCHED_FIFO for this thread if asked and permitted (root, CAP_SYS_NICE or an rtprio limit).
+
+        On a machine whose cores are busy, a normal thread woken by a command waits for a core:
+        on the 2-core bench machine an idle process's wake-up lateness had a p99 of 2.2 ms with
+        100 modules' fleet and simulator running. A real-time thread preempts them at once; it
+        only ever blocks in the middleware's wait or runs a short callback.
+        """
+        if self.rt_priority <= 0:
+            self.scheduling = "normal"
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
+        except (PermissionError, OSError) as err:
+            self.scheduling = (f"normal (SCHED_FIFO {self.rt_priority} refused: {err.strerror or err}; "
+                               "allow it with an rtprio limit, e.g. /etc/security/limits.conf)")
+            self._log.info(f"command thread: {self.scheduling}")
+            return
+        self.realtime = True
+        self.scheduling = f"SCHED_FIFO {self.rt_priority}"
+
     def _run(self) -> None:
+        self._set_scheduling()
         subs = self._subs
         with ExitStack() as handles:
             for sub in subs:

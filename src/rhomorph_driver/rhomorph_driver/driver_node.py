@@ -88,6 +88,7 @@ class ModuleDriver(Node):
         self.commands_failed = 0
         self._last_failure = ""
         self._pub_lock = threading.Lock()
+        self.command_thread: CommandThread | None = None  # set by _spin
         self._js_msg = JointState()
         self._tel_msg = ModuleTelemetry()
         self._link_key: tuple[object, int] = (object(), -1)
@@ -258,6 +259,7 @@ class ModuleDriver(Node):
             "refused_commands": refusals, "last_refusal": last_refusal,
             "failed_commands": cmd_failed, "last_failure": last_failure,
             "corrupt_frames": self._link.corrupt_frames,
+            "command_thread": self.command_thread.scheduling if self.command_thread else "none",
         }
         if tel is not None:
             values.update(raw_count=tel.raw_count, servo_position=tel.servo_position,
@@ -351,6 +353,7 @@ class FleetProcess:
     def __init__(self, context: rclpy.context.Context | None = None) -> None:
         self.manager = Node("fleet", namespace="/rhomorph", context=context)
         params = declare(self.manager, LINK_PARAMS)
+        self.command_rt_priority = int(params["command_rt_priority"])  # type: ignore[call-overload]
         fleet_file = str(params["fleet_file"])
         if not fleet_file:
             raise FleetConfigError("parameter fleet_file is required")
@@ -417,10 +420,12 @@ class FleetProcess:
             n.destroy_node()
 
 
-def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver]) -> None:
+def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver], rt_priority: int = 0) -> None:
     """Spin until shutdown: the drivers' commands on a CommandThread, everything else on an executor."""
     commands = CommandThread([s for d in drivers for s in d.command_subscriptions], nodes[0].context,
-                             logger=nodes[0].get_logger())
+                             logger=nodes[0].get_logger(), rt_priority=rt_priority)
+    for d in drivers:
+        d.command_thread = commands
     executor = SingleThreadedExecutor()
     for n in nodes:
         executor.add_node(n)
@@ -446,7 +451,7 @@ def main_fleet(args: list[str] | None = None) -> None:
     fleet: FleetProcess | None = None
     try:
         fleet = FleetProcess()
-        _spin(fleet.nodes(), list(fleet.drivers.values()))
+        _spin(fleet.nodes(), list(fleet.drivers.values()), fleet.command_rt_priority)
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_fleet").fatal(str(err))
         sys.exit(1)
@@ -484,7 +489,7 @@ def main_driver(args: list[str] | None = None) -> None:
         drv = node
         link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)
         link.start()
-        _spin([node], [node])
+        _spin([node], [node], int(lp["command_rt_priority"]))  # type: ignore[call-overload]
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_driver").fatal(str(err))
         sys.exit(1)

@@ -35,6 +35,8 @@ LINK_PARAMS = (
     ParamSpec("ack_timeout_s", 0.25, "resend a command not acknowledged after this long [s]", 0.01, 5.0),
     ParamSpec("command_timeout_s", 3.0, "give a command up after this long [s]", 0.1, 60.0),
     ParamSpec("ports_wait_s", 10.0, "how long to wait at start for ports_file to appear [s]", 0.0, 120.0),
+    ParamSpec("command_rt_priority", 10, "SCHED_FIFO priority of the thread that writes commands (0: normal "
+              "scheduling); needs root, CAP_SYS_NICE or an rtprio limit, else it stays normal", 0, 99),
 )
 
 # Per-module parameters (one driver node per module).

@@ -34,6 +34,95 @@ def ros_context():  # type: ignore[no-untyped-def]
         ctx.try_shutdown()
 
 
+def _fifo_permitted(priority: int) -> bool:
+    """Whether this process may put a thread on SCHED_FIFO (tried on a throwaway thread)."""
+    import os
+
+    ok: list[bool] = []
+
+    def probe() -> None:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
+            ok.append(True)
+        except OSError:
+            ok.append(False)
+    t = threading.Thread(target=probe)
+    t.start()
+    t.join()
+    return ok[0]
+
+
+def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ros_context) -> None:  # type: ignore[no-untyped-def]
+    import os
+
+    import rclpy
+    from std_msgs.msg import Int32
+
+    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+
+    node = rclpy.create_node("cmd_thread_rt_test", context=ros_context)
+    got: list[tuple[int, int]] = []
+
+    def on_msg(msg: Int32) -> None:  # the policy of the thread running the callback
+        got.append((msg.data, os.sched_getscheduler(threading.get_native_id())))
+
+    sub = node.create_subscription(Int32, "cmd_thread_rt_topic", on_msg, 10,
+                                   callback_group=ThreadServedCallbackGroup())
+    pub = node.create_publisher(Int32, "cmd_thread_rt_topic", 10)
+    commands = CommandThread([sub], ros_context, name="cmd-rt", rt_priority=7)
+    commands.start()
+    try:
+        assert _wait(lambda: pub.get_subscription_count() == 1, 10.0)
+        for k in range(5):
+            pub.publish(Int32(data=k))
+            time.sleep(0.005)
+        assert _wait(lambda: len(got) >= 5, 10.0), got
+    finally:
+        commands.stop()
+    permitted = _fifo_permitted(7)
+    assert commands.realtime == permitted, commands.scheduling
+    want = os.SCHED_FIFO if permitted else os.SCHED_OTHER
+    assert [g for g in got] == [(k, want) for k in range(5)]
+    assert commands.scheduling == ("SCHED_FIFO 7" if permitted else commands.scheduling)
+    if not permitted:
+        assert "refused" in commands.scheduling
+    with pytest.raises(ValueError):
+        CommandThread([sub], ros_context, rt_priority=100)
+    node.destroy_node()
+
+
+_REFUSED_SCRIPT = """
+import time, rclpy
+from rhomorph_driver.command_thread import CommandThread
+ctx = rclpy.Context(); rclpy.init(context=ctx)
+t = CommandThread([], ctx, name="cmd-refused", rt_priority=7); t.start()
+deadline = time.monotonic() + 10
+while t.scheduling == "not started" and time.monotonic() < deadline:
+    time.sleep(0.01)
+print(t.realtime, t.scheduling, sep="|")
+t.stop(); ctx.try_shutdown()
+"""
+
+
+def test_command_thread_stays_normal_when_real_time_is_refused() -> None:
+    """Without CAP_SYS_NICE and with an rtprio limit of 0 the OS refuses SCHED_FIFO: the thread
+    says so and keeps running at normal priority."""
+    import os
+    import shutil
+    import subprocess
+    import sys
+
+    cmd = [shutil.which("prlimit") or "prlimit", "--rtprio=0:0"]
+    if os.geteuid() == 0:  # root may always: drop the capability first
+        cmd += [shutil.which("setpriv") or "setpriv", "--bounding-set", "-sys_nice", "--inh-caps", "-sys_nice"]
+    out = subprocess.run(cmd + [sys.executable, "-c", _REFUSED_SCRIPT], capture_output=True, text=True,
+                         timeout=60)
+    assert out.returncode == 0, out.stderr
+    realtime, scheduling = out.stdout.strip().splitlines()[-1].split("|", 1)
+    assert realtime == "False"
+    assert scheduling.startswith("normal (SCHED_FIFO 7 refused") and "rtprio" in scheduling
+
+
 def test_command_thread_delivers_each_message_once_with_reception_time(ros_context) -> None:  # type: ignore[no-untyped-def]
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
