@@ -189,7 +189,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
         cpu = [(cpu_s(pr.pid) - c) / wall for pr, c in zip(procs, cpu0)]
         load = os.getloadavg()[0]
         floor_med, floor_p99 = probe_result(probe)
-        time.sleep(1.2)  # the last diagnostics (period 0.5 s) carry the latency of the last commands
+        time.sleep(2.0)  # the last diagnostics (period 0.5 s, latency summary cached 0.5 s) carry the last commands
         with obs.lock:
             samples = {m: list(v) for m, v in obs.samples.items()}
             obs.recording = False
