@@ -65,3 +65,67 @@ def test_the_start_up_check_refuses_a_layout_that_disagrees() -> None:
     assert cv.packers_agree(7, good_js, good_tel)
     assert not cv.packers_agree(7, cdr.JointStatePacker("module_7", "elbow"), good_tel)
     assert not cv.packers_agree(7, good_js, cdr.TelemetryPacker("module_8"))
+
+
+def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> None:
+    """Over real DDS: a driver's telemetry published as pre-compiled CDR and through the
+    message-object fallback arrive as the same JointState / ModuleTelemetry."""
+    import dataclasses
+    import threading
+    import time
+
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.qos import qos_profile_sensor_data
+
+    from rhomorph_driver.driver_node import ModuleDriver
+    from rhomorph_driver.link import GatewayLink
+
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        link = GatewayLink("gw", [])  # never started: on_telemetry is fed by hand
+        drv = ModuleDriver(link, 5, [Parameter("module_id", value=5)], context=ctx)
+        assert drv._raw  # this middleware agrees with cdr.py
+        listener = rclpy.create_node("cdr_listener", context=ctx)
+        got: dict[str, list[object]] = {"js": [], "tel": []}
+        listener.create_subscription(JointState, "/rhomorph/module_5/joint_states", got["js"].append,
+                                     qos_profile_sensor_data)
+        listener.create_subscription(ModuleTelemetry, "/rhomorph/module_5/telemetry", got["tel"].append,
+                                     qos_profile_sensor_data)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(listener)
+        spin = threading.Thread(target=ex.spin, daemon=True)
+        spin.start()
+        deadline = time.monotonic() + 10
+        while drv._tel_pub.get_subscription_count() < 1 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        tel = p.Telemetry(77, 1024, -4321, -4321, 0b0110, 12150, 0, 0)
+        for raw in (True, False):
+            drv._raw = raw
+            n = len(got["tel"])
+            drv.on_telemetry(tel, time.monotonic())
+            deadline = time.monotonic() + 5
+            while (len(got["tel"]) <= n or len(got["js"]) <= n) and time.monotonic() < deadline:
+                time.sleep(0.01)
+            tel = dataclasses.replace(tel, sequence=tel.sequence + 1)
+        ex.shutdown(timeout_sec=2.0)
+        spin.join(5.0)
+        assert len(got["tel"]) == 2 and len(got["js"]) == 2, got
+        as_bytes, as_objects = got["tel"]
+        assert as_bytes.sequence == 77 and as_objects.sequence == 78
+        as_objects.sequence = 77
+        as_bytes.header.stamp = as_objects.header.stamp  # published a moment apart
+        for m in (as_bytes, as_objects):  # idle and nothing sent yet: NaN (which != NaN)
+            assert math.isnan(m.target_theta) and math.isnan(m.link.quality)
+            m.target_theta, m.link.quality = 0.0, 0.0
+        assert as_bytes == as_objects
+        assert list(as_bytes.magnets) == [0, 1, 1, 0] and as_bytes.servo_position == -4321
+        js_bytes, js_objects = got["js"]
+        js_bytes.header.stamp = js_objects.header.stamp
+        assert js_bytes == js_objects and js_bytes.name == [cv.joint_name(5)]
+        drv.destroy_node()
+        listener.destroy_node()
+    finally:
+        ctx.try_shutdown()

@@ -370,8 +370,9 @@ class Executor:
         """Wait for the module's telemetry to report connector `edge` in the commanded state,
         then `magnet_settle_s`; a module that reports no magnet states: `magnet_switch_s`.
 
-        The report arrives one telemetry period after the command at most (20 ms at 50 Hz);
-        the fixed 50 ms wait it replaces was most of the gap to the physical minimum.
+        The report comes with the first telemetry after the command (within one telemetry
+        period, 20 ms at 50 Hz): a confirmation, and sooner than a fixed wait long enough for
+        every case.
         """
         s = self.settings
         if self.io.magnets(module) is None:
