@@ -136,10 +136,7 @@ class ReconfigureClient:
         send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
         self._send_future = send_future
         deadline = t0 + 10.0
-        # woken by the future's done callback, not by polling: the wall time of a goal is
-        # what the bench measures against the physical minimum
-        sent = _done_event(send_future)
-        while not sent.wait(0.05):
+        while not _wait_done(send_future, 0.05):
             if time.monotonic() > deadline:
                 raise ClientError("the planner did not answer the goal within 10 s",
                                   EXIT_NO_RESULT)
@@ -150,8 +147,7 @@ class ReconfigureClient:
         result_future = handle.get_result_async()
         deadline = t0 + timeout
         canceled = False
-        finished = _done_event(result_future)
-        while not finished.wait(0.05):
+        while not _wait_done(result_future, 0.05):
             if cancel_event is not None and cancel_event.is_set() and not canceled:
                 handle.cancel_goal_async()
                 canceled = True
@@ -162,14 +158,20 @@ class ReconfigureClient:
         return Outcome(res.result, res.status, time.monotonic() - t0)
 
 
-def _done_event(future: Any) -> threading.Event:
-    """An Event set when the rclpy future is done (at once if it already is)."""
-    done = threading.Event()
-    if future.done():
-        done.set()
-    else:
-        future.add_done_callback(lambda _f: done.set())  # the executor's thread runs it
-    return done
+def _wait_done(future: Any, timeout: float) -> bool:
+    """Poll an rclpy future for at most `timeout` s (True when done).
+
+    Polled every 2 ms, not woken by a done callback: rclpy runs a future's callbacks as
+    executor tasks that touch the executor's guard condition after the callback returns, so a
+    caller that closes the client as soon as it wakes races with that (InvalidHandle in the
+    spin thread).
+    """
+    deadline = time.monotonic() + timeout
+    while not future.done():
+        if time.monotonic() >= deadline:
+            return False
+        time.sleep(0.002)
+    return True
 
 
 def _bar(progress: float, width: int = 30) -> str:
