@@ -96,7 +96,7 @@ class CommandThread:
             return
         try:
             os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(self.rt_priority))
-        except (PermissionError, OSError) as err:
+        except OSError as err:  # PermissionError without root / CAP_SYS_NICE / rtprio
             self.scheduling = (f"normal (SCHED_FIFO {self.rt_priority} refused: {err.strerror or err}; "
                                "allow it with an rtprio limit, e.g. /etc/security/limits.conf)")
             self._log.info(f"command thread: {self.scheduling}")

@@ -51,7 +51,7 @@ def link_tuple(link: LinkStats) -> tuple[int, int, int, int, int, int, float]:
 def packers_agree(module_id: int, js_pack: cdr.JointStatePacker, tel_pack: cdr.TelemetryPacker) -> bool:
     """True if the middleware reads the packers' bytes as the messages built field by field.
 
-    Checked once per driver at start-up, on sample values, with the middleware's own
+    Checked at start-up (once per layout: driver_node._layout_agrees), on sample values, with the middleware's own
     (de)serialiser (rclpy.serialization); padding bytes may differ, the values may not.
     """
     from rclpy.serialization import deserialize_message, serialize_message

@@ -55,6 +55,18 @@ def received_monotonic(info: object) -> float:
     return now_mono - (now_ns - received) * 1e-9
 
 
+_LAYOUT_VERDICTS: dict[tuple[int, int], bool] = {}
+
+
+def _layout_agrees(module_id: int, js_pack: cdr.JointStatePacker, tel_pack: cdr.TelemetryPacker) -> bool:
+    """cv.packers_agree, once per layout: the CDR layout depends only on the lengths of the
+    frame id and the joint name (1.1 ms a check, 100 drivers in one fleet process)."""
+    key = (len(f"module_{module_id}"), len(cv.joint_name(module_id)))
+    if key not in _LAYOUT_VERDICTS:
+        _LAYOUT_VERDICTS[key] = cv.packers_agree(module_id, js_pack, tel_pack)
+    return _LAYOUT_VERDICTS[key]
+
+
 class ModuleDriver(Node):
     """One module: θ / telemetry publisher, servo and magnet command subscriber, θ loop, diagnostics."""
 
@@ -99,7 +111,7 @@ class ModuleDriver(Node):
         frame = f"module_{self.module_id}"
         self._js_pack = cdr.JointStatePacker(frame, cv.joint_name(self.module_id))
         self._tel_pack = cdr.TelemetryPacker(frame)
-        self._raw = cv.packers_agree(self.module_id, self._js_pack, self._tel_pack)
+        self._raw = _layout_agrees(self.module_id, self._js_pack, self._tel_pack)
         if not self._raw:
             self.get_logger().warning("the middleware serialises JointState / ModuleTelemetry differently "
                                       "from rhomorph_driver.cdr: publishing message objects (slower)")

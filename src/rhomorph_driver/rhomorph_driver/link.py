@@ -14,7 +14,7 @@ import logging
 import threading
 import time
 import traceback
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
@@ -253,10 +253,7 @@ class GatewayLink:
         cached = self._hist_cache
         if cached is not None and now - cached[0] < max_age_s:
             return cached[1]
-        hist: dict[int, int] = {}
-        for lat in list(self.stats.latencies_s):
-            b = latency_bin(lat)
-            hist[b] = hist.get(b, 0) + 1
+        hist = dict(Counter(map(latency_bin, list(self.stats.latencies_s))))
         self._hist_cache = (now, hist)
         return hist
 

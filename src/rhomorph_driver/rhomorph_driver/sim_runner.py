@@ -253,9 +253,8 @@ class SimRunner:
                         mod.step(self.PHYSICS_DT)
                 if steps == 50:
                     last_phys = wall  # fell behind (machine busy): do not try to catch up forever
-                switched = False
-                for mod in self.modules.values():
-                    switched = switched or mod.magnets_changed
+                switched = [mod for mod in self.modules.values() if mod.magnets_changed]
+                for mod in switched:
                     mod.magnets_changed = False
                 # periodically, and at once when a magnet switched: a release is not held up
                 # by the next periodic step (the planner morphs back as soon as it is reported)

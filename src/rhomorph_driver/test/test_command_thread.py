@@ -22,6 +22,17 @@ def _wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
     return pred()
 
 
+def _publish_numbers(pub, got: list, n: int) -> None:  # type: ignore[no-untyped-def, type-arg]
+    """Once the thread's subscription is matched: publish Int32 0..n-1, wait for n callbacks."""
+    from std_msgs.msg import Int32
+
+    assert _wait(lambda: pub.get_subscription_count() == 1, 10.0)
+    for k in range(n):
+        pub.publish(Int32(data=k))
+        time.sleep(0.005)
+    assert _wait(lambda: len(got) >= n, 10.0), got
+
+
 @pytest.fixture
 def ros_context():  # type: ignore[no-untyped-def]
     import rclpy
@@ -72,19 +83,16 @@ def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ro
     commands = CommandThread([sub], ros_context, name="cmd-rt", rt_priority=7)
     commands.start()
     try:
-        assert _wait(lambda: pub.get_subscription_count() == 1, 10.0)
-        for k in range(5):
-            pub.publish(Int32(data=k))
-            time.sleep(0.005)
-        assert _wait(lambda: len(got) >= 5, 10.0), got
+        _publish_numbers(pub, got, 5)
     finally:
         commands.stop()
     permitted = _fifo_permitted(7)
     assert commands.realtime == permitted, commands.scheduling
     want = os.SCHED_FIFO if permitted else os.SCHED_OTHER
-    assert [g for g in got] == [(k, want) for k in range(5)]
-    assert commands.scheduling == ("SCHED_FIFO 7" if permitted else commands.scheduling)
-    if not permitted:
+    assert got == [(k, want) for k in range(5)]
+    if permitted:
+        assert commands.scheduling == "SCHED_FIFO 7"
+    else:
         assert "refused" in commands.scheduling
     with pytest.raises(ValueError):
         CommandThread([sub], ros_context, rt_priority=100)
@@ -148,11 +156,7 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
     commands = CommandThread([sub], ros_context, name="cmd-test")
     commands.start()
     try:
-        assert _wait(lambda: pub.get_subscription_count() == 1, 10.0)
-        for k in range(20):
-            pub.publish(Int32(data=k))
-            time.sleep(0.005)
-        assert _wait(lambda: len(got) >= 20, 10.0), got
+        _publish_numbers(pub, got, 20)
         time.sleep(0.2)
         assert [g[0] for g in got] == list(range(20))  # each once, in order
         assert {g[1] for g in got} == {"cmd-test"}

@@ -57,26 +57,27 @@ def penetrations_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> n
     return overlap.min(axis=1)
 
 
-def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
-    """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted.
+def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.float64]
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Overlap depths of every near pair in S samples of N outlines, in one pass.
 
-    Only pairs whose centres are closer than two circumradii are tested, all in one
-    vectorised separating-axis pass (the planner's dry run checks every morph at 40+ samples).
+    verts (S, N, 4, 2), centres (S, N, 2): returns (sample, i, j, depth) arrays over the pairs
+    i < j whose centres are closer than two circumradii (each ≤ half the long diagonal < 2a);
+    the other pairs cannot overlap.
     """
-    verts = poses.vertex_array
-    centres = poses.center_array
-    ids = poses.ids
-    reach = EDGE_MM * 2.0  # two circumradii, each ≤ half the long diagonal < 2a
-    n = len(ids)
-    if n < 2:
-        return []
+    n = verts.shape[1]
     ii, jj = np.triu_indices(n, k=1)
-    d = np.hypot(*(centres[jj] - centres[ii]).T)
-    near = d < reach
-    ii, jj = ii[near], jj[near]
-    if not len(ii):
-        return []
-    depths = penetrations_mm(verts[ii], verts[jj])
+    d = np.hypot(*np.moveaxis(centres[:, jj] - centres[:, ii], -1, 0))  # (S, P)
+    ks, ps = np.nonzero(d < EDGE_MM * 2.0)
+    i, j = ii[ps], jj[ps]
+    depth = penetrations_mm(verts[ks, i], verts[ks, j]) if len(ks) else np.zeros(0)
+    return ks, i, j, depth
+
+
+def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
+    """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted."""
+    ids = poses.ids
+    _, ii, jj, depths = _near_pair_depths(poses.vertex_array[None], poses.center_array[None])
     out = []
     for i, j, depth in zip(ii.tolist(), jj.tolist(), depths.tolist()):
         if depth > tol_mm:
@@ -135,16 +136,7 @@ def _first_colliding_sample(tree: KinematicTree, a: npt.NDArray[np.float64],
     verdict as `overlapping_pairs` sample by sample.
     """
     f = np.arange(samples + 1, dtype=float)[:, None] / samples
-    verts, centres = tree.outlines_batch(a + f * (b - a))  # (S, N, 4, 2), (S, N, 2)
-    n = verts.shape[1]
-    if n < 2:
-        return None
-    ii, jj = np.triu_indices(n, k=1)
-    d = np.hypot(*np.moveaxis(centres[:, jj] - centres[:, ii], -1, 0))  # (S, P)
-    ks, ps = np.nonzero(d < EDGE_MM * 2.0)
-    if not len(ks):
-        return None
-    depth = penetrations_mm(verts[ks, ii[ps]], verts[ks, jj[ps]])
+    ks, _, _, depth = _near_pair_depths(*tree.outlines_batch(a + f * (b - a)))
     hit = ks[depth > tol_mm]
     return int(hit.min()) if len(hit) else None
 

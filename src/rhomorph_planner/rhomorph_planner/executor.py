@@ -289,7 +289,7 @@ class Executor:
                                  ErrorCode.TORQUE_INSUFFICIENT) from err
         self._released.append((rel, rel_edge))
         self._magnet(rel, rel_edge, Magnet.RELEASE)
-        self._wait_magnet(i, rel, rel_edge, holding=False)
+        self._wait_released(i, rel, rel_edge)
         self._mark(i, "disconnect")
 
         # Morph back; then the released edges must have separated.
@@ -366,9 +366,9 @@ class Executor:
                                      f"{s.latch_timeout_s:.1f} s", index, code)
             self.io.wait_update(s.poll_s)
 
-    def _wait_magnet(self, index: int, module: int, edge: int, holding: bool) -> None:
-        """Wait for the module's telemetry to report connector `edge` in the commanded state,
-        then `magnet_settle_s`; a module that reports no magnet states: `magnet_switch_s`.
+    def _wait_released(self, index: int, module: int, edge: int) -> None:
+        """Wait for the module's telemetry to report connector `edge` released, then
+        `magnet_settle_s`; a module that reports no magnet states: `magnet_switch_s`.
 
         The report comes with the first telemetry after the command (within one telemetry
         period, 20 ms at 50 Hz): a confirmation, and sooner than a fixed wait long enough for
@@ -381,17 +381,15 @@ class Executor:
         deadline = self.io.now() + s.latch_timeout_s
         while True:
             state = self.io.magnets(module)
-            if state is not None and state[edge] == holding:
+            if state is not None and not state[edge]:
                 self.io.sleep(s.magnet_settle_s)
                 return
             self._check_cancel(index, Phase.DISCONNECT)
             self._check_alive(index, [module])
             if self.io.now() > deadline:
-                what = "holding" if holding else "released"
                 raise ExecutionError(f"step {index + 1}: M{module} did not report connector P{edge} "
-                                     f"{what} within {s.latch_timeout_s:.1f} s", index,
-                                     ErrorCode.SEPARATION_FAILED if not holding
-                                     else ErrorCode.LATCH_NOT_CONFIRMED)
+                                     f"released within {s.latch_timeout_s:.1f} s", index,
+                                     ErrorCode.SEPARATION_FAILED)
             self.io.wait_update(s.poll_s)
 
     def _wait_connections(self, index: int, expected: frozenset[Connection]) -> None:
