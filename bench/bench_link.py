@@ -37,6 +37,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 
 from rhomorph_driver import protocol as p
+from rhomorph_driver.command_thread import SpinThread
 from rhomorph_driver.link import histogram_quantile
 from rhomorph_msgs.msg import ServoCommand
 
@@ -253,8 +254,7 @@ def main() -> int:
     obs = Observer(node)
     ex = SingleThreadedExecutor()
     ex.add_node(node)
-    th = threading.Thread(target=ex.spin, daemon=True)
-    th.start()
+    spin = SpinThread(ex, name="bench-link").start()
     results = []
     try:
         with tempfile.TemporaryDirectory() as d:
@@ -269,8 +269,7 @@ def main() -> int:
             if "C0" in only or not sys.argv[1:]:
                 results.append(run("C, sim not niced", 100, 5, 20, 1.0, True, tmp, node, obs, sim_nice=0))
     finally:
-        ex.shutdown(timeout_sec=2.0)
-        th.join(timeout=5.0)  # the spin thread must be gone before rclpy shuts down (else abort)
+        spin.stop()  # the spin thread must be gone before rclpy shuts down (else abort)
         node.destroy_node()
         rclpy.try_shutdown()
     print(f"{'scenario':16} {'mods':>4} {'gw':>2} {'proc':>4} {'req Hz':>6} {'Hz/mod med':>10} {'min':>5} "

@@ -11,7 +11,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -102,20 +101,20 @@ class RosTestNode:
 
     def __init__(self, name: str = "rhomorph_test_client") -> None:
         import rclpy
-        from rclpy.executors import MultiThreadedExecutor
+        from rclpy.executors import SingleThreadedExecutor
+
+        from rhomorph_driver.command_thread import SpinThread
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context)
         self.node = rclpy.create_node(name, context=self.context)
-        self.executor = MultiThreadedExecutor(num_threads=4, context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        self._spin = SpinThread(self.executor, name="ros-test-node").start()
 
     def close(self) -> None:
-        """Shut the executor down before the context (avoids an abort at exit)."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self._thread.join(timeout=5)
+        """Stop spinning and shut the executor down before the context (avoids an abort at exit)."""
+        self._spin.stop()
         self.node.destroy_node()
         self.context.try_shutdown()
 

@@ -1,5 +1,6 @@
-"""CommandThread: serves a fixed set of subscriptions (the drivers' commands, the planner's
-telemetry) from one static wait set.
+"""Threads serving rclpy entities. CommandThread: a fixed set of subscriptions (the drivers'
+commands, the planner's telemetry) from one static wait set. SpinThread: an executor in a
+background thread that can be stopped safely.
 
 Why not an rclpy executor: on every wake-up an executor rebuilds its wait set in Python from
 every entity of every node (parameter services, timers, QoS-event waitables...). In a fleet
@@ -23,6 +24,7 @@ from contextlib import ExitStack
 
 from rclpy.callback_groups import CallbackGroup
 from rclpy.context import Context
+from rclpy.executors import Executor
 from rclpy.guard_condition import GuardCondition
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
@@ -138,3 +140,37 @@ class CommandThread:
                             else sub.callback(taken[0])
                     except Exception:  # a bad callback must not stop every module's commands
                         self._log.error(f"command callback on {sub.topic_name} failed: {traceback.format_exc()}")
+
+
+class SpinThread:
+    """An executor spun in a background thread, stopped without racing its shutdown.
+
+    `Executor.shutdown()` while another thread is inside `spin()` destroys the executor's guard
+    conditions under it (rclpy 7.1): the spin thread then dies with AttributeError /
+    InvalidHandle, or a handler's last `trigger()` fails ("exception was never retrieved").
+    Here the thread runs `spin_once` until asked to stop; `stop()` wakes it, joins it, and
+    only then shuts the executor down. Use a SingleThreadedExecutor: its callbacks run in this
+    thread, so none is still running when the executor is shut down.
+    """
+
+    def __init__(self, executor: Executor, name: str = "spin") -> None:
+        self.executor = executor
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+
+    def start(self) -> SpinThread:
+        """Start spinning; returns self."""
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        context = self.executor.context
+        while not self._stop.is_set() and context.ok():
+            self.executor.spin_once(timeout_sec=0.1)
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop spinning, join the thread, then shut the executor down."""
+        self._stop.set()
+        self.executor.wake()
+        self._thread.join(timeout)
+        self.executor.shutdown(timeout_sec=2.0)

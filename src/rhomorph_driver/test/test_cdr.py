@@ -71,7 +71,6 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
     """Over real DDS: a driver's telemetry published as pre-compiled CDR and through the
     message-object fallback arrive as the same JointState / ModuleTelemetry."""
     import dataclasses
-    import threading
     import time
 
     import rclpy
@@ -79,6 +78,7 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
     from rclpy.parameter import Parameter
     from rclpy.qos import qos_profile_sensor_data
 
+    from rhomorph_driver.command_thread import SpinThread
     from rhomorph_driver.driver_node import ModuleDriver
     from rhomorph_driver.link import GatewayLink
 
@@ -96,8 +96,7 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
                                      qos_profile_sensor_data)
         ex = SingleThreadedExecutor(context=ctx)
         ex.add_node(listener)
-        spin = threading.Thread(target=ex.spin, daemon=True)
-        spin.start()
+        spin = SpinThread(ex).start()
         deadline = time.monotonic() + 10
         while drv._tel_pub.get_subscription_count() < 1 and time.monotonic() < deadline:
             time.sleep(0.02)
@@ -110,8 +109,7 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
             while (len(got["tel"]) <= n or len(got["js"]) <= n) and time.monotonic() < deadline:
                 time.sleep(0.01)
             tel = dataclasses.replace(tel, sequence=tel.sequence + 1)
-        ex.shutdown(timeout_sec=2.0)
-        spin.join(5.0)
+        spin.stop()
         assert len(got["tel"]) == 2 and len(got["js"]) == 2, got
         as_bytes, as_objects = got["tel"]
         assert as_bytes.sequence == 77 and as_objects.sequence == 78

@@ -136,7 +136,7 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+    from rhomorph_driver.command_thread import CommandThread, SpinThread, ThreadServedCallbackGroup
     from rhomorph_driver.driver_node import received_monotonic
 
     node = rclpy.create_node("cmd_thread_test", context=ros_context)
@@ -151,8 +151,7 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
     # the executor spins the same node: it must leave the subscription to the thread
     executor = SingleThreadedExecutor(context=ros_context)
     executor.add_node(node)
-    spin = threading.Thread(target=executor.spin, daemon=True)
-    spin.start()
+    spin = SpinThread(executor).start()
     commands = CommandThread([sub], ros_context, name="cmd-test")
     commands.start()
     try:
@@ -165,8 +164,7 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
             assert called - received < 1.0
     finally:
         commands.stop()
-        executor.shutdown(timeout_sec=2.0)
-        spin.join(5.0)
+        spin.stop()
     assert not commands._thread.is_alive()
     node.destroy_node()
 
@@ -229,3 +227,33 @@ def test_latency_histogram_bins_and_pooled_quantile() -> None:
     assert histogram_quantile(pooled, 0.995) == pytest.approx(9e-3)
     assert histogram_quantile(slow, 0.5) == pytest.approx(9e-3)
     assert math.isnan(histogram_quantile({}, 0.99))
+
+
+def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(ros_context) -> None:  # type: ignore[no-untyped-def]
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from std_msgs.msg import Int32
+
+    from rhomorph_driver.command_thread import SpinThread
+
+    node = rclpy.create_node("spin_thread_test", context=ros_context)
+    got: list[int] = []
+    node.create_subscription(Int32, "spin_thread_topic", lambda m: got.append(m.data), 10)
+    pub = node.create_publisher(Int32, "spin_thread_topic", 10)
+    errors: list[BaseException] = []
+    old_hook = threading.excepthook
+    threading.excepthook = lambda args: errors.append(args.exc_value)  # a dying spin thread
+    try:
+        for _ in range(3):  # stop right after traffic, repeatedly: no race with the shutdown
+            executor = SingleThreadedExecutor(context=ros_context)
+            executor.add_node(node)
+            spin = SpinThread(executor, name="spin-test").start()
+            got.clear()
+            _publish_numbers(pub, got, 5)
+            spin.stop()
+            assert not spin._thread.is_alive()
+            assert got == list(range(5))
+    finally:
+        threading.excepthook = old_hook
+    assert errors == []
+    node.destroy_node()

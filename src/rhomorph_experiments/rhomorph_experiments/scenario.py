@@ -103,6 +103,7 @@ class FleetClient:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+        from rhomorph_driver.command_thread import SpinThread
 
         from rhomorph_msgs.msg import FleetConfiguration, MagnetCommand, ModuleTelemetry, ServoCommand
 
@@ -127,8 +128,7 @@ class FleetClient:
         self.node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches, latched)
         self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self.executor.spin, daemon=True)
-        self._thread.start()
+        self._spin = SpinThread(self.executor, name="scenario").start()
 
     def _on_tel(self, module: int, msg: object) -> None:
         with self._lock:
@@ -202,9 +202,8 @@ class FleetClient:
             return None if self.latches is None else conn in self.latches
 
     def close(self) -> None:
-        """Shut the executor down before the context."""
-        self.executor.shutdown(timeout_sec=2.0)
-        self._thread.join(timeout=5)
+        """Stop spinning and shut the executor down before the context."""
+        self._spin.stop()
         self.node.destroy_node()
         self.context.try_shutdown()
 

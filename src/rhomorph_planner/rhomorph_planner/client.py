@@ -19,8 +19,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
+from rhomorph_driver.command_thread import SpinThread
 from rhomorph_planner.action_client import ThreadSafeActionClient
-from rclpy.executors import MultiThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 
 from rhomorph_msgs.action import Reconfigure
@@ -62,17 +63,15 @@ class ReconfigureClient:
             rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node(name, context=self.context)
         self._client = ThreadSafeActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
-        self._executor = MultiThreadedExecutor(num_threads=2, context=self.context)
-        self._executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._executor.spin, daemon=True)
-        self._thread.start()
+        executor = SingleThreadedExecutor(context=self.context)
+        executor.add_node(self.node)
+        self._spin = SpinThread(executor, name="reconfigure-client").start()
         self._goal_handle = None
         self._send_future = None
 
     def close(self) -> None:
         """Stop spinning and release the context."""
-        self._executor.shutdown(timeout_sec=2.0)
-        self._thread.join(timeout=5.0)
+        self._spin.stop()
         self._client.destroy()
         self.node.destroy_node()
         if self._own_context:
@@ -93,8 +92,6 @@ class ReconfigureClient:
         taken from the fleet and the planner), and destroying them while that executor spins
         races with its wait-set rebuild in rclpy (InvalidHandle kills the spin thread).
         """
-        from rclpy.executors import SingleThreadedExecutor
-
         from rhomorph_msgs.msg import ModuleTelemetry
 
         last: dict[int, float] = {}
@@ -161,10 +158,8 @@ class ReconfigureClient:
 def _wait_done(future: Any, timeout: float) -> bool:
     """Poll an rclpy future for at most `timeout` s (True when done).
 
-    Polled every 2 ms, not woken by a done callback: rclpy runs a future's callbacks as
-    executor tasks that touch the executor's guard condition after the callback returns, so a
-    caller that closes the client as soon as it wakes races with that (InvalidHandle in the
-    spin thread).
+    Polled every 2 ms (prompt enough for the wall times the bench measures): a done callback
+    would run as one more executor task per future.
     """
     deadline = time.monotonic() + timeout
     while not future.done():
