@@ -12,6 +12,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from builtin_interfaces.msg import Time
 from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import Parameter as ParameterMsg
 from rcl_interfaces.msg import ParameterType, ParameterValue
@@ -278,6 +279,61 @@ def test_single_driver_executable_over_tcp(rig: Rig, processes: ProcessGroup) ->
     rig.wait_telemetry(modules=(2,))
     rig.command(2, D(95.0))
     rig.wait_theta(2, D(95.0))
+
+
+def test_use_sim_time_stamps_come_from_the_clock_topic(rig: Rig, processes: ProcessGroup) -> None:
+    """With use_sim_time the fleet's JointState, telemetry and diagnostics carry /clock time."""
+    from rosgraph_msgs.msg import Clock
+    from sensor_msgs.msg import JointState
+
+    node = rig.ros.node
+    lock = threading.Lock()
+    stamps: dict[str, list[float]] = defaultdict(list)
+
+    def keep(kind: str, header: Any) -> None:
+        with lock:
+            stamps[kind].append(header.stamp.sec + header.stamp.nanosec * 1e-9)
+
+    node.create_subscription(JointState, "/rhomorph/module_2/joint_states", lambda m: keep("joint", m.header), 50)
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: keep("diag", m.header) if any(
+                                 s.name == "rhomorph_driver: module_2" for s in m.status) else None, 50)
+    clock_pub = node.create_publisher(Clock, "/clock", 10)
+    rig.start(fleet=False)
+    rig.popen["fleet"] = processes.start("fleet", [
+        executable("rhomorph_driver", "fleet"), "--ros-args", "-p", f"fleet_file:={rig.fleet}",
+        "-p", f"ports_file:={rig.ports}", "-p", "use_sim_time:=true"])
+    sim_t0 = 1000.0  # far from the wall clock (~1.8e9 s): a wall stamp cannot pass for it
+    stop = threading.Event()
+
+    def tick() -> None:
+        t = sim_t0
+        while not stop.is_set():
+            sec, frac = divmod(t, 1.0)
+            clock_pub.publish(Clock(clock=Time(sec=int(sec), nanosec=int(frac * 1e9))))
+            t += 0.01
+            stop.wait(0.01)
+
+    ticker = threading.Thread(target=tick, daemon=True)
+    ticker.start()
+    try:
+        def sim_stamped(kind: str) -> bool:
+            with lock:
+                return sum(1 for s in stamps[kind] if sim_t0 <= s < sim_t0 + 120.0) >= 5
+        wait_for(lambda: sim_stamped("joint"), 30.0, what="JointState stamped with /clock time")
+        wait_for(lambda: sim_stamped("diag"), 30.0, what="diagnostics stamped with /clock time")
+        rig.wait_telemetry(modules=(2,), count=1)
+        n_before = len(rig.tel[2])
+        wait_for(lambda: len(rig.tel[2]) >= n_before + 5, 10.0, what="more telemetry from module 2")
+        with rig._lock:
+            tel = [t.header.stamp.sec + t.header.stamp.nanosec * 1e-9 for t in rig.tel[2][n_before:]]
+        assert all(sim_t0 <= s < sim_t0 + 120.0 for s in tel), tel
+        with lock:
+            late = stamps["joint"][-5:]
+        assert all(sim_t0 <= s < sim_t0 + 120.0 for s in late), late  # and it stays on sim time
+    finally:
+        stop.set()
+        ticker.join(2.0)
 
 
 class DiagnosticStatusLevels:
