@@ -3,7 +3,10 @@
 The planner proves the goal on the model before anything moves: each goal below is
 aborted with its own code and a message naming the step and the modules, and the test's
 probe (subscribed to every module's servo_command and magnet_command) sees no command.
-No hardware is needed for a verdict, so the planner runs alone here.
+
+The fleet's fake hardware and drivers run while the goals are sent, so a planner that
+skipped the dry run would find every module alive and command it; and a valid goal at the
+end, on the same graph, shows that the probe does see this planner's commands.
 """
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ from pathlib import Path
 import pytest
 
 from ros_testing import ProcessGroup, RosTestNode, wait_for
-from test_e2e_support import Probe, connections, settle, start_planner, write_fleet
+from test_e2e_support import Probe, connections, settle, start_hardware, start_planner, write_fleet
 
 THREE = ({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {2: 1, 3: 1})
 A = ([2, 1, 3, 0], [1, 2, 3, 3])
@@ -43,25 +46,29 @@ CASES = {
 @pytest.mark.slow
 def test_every_rejection_reason_moves_nothing(processes: ProcessGroup, ros_node: RosTestNode,
                                               tmp_path: Path) -> None:
+    from rhomorph_kinematics.configuration import load_fleet_file
     from rhomorph_msgs.action import Reconfigure
 
     fleets: dict[tuple, list[str]] = {}
     for name, (fleet, *_rest) in CASES.items():
         key = (tuple(sorted(fleet[0].items())), tuple(sorted(fleet[1].items())))
         fleets.setdefault(key, []).append(name)
+    three = (tuple(sorted(THREE[0].items())), tuple(sorted(THREE[1].items())))
+    order = [k for k in fleets if k != three] + [three]  # the positive control runs on the last
     probe = Probe(ros_node, range(1, 10))
     verdicts = {}
-    for n, (key, names) in enumerate(fleets.items()):
+    for n, key in enumerate(order):
         path = write_fleet(tmp_path / f"fleet{n}.yaml", dict(key[0]), dict(key[1]))
-        start_planner(processes, path, name=f"planner{n}")
-        from rhomorph_kinematics.configuration import load_fleet_file
-
+        start_hardware(processes, path, tmp_path, tag=str(n))
+        start_planner(processes, path, tmp_path / f"state{n}.yaml", name=f"planner{n}")
         want = {tuple(c.as_list()) for c in load_fleet_file(path).connections}
         # this planner's own configuration (not a late message of the previous one)
         wait_for(lambda: probe.configuration is not None
                  and connections(probe.configuration) == want, 30.0, what=f"planner{n}")
         probe.wait_server()
-        for name in names:
+        probe.wait_live(dict(key[0]))  # every module of this fleet is up and reporting
+        before = probe.commands()
+        for name in fleets[key]:
             _, pairs, extra, code, words = CASES[name]
             goal = probe.goal(pairs, **extra)
             result = probe.result(probe.send(goal), 30.0)
@@ -73,7 +80,13 @@ def test_every_rejection_reason_moves_nothing(processes: ProcessGroup, ros_node:
                 assert w in result.error_msg, (name, w, result.error_msg)
             assert result.steps_executed == 0
             assert len(result.final_configuration.modules) == len(key[0])
-        processes.stop(f"planner{n}")
-    settle(0.5)
-    assert probe.commands() == 0, (probe.servo, probe.magnet)
+        settle(0.5)
+        assert probe.commands() == before, (fleets[key], probe.servo, probe.magnet)
+        if key == three:
+            # positive control: the same graph, a goal it accepts, commands on the probe
+            ok = probe.run([A], 90.0)
+            assert ok.success, (ok.error_code, ok.error_msg)
+            assert probe.commands() > before
+        for proc in (f"planner{n}", f"fleet{n}", f"fake_hardware{n}"):
+            processes.stop(proc)
     assert set(verdicts) == set(CASES)

@@ -46,14 +46,16 @@ def _args(params: Mapping[str, Any]) -> list[str]:
 
 
 def start_hardware(processes: ProcessGroup, fleet: Path, tmp: Path,
-                   sim_params: Mapping[str, Any] | None = None) -> None:
-    """fake_hardware + fleet drivers for `fleet` (ports through a ports file)."""
-    ports = tmp / "ports.json"
-    processes.start("fake_hardware", [executable("rhomorph_driver", "fake_hardware")] + _args(
+                   sim_params: Mapping[str, Any] | None = None, tag: str = "") -> None:
+    """fake_hardware + fleet drivers for `fleet` (ports through a ports file).
+
+    The processes are named fake_hardware<tag> and fleet<tag>."""
+    ports = tmp / f"ports{tag}.json"
+    processes.start(f"fake_hardware{tag}", [executable("rhomorph_driver", "fake_hardware")] + _args(
         {"fleet_file": fleet, "ports_file": ports, "servo_speed_counts_s": SERVO_SPEED,
          **(sim_params or {})}))
     wait_for(ports.exists, 30.0, what="the fake hardware's ports file")
-    processes.start("fleet", [executable("rhomorph_driver", "fleet")] + _args(
+    processes.start(f"fleet{tag}", [executable("rhomorph_driver", "fleet")] + _args(
         {"fleet_file": fleet, "ports_file": ports}))
 
 
@@ -83,6 +85,7 @@ class Probe:
         self.latches: frozenset[tuple[int, int, int, int]] | None = None
         self.configuration: Any = None
         self.theta: dict[int, float] = {}
+        self.joint_count: dict[int, int] = {}  # JointState messages seen per module
         cmd_qos = QoSProfile(depth=50, reliability=ReliabilityPolicy.RELIABLE)
         latched_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
                                  durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -95,8 +98,7 @@ class Probe:
                                      lambda msg, m=m: self._add(self.magnet, (m, tuple(msg.edges))),
                                      cmd_qos)
             node.create_subscription(JointState, f"{ns}/joint_states",
-                                     lambda msg, m=m: self.theta.__setitem__(m, msg.position[0]),
-                                     10)
+                                     lambda msg, m=m: self._on_joint(m, msg.position[0]), 10)
         node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches",
                                  self._on_latches, latched_qos)
         node.create_subscription(FleetConfiguration, "/rhomorph/configuration",
@@ -107,6 +109,21 @@ class Probe:
     def _add(self, bucket: list[Any], item: Any) -> None:
         with self._lock:
             bucket.append(item)
+
+    def _on_joint(self, m: int, theta: float) -> None:
+        self.theta[m] = theta
+        with self._lock:
+            self.joint_count[m] = self.joint_count.get(m, 0) + 1
+
+    def wait_live(self, modules: Iterable[int], count: int = 5, timeout: float = 30.0) -> None:
+        """Wait until each of `modules` has published `count` more JointStates from now on."""
+        with self._lock:
+            want = {m: self.joint_count.get(m, 0) + count for m in modules}
+
+        def live() -> bool:
+            with self._lock:
+                return all(self.joint_count.get(m, 0) >= n for m, n in want.items())
+        wait_for(live, timeout, what=f"telemetry from modules {sorted(want)}")
 
     def _on_latches(self, msg: Any) -> None:
         self.latches = frozenset((c.module_a, c.edge_a, c.module_b, c.edge_b)
