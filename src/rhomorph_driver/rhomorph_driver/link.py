@@ -142,6 +142,7 @@ class GatewayLink:
         self._last_rx: dict[int, float] = {}
         self._window = p.command_window()
         self.hello: p.Hello | None = None
+        self.rate_confirmed = False  # the gateway acknowledged our TELEMETRY_RATE since its HELLO
         self.port: str = ""
         self.connected = threading.Event()
         self.stats = LinkStatistics()
@@ -391,6 +392,7 @@ class GatewayLink:
     def _on_hello(self, hello: p.Hello) -> None:
         """(Re)initialise after a HELLO: the gateway forgot its queue and poll rates."""
         self.hello = hello
+        self.rate_confirmed = False
         self._corrupt_base += self._decoder.stats.dropped
         self._decoder = p.Decoder()
         with self._lock:
@@ -399,11 +401,28 @@ class GatewayLink:
             resend = sorted(self._inflight.values(), key=lambda c: c.sent_at)
             self._inflight.clear()
             for c in reversed(resend):
-                self._queue.appendleft(c)
+                if c.kind != "TelemetryRate":  # a fresh one goes first, below
+                    self._queue.appendleft(c)
+            for old in [c for c in self._queue if c.kind == "TelemetryRate"]:
+                self._queue.remove(old)
+            # the poll rate is a command like any other (docs/protocol.md): acknowledged, retried
+            # until acked or timed out, and the first thing the gateway hears after its HELLO
+            self._seq = (self._seq + 1) & 0xFFFF or 1
+            body = p.TelemetryRate(self.config.telemetry_period_ms)
+            self._queue.appendleft(_Pending(
+                self._seq, p.BROADCAST_MODULE, body, p.encode_frame(self._seq, p.BROADCAST_MODULE, body),
+                time.monotonic() + self.config.command_timeout_s, self._on_rate_done, math.nan,
+                kind="TelemetryRate"))
         self.connected.set()
-        self._write(b"\x00" + p.encode_frame(self._next_seq(), p.BROADCAST_MODULE,
-                                             p.TelemetryRate(self.config.telemetry_period_ms)))
         self._pump()
+
+    def _on_rate_done(self, ok: bool, why: str) -> None:
+        if ok:
+            self.rate_confirmed = True
+        else:
+            self.rate_confirmed = False
+            self._log.warning(f"gateway {self.name}: telemetry rate {self.config.telemetry_period_ms} ms "
+                              f"not confirmed ({why}); the gateway keeps its own rate")
 
     def _next_seq(self) -> int:
         with self._lock:

@@ -165,3 +165,21 @@ def test_gateway_reset_while_connected_reinitialises_the_link(sim: SimRunner) ->
         assert link.stats.disconnects == 0
     finally:
         link.close()
+
+
+def test_the_telemetry_rate_is_a_command_retried_until_acknowledged() -> None:
+    """TELEMETRY_RATE follows the retry rule: on a lossy PC -> gateway line it is resent until
+    the gateway acks it, and the gateway then polls at the PC's period, not its own default."""
+    r = _runner(rx_corrupt_rate=0.05)  # ~5 % of the bytes the gateway receives are corrupted
+    r.start()
+    link = _link([r.ports()["gw0"]], ack_timeout_s=0.05, telemetry_period_ms=55)
+    try:
+        assert link.wait_connected(5.0)
+        wait_for(lambda: link.rate_confirmed, 5.0, what="the gateway's ACK of TELEMETRY_RATE")
+        gw = r.gateways["gw0"]
+        assert gw.radio.telemetry_period_s != 0.055  # the default differs: the PC's rate was applied
+        assert all(abs(gw._period[m] - 0.055) < 1e-9 for m in (1, 2, 3)), gw._period
+        assert link.stats.ack_duplicates == 0  # its ACK matched the command in flight
+    finally:
+        link.close()
+        r.close()
