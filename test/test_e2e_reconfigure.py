@@ -82,6 +82,9 @@ def test_paper_b_mu_to_f(processes: ProcessGroup, ros_node: RosTestNode, tmp_pat
     assert cells(result.final_configuration) == B_CELLS
     wait_for(lambda: probe.latches == B_FINAL, 10.0, what="ground-truth latches of the F")
     assert sorted(probe.releases()) == [(6, 2), (7, 3)]
+    # no latch opened but the two released ones: the loop M3-M4-M7-M5 stayed closed through
+    # step 2's morphs (the simulator tears a loop pulled more than 15 mm apart)
+    assert probe.latches_lost() == {(5, 0, 6, 2), (6, 1, 7, 3)}, probe.latch_history
 
 
 @pytest.mark.slow

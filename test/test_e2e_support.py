@@ -83,6 +83,7 @@ class Probe:
         self.servo: list[tuple[int, float]] = []
         self.magnet: list[tuple[int, tuple[int, ...]]] = []
         self.latches: frozenset[tuple[int, int, int, int]] | None = None
+        self.latch_history: list[frozenset[tuple[int, int, int, int]]] = []  # every change, in order
         self.configuration: Any = None
         self.theta: dict[int, float] = {}
         self.joint_count: dict[int, int] = {}  # JointState messages seen per module
@@ -128,6 +129,14 @@ class Probe:
     def _on_latches(self, msg: Any) -> None:
         self.latches = frozenset((c.module_a, c.edge_a, c.module_b, c.edge_b)
                                  for c in msg.connections)
+        with self._lock:
+            self.latch_history.append(self.latches)
+
+    def latches_lost(self) -> set[tuple[int, int, int, int]]:
+        """Every ground-truth latch that disappeared at some point (released or torn)."""
+        with self._lock:
+            h = list(self.latch_history)
+        return {c for a, b in zip(h, h[1:]) for c in a - b}
 
     def commands(self) -> int:
         """Servo + magnet commands seen so far."""

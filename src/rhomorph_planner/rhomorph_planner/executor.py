@@ -181,6 +181,80 @@ def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float]
     return speeds, duration
 
 
+def loop_modules(config: Configuration) -> set[int]:
+    """Modules on a closed loop of latched connections: an end of a connection whose two
+    modules stay joined without it."""
+    adj: dict[int, set[int]] = {}
+    for c in config.connections:
+        adj.setdefault(c.module_a, set()).add(c.module_b)
+        adj.setdefault(c.module_b, set()).add(c.module_a)
+    out: set[int] = set()
+    for c in config.connections:
+        a, b = c.module_a, c.module_b
+        seen, todo = {a}, [a]
+        while todo:
+            u = todo.pop()
+            for v in adj[u]:
+                if (u, v) in ((a, b), (b, a)) or v in seen:
+                    continue
+                seen.add(v)
+                todo.append(v)
+        if b in seen:
+            out.update((a, b))
+    return out
+
+
+@dataclass(frozen=True)
+class MorphSchedule:
+    """When to command each module [s after the first command], at which θ speed limit
+    [rad/s, at its start θ], and the morph's duration [s]."""
+
+    speeds: dict[int, float]
+    delays: dict[int, float]
+    duration: float
+
+
+def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], max_speed: float,
+                      slack_mm: Mapping[int, float], lockstep: set[int],
+                      ratio_cap: float = 1.0, min_travel_mm: float = 1.0) -> MorphSchedule:
+    """synchronised_speeds, plus lockstep for the modules of a closed loop.
+
+    The modules of a latched loop must move θ together all the way, not only arrive at
+    once: the dry run proved the straight θ path, and a loop whose modules leave that path
+    is pulled apart. A module that reverses first takes up its cable slack while θ stands
+    still; when every module starts at once, the others move θ during that time and the loop
+    opens (the simulator measured 15.6 mm in the μ → F demonstration's step 2, and tore the
+    latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the
+    phase: module m winds its θ travel T_m over τ = D − t_s and is commanded S_m / v_m before
+    t_s (S_m its slack, v_m = T_m / τ), the one with the largest S/T first, at once. With
+    r = max S/T, t_s = r τ, and D grows only if the loop's fastest module would otherwise
+    exceed the speed limit. A module with S/T above `ratio_cap` (a short move after a
+    reversal) would make the loop crawl; it keeps the plain synchronised schedule.
+    """
+    speeds, duration = synchronised_speeds(start, targets, max_speed, slack_mm)
+    delays = {m: 0.0 for m in targets}
+    travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
+              for m in targets}
+    ratio = {m: slack_mm.get(m, 0.0) / travel[m] for m in targets if travel[m] > min_travel_mm}
+    group = [m for m in targets if m in lockstep and m in ratio and ratio[m] <= ratio_cap]
+    if len(group) < 2 or duration <= 0.0:
+        return MorphSchedule(speeds, delays, duration)
+    r = max(ratio[m] for m in group)
+    v_max = _cable_speed_mm_s(max_speed)
+    need = max(travel[m] for m in group) / v_max * (1.0 + r)
+    if need > duration:  # the loop sets the pace: every other module slows to arrive with it
+        for m in targets:
+            if m not in group:
+                speeds[m] *= duration / need
+        duration = need
+    tau = duration / (1.0 + r)
+    for m in group:
+        cable_speed = travel[m] / tau
+        speeds[m] = max(cable_speed / (2.0 * A_MM * math.sin(start[m] / 2.0)), 1e-3)
+        delays[m] = tau * (r - ratio[m])
+    return MorphSchedule(speeds, delays, duration)
+
+
 def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:
     """Lower bound of a plan's execution [s]: synchronised cable travel at the speed limit
     (no acceleration, no slack) + one magnet switch for the latch and one for the release."""
@@ -322,17 +396,22 @@ class Executor:
             return
         start = {m: self._read(i, m).theta for m in targets}
         slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm)
-        speeds, duration = synchronised_speeds(start, targets, speed, slack)
+        # the latched loops while it moves: after a release, the released connection is open
+        latched = step.released if phase == Phase.MORPH_BACK else self._current
+        plan = lockstep_schedule(start, targets, speed, slack, loop_modules(latched))
+        speeds, duration = plan.speeds, plan.duration
         for m in targets:
             self.wind_dir[m] = 1 if targets[m] > start[m] else -1
         self._moving = set(targets)
-        for m in sorted(targets):
-            self.io.send_servo(m, targets[m], speeds[m])
-        deadline = self.io.now() + duration * s.deadline_factor + s.deadline_margin_s
+        pending = sorted((plan.delays[m], m) for m in targets)
         t0 = self.io.now()
+        deadline = t0 + duration * s.deadline_factor + s.deadline_margin_s
         while True:
+            while pending and self.io.now() - t0 >= pending[0][0]:
+                m = pending.pop(0)[1]
+                self.io.send_servo(m, targets[m], speeds[m])
             measured = {m: self._read(i, m).theta for m in targets}
-            if all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
+            if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
                 break
             self._check_cancel(i, phase)
             self._check_alive(i, sorted(targets))
@@ -345,7 +424,8 @@ class Executor:
                     + f" after {self.io.now() - t0:.1f} s", i, ErrorCode.TIMEOUT)
             frac = min(1.0, (self.io.now() - t0) / duration) if duration > 0 else 1.0
             self._emit(self._fb(step, total, phase, targets, frac, measured))
-            self.io.wait_update(s.poll_s)
+            wait = s.poll_s if not pending else max(0.0, min(s.poll_s, t0 + pending[0][0] - self.io.now()))
+            self.io.wait_update(wait)
         self._moving = set()
         self._current = self._current.with_thetas(self._measured_thetas())
         self._emit(self._fb(step, total, phase, targets, 1.0,

@@ -245,3 +245,61 @@ def test_synchronised_speeds_count_the_slack_a_module_takes_up() -> None:
     plain, plain_duration = synchronised_speeds(start, target, 0.5)
     assert plain_duration == pytest.approx(duration)  # M1 (no slack) is the longest either way
     assert speeds[2] > 2.0 * plain[2]
+
+
+def test_loop_modules_are_the_ends_of_connections_on_a_cycle() -> None:
+    from rhomorph_planner.executor import loop_modules
+
+    assert loop_modules(three()) == set()  # an L: a tree
+    assert loop_modules(three().connect(PAIR_A.connect)) == {1, 2, 3}  # the closed triangle
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    plan = Planner().plan(config, pairs)
+    assert loop_modules(plan.steps[0].before) == set()  # the μ has no loop
+    assert loop_modules(plan.steps[1].before) == {3, 4, 5, 7}  # step 1 closed M3-M4-M7-M5
+
+
+def test_lockstep_moves_a_loop_through_theta_together() -> None:
+    """μ → F step 2: the loop's modules move θ over one common interval ending with the phase;
+    M6 (not on the loop) keeps the plain synchronised schedule; the phase is not longer."""
+    from rhomorph_kinematics.mechanics import cable_length_mm
+
+    from rhomorph_planner.executor import lockstep_schedule, loop_modules, slack_to_take_up_mm
+
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    step = Planner().plan(config, pairs).steps[1]
+    targets = dict(step.morph_targets)
+    start = {m: step.before.thetas()[m] for m in targets}
+    # what step 1 left: M5, M6, M7 wound the other way in its morph back, M3 and M4 never moved
+    last = {m: (1 if start[m] > targets[m] else -1) for m in (5, 6, 7)}
+    slack = slack_to_take_up_mm(last, start, targets, 23.0)
+    assert slack[5] == slack[7] == 23.0 and slack[3] == slack[4] == 11.5
+    loop = loop_modules(step.before)
+    sched = lockstep_schedule(start, targets, 0.5, slack, loop)
+    plain, plain_duration = synchronised_speeds(start, targets, 0.5, slack)
+    assert sched.duration == pytest.approx(plain_duration)
+    begin, end = {}, {}
+    for m in targets:
+        cable_speed = sched.speeds[m] * 280.0 * math.sin(start[m] / 2.0)
+        travel = abs(cable_length_mm(targets[m]) - cable_length_mm(start[m]))
+        begin[m] = sched.delays[m] + slack[m] / cable_speed  # θ starts to move: slack taken up
+        end[m] = begin[m] + travel / cable_speed
+        assert end[m] == pytest.approx(sched.duration)
+    group = sorted(loop & set(targets))
+    assert group == [3, 4, 5, 7]
+    assert max(begin[m] for m in group) - min(begin[m] for m in group) < 1e-9
+    assert min(sched.delays[m] for m in group) == 0.0 < max(sched.delays[m] for m in group)
+    assert sched.delays[6] == 0.0 and sched.speeds[6] == pytest.approx(plain[6])
+    # the plain schedule starts them together: the loop's θ motions begin 0.1 s and more apart
+    plain_begin = {m: slack[m] / (plain[m] * 280.0 * math.sin(start[m] / 2.0)) for m in group}
+    assert max(plain_begin.values()) - min(plain_begin.values()) > 0.1
+
+
+def test_lockstep_leaves_a_short_move_after_a_reversal_alone() -> None:
+    """A loop module whose slack exceeds ratio_cap × its travel would make the loop crawl."""
+    from rhomorph_planner.executor import lockstep_schedule
+
+    start = {1: math.radians(90), 2: math.radians(90)}
+    targets = {1: math.radians(110), 2: math.radians(92)}  # M2: ~3.5 mm of travel, 23 mm slack
+    sched = lockstep_schedule(start, targets, 0.5, {1: 0.0, 2: 23.0}, {1, 2})
+    plain, duration = synchronised_speeds(start, targets, 0.5, {1: 0.0, 2: 23.0})
+    assert sched.delays == {1: 0.0, 2: 0.0} and sched.speeds == plain and sched.duration == duration
