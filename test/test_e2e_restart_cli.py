@@ -65,24 +65,45 @@ def test_reconfigure_client_dry_run_verdicts_and_ctrl_c(
     probe.wait_server()
     wait_for(lambda: len(probe.theta) == 3, 20.0, what="θ")
     pairs = CONFIG_DIR / "three_module_pairs.yaml"
-    out, _ = _client([str(pairs), "--dry-run"]).communicate(timeout=60)
-    assert "SUCCESS" in out and "dry run" in out, out
+    proc = _client([str(pairs), "--dry-run"])
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 0 and "SUCCESS" in out and "dry run" in out, out
+    assert probe.commands() == 0  # a dry run moves nothing
+    # a real run: exit 0, live progress (not a tty: one line per phase, with the bar and step)
+    proc = _client([str(pairs)])
+    out, _ = proc.communicate(timeout=90)
+    assert proc.returncode == 0 and "SUCCESS" in out, out
+    # not a tty: one line per phase, each with the bar, the step and the phase, in order
+    progress = [ln.split("step 1/1")[1].split("  ")[1].strip() for ln in out.splitlines()
+                if ln.startswith("[") and "step 1/1" in ln]
+    assert progress == ["planning", "morph", "connect", "disconnect", "morph back", "done"] or \
+        progress == ["planning", "morph", "connect", "disconnect", "morph back"], out
+    assert probe.commands() > 0
+    wait_for(lambda: probe.latches == A_FINAL, 10.0, what="latches of (a)")
+    back = tmp_path / "back.yaml"
+    back.write_text("pairs:\n  - {connect: [1, 2, 3, 3], disconnect: [2, 1, 3, 0]}\n")
+    proc = _client([str(back)])
+    out, _ = proc.communicate(timeout=90)
+    assert proc.returncode == 0, out
+    wait_for(lambda: probe.latches == A_START, 10.0, what="latches back to the start")
     bad = tmp_path / "bad.yaml"
     bad.write_text("pairs:\n  - {connect: [2, 1, 9, 0], disconnect: [1, 2, 3, 3]}\n")
+    before = probe.commands()
     proc = _client([str(bad)])
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "UNKNOWN_MODULE" in out, out  # ERROR_UNKNOWN_MODULE
-    assert probe.commands() == 0
+    assert probe.commands() == before
     slow = tmp_path / "slow.yaml"
     slow.write_text("pairs:\n  - {connect: [2, 1, 3, 0], disconnect: [1, 2, 3, 3]}\n"
                     "max_speed: 0.15\n")
+    servo_before = len(probe.servo)
     proc = _client([str(slow)], start_new_session=True)
-    wait_for(lambda: len(probe.servo) >= 3, 30.0, what="the morph to start")
+    wait_for(lambda: len(probe.servo) >= servo_before + 3, 30.0, what="the morph to start")
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 10, out  # ERROR_CANCELED
     assert "canceling" in out and "CANCELED" in out
-    assert probe.releases() == []
+    assert probe.releases() == [(3, 3), (3, 0)]  # the two full runs' releases, none after
     assert probe.latches == A_START
 
 
