@@ -394,6 +394,7 @@ class Executor:
         i = step.index
         if not targets:
             return
+        self._check_cancel(i, phase)  # a cancel that came in between phases: nothing starts
         start = {m: self._read(i, m).theta for m in targets}
         slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm)
         # the latched loops while it moves: after a release, the released connection is open

@@ -303,3 +303,52 @@ def test_lockstep_leaves_a_short_move_after_a_reversal_alone() -> None:
     sched = lockstep_schedule(start, targets, 0.5, {1: 0.0, 2: 23.0}, {1, 2})
     plain, duration = synchronised_speeds(start, targets, 0.5, {1: 0.0, 2: 23.0})
     assert sched.delays == {1: 0.0, 2: 0.0} and sched.speeds == plain and sched.duration == duration
+
+
+def test_cancel_after_the_release_starts_no_morph_back_and_holds_the_connector() -> None:
+    """Cancel in DISCONNECT: the release is set back to HOLD, no module starts to move."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    result = _run(fleet, plan, cancel_requested=lambda: bool(fleet.releases()))
+    assert result.code == ErrorCode.CANCELED, result.message
+    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    assert not [1 for t, k, _, _ in fleet.log if k == "servo" and t >= t_release]
+    assert fleet.releases() == [(3, 3)]  # only the one before the cancel
+    last_m3 = [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1]
+    assert last_m3[3] == Magnet.HOLD
+    # the real configuration: the new latch and the old one (its release was taken back)
+    assert set(result.configuration.connections) == set(three().connections) | {PAIR_A.connect}
+
+
+def test_cancel_mid_morph_back_holds_theta_and_the_released_connector() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    marks: list[float] = []
+
+    def cancel() -> bool:
+        if fleet.releases() and not marks:
+            marks.append(fleet.t)
+        return bool(marks) and fleet.t > marks[0] + 0.2  # 0.2 s into the morph back
+    result = _run(fleet, plan, cancel_requested=cancel)
+    assert result.code == ErrorCode.CANCELED and "morph_back" in result.message.replace(" ", "_"), result.message
+    t_cancel = marks[0] + 0.2
+    holds = [(m, th) for t, k, m, th in fleet.log if k == "servo" and t > t_cancel]
+    assert sorted(m for m, _ in holds) == [1, 2, 3]
+    for m, th in holds:  # held where measured: on the way back from 120° to 90°
+        assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]
+    assert fleet.releases() == [(3, 3)]
+    assert [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1][3] == Magnet.HOLD
+
+
+def test_edges_still_together_after_the_morph_back_fail_the_separation_check() -> None:
+    """FK of the measured θ after the morph back must show the released edges apart."""
+    import dataclasses
+
+    plan = Planner().plan(three(), [PAIR_A])
+    step = plan.steps[0]
+    stay = dataclasses.replace(step, back_targets=dict(step.morph_targets))  # no morph back
+    fleet = SimFleet(three().thetas())
+    result = _run(fleet, dataclasses.replace(plan, steps=[stay]))
+    assert result.code == ErrorCode.SEPARATION_FAILED, result.message
+    assert "M1" in result.message and "M3" in result.message and "apart" in result.message
+    assert [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1][3] == Magnet.HOLD
