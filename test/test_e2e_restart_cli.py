@@ -50,6 +50,19 @@ def test_restart_resumes_from_the_persisted_configuration(
     assert sorted(tuple(c) for c in saved["connections"]) == sorted(A_START)
 
 
+
+def test_a_state_file_of_another_fleet_is_refused(processes: ProcessGroup, tmp_path: Path) -> None:
+    """A planner must not resume a topology that is not its fleet's (e.g. a shared default path)."""
+    state = tmp_path / "state.yaml"
+    state.write_text(FLEET.read_text())  # the three-module fleet's configuration
+    proc = processes.start("planner", [executable("rhomorph_planner", "planner"), "--ros-args",
+                                       "-p", f"fleet_file:={CONFIG_DIR / 'mu_seven.yaml'}",
+                                       "-p", f"state_file:={state}"])
+    assert proc.wait(timeout=30) == 2
+    log = processes.log_text("planner")
+    assert "another fleet's state" in log and "[1, 2, 3]" in log, log
+    assert state.read_text() == FLEET.read_text()  # left as it was
+
 def _client(args: list[str], **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
     return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,

@@ -106,6 +106,14 @@ class PlannerNode(Node):
         self._state_file = Path(state_file) if state_file else None
         if self._state_file is not None and self._state_file.exists():
             self._config, self._parents = load_configuration(self._state_file)
+            if fleet_file:
+                # a state file left by another fleet (a shared default path) must not be resumed
+                fleet = set(load_configuration(fleet_file)[0].modules)
+                if set(self._config.modules) != fleet:
+                    raise ParameterError(
+                        f"state_file {self._state_file} holds modules {sorted(self._config.modules)}, "
+                        f"fleet_file {fleet_file} has {sorted(fleet)}: it is another fleet's state; "
+                        "point state_file elsewhere or remove it")
             self.get_logger().info(f"resumed the configuration from {self._state_file}")
         else:
             if not fleet_file:
