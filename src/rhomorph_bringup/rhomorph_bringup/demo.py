@@ -95,14 +95,13 @@ def main(argv: list[str] | None = None) -> int:
                 client.wait_for_telemetry(sorted(config.modules), 60.0)  # the fleet is up
                 sup.check_alive()
                 recorder = start_recorder(out)
-                last = [""]
+                last: list[tuple[int, int, float]] = []
 
                 def show(fb: Any) -> None:
-                    line = format_feedback(fb)
-                    key = line.split("  ")[1:3]
-                    if key != last[0]:
-                        print("  " + line, flush=True)
-                        last[0] = key
+                    # every phase of every step, and the progress every 2.5 % in between
+                    if not last or last[-1][:2] != (fb.step, fb.phase) or fb.progress >= last[-1][2] + 0.025:
+                        print("  " + format_feedback(fb), flush=True)
+                        last.append((fb.step, fb.phase, fb.progress))
 
                 outcome = client.send(pairs_to_goal(goal_file.pairs), 170.0, show)
             finally:
