@@ -5,6 +5,7 @@ import math
 import random
 from pathlib import Path
 
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from rhomorph_kinematics import mechanics
@@ -175,3 +176,43 @@ def test_single_sided_release_needs_the_actuation_torque() -> None:
     w.step(0.2, {1: D(60), 2: D(90), 3: D(90)}, _magnets())
     assert c12 not in w.connections
     assert abs(w.frames[3] - before).max() < 1e-9
+
+
+def test_one_holding_magnet_is_enough_to_latch() -> None:
+    c13 = Connection(1, 2, 3, 3)
+    for released in ({1: [2]}, {3: [3]}):  # one side de-energised, the other holds
+        w = _world()
+        ev = w.step(0.0, {1: D(120), 2: D(60), 3: D(120)}, _magnets(released))
+        assert c13 in w.connections and [e.kind for e in ev] == ["latched"], released
+
+
+def test_the_battery_drains_with_the_load_and_flags_low_voltage() -> None:
+    ph = PhysicsParams(battery_capacity_ah=0.01)  # a tiny battery: minutes become seconds
+    rest, busy, coil = (build_modules({1: D(90)}, {1: Calibration()}, ph, seed=1)[1] for _ in range(3))
+    busy.apply(p.MsgType.SERVO_TARGET, 1, p.ServoTarget(round(busy.servo + 200000), 0))
+    coil.apply(p.MsgType.MAGNET, 1, p.MagnetCmd((p.MagnetAction.RELEASE,) * 4))
+    for _ in range(100):  # 1 s
+        for m in (rest, busy, coil):
+            m.step(0.01)
+    full = ph.battery_full_v
+    per_as = (ph.battery_full_v - ph.battery_empty_v) / (ph.battery_capacity_ah * 3600.0)  # V per A·s
+    assert full - rest.battery_v == pytest.approx(ph.idle_current_a * 1.0 * per_as, rel=0.02)
+    assert full - busy.battery_v == pytest.approx((ph.idle_current_a + ph.servo_current_a) * per_as, rel=0.05)
+    assert full - coil.battery_v == pytest.approx((ph.idle_current_a + 4 * ph.coil_current_a) * per_as, rel=0.02)
+    assert not rest.flags & p.FLAG_LOW_BATTERY
+    assert rest.telemetry().battery_mv == round(rest.battery_v * 1000)
+    while rest.battery_v >= ph.low_battery_v:
+        rest.step(1.0)
+    assert rest.flags & p.FLAG_LOW_BATTERY and rest.telemetry().flags & p.FLAG_LOW_BATTERY
+
+
+def test_as5600_counts_are_12_bit_integers_with_the_configured_noise() -> None:
+    cal = Calibration(zero_offset_count=1234, direction=-1)
+    m = build_modules({1: D(100)}, {1: cal}, PhysicsParams(encoder_noise_counts=0.5), seed=5)[1]
+    raws = [m.raw_count() for _ in range(4000)]
+    assert all(isinstance(r, int) and 0 <= r < 4096 for r in raws)
+    steps = [(-(r - 1234)) % 4096 for r in raws]  # back to counts of θ
+    mean = sum(steps) / len(steps)
+    sd = (sum((s - mean) ** 2 for s in steps) / len(steps)) ** 0.5
+    assert mean == pytest.approx(D(100) / (2 * math.pi) * 4096, abs=0.1)
+    assert 0.4 < sd < 0.75  # 0.5-count Gaussian noise plus the rounding to whole counts
