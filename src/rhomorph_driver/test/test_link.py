@@ -183,3 +183,26 @@ def test_the_telemetry_rate_is_a_command_retried_until_acknowledged() -> None:
     finally:
         link.close()
         r.close()
+
+
+def test_a_command_to_a_silent_module_fails_at_its_deadline_and_others_go_through() -> None:
+    """Retried until acknowledged *or timed out*: a dropped-out module never acks."""
+    r = _runner()
+    r.dropout = {2}
+    r.start()
+    link = _link([r.ports()["gw0"]], command_timeout_s=0.6)
+    try:
+        assert link.wait_connected(5.0)
+        before = r.modules[2].servo_target
+        t0 = time.monotonic()
+        ok, why = link.send_sync(2, p.ServoTarget(round(before) + 500, 0), 5.0)
+        elapsed = time.monotonic() - t0
+        assert not ok and ("RADIO_LOST" in why or "within 0.6 s" in why), why  # retried till then
+        assert 0.5 < elapsed < 1.5, elapsed  # at the command's deadline, not at send_sync's
+        assert r.modules[2].servo_target == before  # nothing reached the module
+        assert link.stats.commands_failed >= 1
+        assert link.send_sync(1, p.ServoTarget(100, 0), 5.0) == (True, "acknowledged")
+        assert r.modules[1].servo_target == 100
+    finally:
+        link.close()
+        r.close()
