@@ -281,6 +281,21 @@ def test_single_driver_executable_over_tcp(rig: Rig, processes: ProcessGroup) ->
     rig.wait_theta(2, D(95.0))
 
 
+def test_a_fleet_behind_two_gateways_runs_one_link_each(processes: ProcessGroup, ros_node: RosTestNode,
+                                                        tmp_path: Path) -> None:
+    rig = Rig(processes, ros_node, tmp_path, fleet=DATA / "l_three_two_gw.yaml")
+    rig.start()
+    rig.wait_telemetry()
+    wait_for(lambda: len([k for k in rig.sim if k.startswith("fake_hardware: gateway")]) == 2, 10.0,
+             what="status of both simulated gateways")
+    rig.command(1, D(110.0))
+    rig.command(3, D(75.0))  # on the other gateway
+    rig.wait_theta(1, D(110.0))
+    rig.wait_theta(3, D(75.0))
+    d1, d3 = rig.diag_of(1), rig.diag_of(3)
+    assert d1 is not None and d3 is not None
+    assert d1[2].get("gateway") == "gw0" and d3[2].get("gateway") == "gw1", (d1[2], d3[2])
+
 def test_use_sim_time_stamps_come_from_the_clock_topic(rig: Rig, processes: ProcessGroup) -> None:
     """With use_sim_time the fleet's JointState, telemetry and diagnostics carry /clock time."""
     from rosgraph_msgs.msg import Clock
