@@ -296,6 +296,38 @@ def test_a_fleet_behind_two_gateways_runs_one_link_each(processes: ProcessGroup,
     assert d1 is not None and d3 is not None
     assert d1[2].get("gateway") == "gw0" and d3[2].get("gateway") == "gw1", (d1[2], d3[2])
 
+def test_telemetry_fields_agree_with_the_simulated_module(rig: Rig) -> None:
+    """raw count, calibrated θ, servo position, magnets and battery as the module has them."""
+    from sensor_msgs.msg import JointState
+
+    from rhomorph_driver.control import Calibration
+
+    joints: list[JointState] = []
+    rig.ros.node.create_subscription(JointState, "/rhomorph/module_2/joint_states", joints.append, 50)
+    rig.start()
+    rig.wait_telemetry()
+    rig.magnets(2, [MagnetCommand.KEEP, MagnetCommand.RELEASE, MagnetCommand.KEEP, MagnetCommand.KEEP])
+    wait_for(lambda: (t := rig.last_tel(2)) is not None and list(t.magnets) == [1, 0, 1, 1], 10.0,
+             what="P1 of module 2 released in its telemetry")
+    wait_for(lambda: rig.sim_module(2).get("magnets") == "1011", 10.0, what="the simulator's magnets")
+    n0 = len(rig.tel[2])
+    wait_for(lambda: len(rig.tel[2]) >= n0 + 10 and len(joints) >= 10, 10.0, what="fresh telemetry")
+    sim = rig.sim_module(2)
+    t = rig.last_tel(2)
+    assert t is not None and t.module_id == 2 and t.header.frame_id == "module_2"
+    cal = Calibration(zero_offset_count=1000, direction=-1)  # data/l_three.yaml, module 2
+    assert t.theta == pytest.approx(cal.theta(t.raw_count), abs=1e-9)  # θ is the calibrated raw count
+    assert abs(t.theta - float(sim["theta"])) < D(0.3)  # within AS5600 quantisation and noise
+    assert abs(t.servo_position - float(sim["servo"])) <= 2.0
+    assert t.battery_voltage == pytest.approx(float(sim["battery_v"]), abs=0.01)
+    with rig._lock:
+        seqs = [x.sequence for x in rig.tel[2][n0:]]
+    assert seqs == sorted(seqs) and len(set(seqs)) == len(seqs)  # no duplicate, in order
+    from rhomorph_driver.conversions import joint_name
+
+    assert list(joints[-1].name) == [joint_name(2)] and len(joints[-1].position) == 1
+    assert abs(joints[-1].position[0] - float(sim["theta"])) < D(0.3)
+
 def test_use_sim_time_stamps_come_from_the_clock_topic(rig: Rig, processes: ProcessGroup) -> None:
     """With use_sim_time the fleet's JointState, telemetry and diagnostics carry /clock time."""
     from rosgraph_msgs.msg import Clock
