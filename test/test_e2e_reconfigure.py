@@ -8,12 +8,13 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
 from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
-from test_e2e_support import (CONFIG_DIR, Probe, cells, connections, start_hardware,
-                              start_planner, thetas_deg)
+from test_e2e_support import (CONFIG_DIR, Probe, camera_centres_mm, cells, connections,
+                              start_hardware, start_planner, thetas_deg)
 
 A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
 A_CELLS = {1: ((0, 0), 0), 2: ((1, 0), 1), 3: ((1, 1), 0)}
@@ -48,6 +49,7 @@ def test_paper_a_three_module_morphpivoting(processes: ProcessGroup, ros_node: R
     assert cells(result.final_configuration) == A_CELLS
     # the simulator agrees: exactly these two latches
     wait_for(lambda: probe.latches == A_FINAL, 10.0, what="ground-truth latches of (a)")
+    assert_camera_sees(probe, A_CELLS, A_FINAL)
     # the morph was the paper's: every module driven to 120°, then back to 90°
     targets = sorted({round(math.degrees(t)) for _, t in probe.servo})
     assert targets == [90, 120]
@@ -85,6 +87,25 @@ def test_paper_b_mu_to_f(processes: ProcessGroup, ros_node: RosTestNode, tmp_pat
     # no latch opened but the two released ones: the loop M3-M4-M7-M5 stayed closed through
     # step 2's morphs (the simulator tears a loop pulled more than 15 mm apart)
     assert probe.latches_lost() == {(5, 0, 6, 2), (6, 1, 7, 3)}, probe.latch_history
+    assert_camera_sees(probe, B_CELLS, B_FINAL)
+
+
+def assert_camera_sees(probe: Probe, want_cells: dict, want_connections: set) -> None:
+    """The lattice cells as the simulator's camera sees the modules, not as the plan says:
+    every module's centre within 5 mm of its cell's centre (FK of the expected configuration)."""
+    from rhomorph_kinematics import lattice
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_kinematics.tree import KinematicTree
+
+    expected = lattice.configuration_from_lattice(
+        {m: c for m, (c, _) in want_cells.items()}, {m: o for m, (_, o) in want_cells.items()},
+        connections=[Connection(*c) for c in sorted(want_connections)], root=1)
+    want = KinematicTree.build(expected).forward(expected.thetas()).centers
+    n = len(probe.ground_truth)
+    wait_for(lambda: len(probe.ground_truth) >= n + 10, 10.0, what="ten camera frames")
+    seen = camera_centres_mm(probe.ground_truth[-10:], sorted(want_cells))
+    for m in sorted(want_cells):
+        assert float(np.hypot(*(seen[m] - want[m]))) < 5.0, (m, seen[m], want[m])
 
 
 @pytest.mark.slow

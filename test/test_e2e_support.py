@@ -102,6 +102,11 @@ class Probe:
                                      lambda msg, m=m: self._on_joint(m, msg.position[0]), 10)
         node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches",
                                  self._on_latches, latched_qos)
+        from geometry_msgs.msg import PoseArray
+
+        self.ground_truth: list[Any] = []  # the simulator's "camera" (module frames), newest last
+        node.create_subscription(PoseArray, "/rhomorph/ground_truth",
+                                 lambda msg: self._add(self.ground_truth, msg), 10)
         node.create_subscription(FleetConfiguration, "/rhomorph/configuration",
                                  lambda msg: setattr(self, "configuration", msg), latched_qos)
         self.client = ThreadSafeActionClient(node, Reconfigure, "/rhomorph/reconfigure")
@@ -179,6 +184,20 @@ class Probe:
             **kw: Any) -> Any:
         """Send and wait."""
         return self.result(self.send(self.goal(pairs, **kw)), timeout)
+
+
+def camera_centres_mm(msgs: Sequence[Any], ids: Sequence[int]) -> dict[int, Any]:
+    """Module centres [mm] from the simulator's ground-truth frames (mean over `msgs`, which
+    averages the camera noise); at θ = 90° a module's centre is a = 140 mm along its frame's y."""
+    import numpy as np
+
+    acc = {m: np.zeros(2) for m in ids}
+    for msg in msgs:
+        for m, pose in zip(sorted(ids), msg.poses):
+            yaw = 2.0 * math.atan2(pose.orientation.z, pose.orientation.w)
+            origin = np.array([pose.position.x, pose.position.y]) * 1000.0
+            acc[m] += origin + 140.0 * np.array([-math.sin(yaw), math.cos(yaw)])
+    return {m: v / len(msgs) for m, v in acc.items()}
 
 
 def connections(msg: Any) -> set[tuple[int, int, int, int]]:
