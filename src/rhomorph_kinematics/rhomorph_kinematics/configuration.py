@@ -71,8 +71,8 @@ class Connection:
         """Validate ids and edges, and put the ends in canonical order."""
         ma = _check_module_id(self.module_a, "connection module")
         mb = _check_module_id(self.module_b, "connection module")
-        ea = check_edge(self.edge_a, f"connection edge of module {ma}")
-        eb = check_edge(self.edge_b, f"connection edge of module {mb}")
+        ea = check_edge(self.edge_a, f"M{ma}'s connection edge")
+        eb = check_edge(self.edge_b, f"M{mb}'s connection edge")
         if ma == mb:
             raise UnknownEdgeError(f"connection joins module {ma} to itself (edges {ea} and {eb})")
         if ma > mb:

@@ -41,7 +41,7 @@ def test_connection_canonical_order_and_helpers():
 
 
 @pytest.mark.parametrize("args,err,match", [
-    ((1, 4, 2, 0), UnknownEdgeError, "module 1"),
+    ((1, 4, 2, 0), UnknownEdgeError, "M1.s connection edge 4"),
     ((1, 0, 1, 2), UnknownEdgeError, "itself"),
     ((-1, 0, 2, 0), UnknownModuleError, "-1"),
 ])
