@@ -68,7 +68,7 @@ SIM_PARAMS = (
     ParamSpec("slack_counts", 1500.0, "cable slack: servo backlash between forward and reverse [counts]", 0.0, 5000.0),
     ParamSpec("winch_radius_mm", 5.1, "true winch radius [mm] (nominal 5 mm; the driver assumes 5)", 3.0, 8.0),
     ParamSpec("encoder_noise_counts", 0.5, "AS5600 Gaussian noise σ [counts]", 0.0, 10.0),
-    ParamSpec("battery_capacity_ah", 2.0, "battery capacity [Ah]", 0.001, 100.0),
+    ParamSpec("battery_capacity_ah", 2.0, "battery capacity [Ah] (a tiny one drains in seconds: a low-battery fault)", 0.0001, 100.0),
     ParamSpec("radio_packets_per_s", 1200.0, "ACKed 32-byte nRF24 exchanges per second per gateway", 10.0, 5000.0),
     ParamSpec("radio_latency_ms", 1.0, "extra latency gateway radio -> serial [ms]", 0.0, 100.0),
     ParamSpec("telemetry_period_ms", 20, "poll period until the PC sets one [ms]", 1, 1000),

@@ -34,6 +34,11 @@ def test_calibration_round_trips_in_both_directions() -> None:
             assert cal.theta(cal.raw(D(deg))) == pytest.approx(D(deg), abs=2 * math.pi / 4096)
     assert Calibration(0, 1).raw(D(90)) == 1024
     assert Calibration(1000, -1).raw(D(90)) == (1000 - 1024) % 4096
+    # count -> angle from the counts_per_turn parameter (e.g. an encoder read at 10 bits)
+    ten_bit = Calibration(100, -1, counts_per_turn=1024)
+    assert ten_bit.raw(D(90)) == (100 - 256) % 1024
+    assert ten_bit.theta((100 - 256) % 1024) == pytest.approx(D(90))
+    assert ten_bit.theta(ten_bit.raw(D(121))) == pytest.approx(D(121), abs=2 * math.pi / 1024)
 
 
 def test_bad_calibration_is_refused() -> None:
@@ -41,6 +46,10 @@ def test_bad_calibration_is_refused() -> None:
         Calibration(0, 0)
     with pytest.raises(CalibrationError, match="zero_offset_count"):
         Calibration(5000, 1)
+    with pytest.raises(CalibrationError, match="counts_per_turn"):
+        Calibration(0, 1, counts_per_turn=0)
+    with pytest.raises(CalibrationError, match="zero_offset_count"):
+        Calibration(1024, 1, counts_per_turn=1024)  # the offset must be a count of that encoder
 
 
 @pytest.mark.parametrize("theta", [D(44.9), D(135.1), math.nan, math.inf])

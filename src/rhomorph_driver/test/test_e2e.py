@@ -237,6 +237,18 @@ def test_unplugged_port_reconnects_and_telemetry_resumes(rig: Rig) -> None:
              what="diagnostics OK again")
 
 
+def test_diagnostics_error_while_unplugged_warn_on_a_low_battery(rig: Rig) -> None:
+    """ERROR names the lost gateway; WARN names the low battery (each its own level)."""
+    rig.start({"battery_capacity_ah": 0.0002})  # drains below 11.1 V within seconds
+    rig.wait_telemetry()
+    wait_for(lambda: (d := rig.diag_of(1)) is not None and d[0] == DiagnosticStatusLevels.WARN
+             and "battery low" in d[1], 20.0, what="WARN: battery low")
+    wait_for(lambda: (t := rig.last_tel(1)) is not None and t.fault_flags & ModuleTelemetry.FAULT_LOW_BATTERY
+             and t.battery_voltage < 11.1, 5.0, what="the low-battery flag in the telemetry")
+    rig.set_sim(unplug_s=4.0)
+    wait_for(lambda: (d := rig.diag_of(1)) is not None and d[0] == DiagnosticStatusLevels.ERROR
+             and "gw0 not connected" in d[1], 5.0, what="ERROR: gateway not connected")
+
 def test_bad_commands_are_refused_and_nothing_is_sent(rig: Rig) -> None:
     rig.start()
     rig.wait_telemetry()
