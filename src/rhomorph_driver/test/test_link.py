@@ -206,3 +206,24 @@ def test_a_command_to_a_silent_module_fails_at_its_deadline_and_others_go_throug
     finally:
         link.close()
         r.close()
+
+
+def test_reconnect_attempts_back_off_exponentially_up_to_the_limit(tmp_path: object) -> None:
+    """No device: the link looks again after 0.1, 0.2, 0.4 ... s, never more than backoff_max_s
+    apart, and resolves its candidates anew each time (a device that comes back renamed)."""
+    calls: list[float] = []
+    pattern = f"{tmp_path}/ttyFAKE*"
+
+    def candidates() -> list[str]:
+        calls.append(time.monotonic())
+        return [pattern]
+
+    link = _link(candidates, backoff_initial_s=0.1, backoff_max_s=0.4)
+    try:
+        wait_for(lambda: len(calls) >= 7, 5.0, what="seven connection attempts")
+    finally:
+        link.close()
+    gaps = [b - a for a, b in zip(calls, calls[1:])][:6]
+    for gap, want in zip(gaps, (0.1, 0.2, 0.4, 0.4, 0.4, 0.4)):
+        assert want - 0.01 <= gap <= want + 0.09, (gaps, want)
+    assert not link.connected.is_set() and link.port == ""
