@@ -6,7 +6,7 @@ Lengths in mm, θ in rad.
 """
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Collection, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -15,6 +15,7 @@ import numpy.typing as npt
 from .configuration import Configuration, check_theta
 from .constants import EDGE_MM
 from .errors import CollisionError, UnknownModuleError
+from .mechanics import cable_path
 from .tree import KinematicTree, Poses
 
 
@@ -89,12 +90,19 @@ def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int,
 def check_morph_path(
     config: Configuration, thetas_from: Mapping[int, float], thetas_to: Mapping[int, float], *,
     samples: int = 40, tol_mm: float = 0.5, tree: KinematicTree | None = None, refine: int = 20,
+    path: str = "theta", ignore: Collection[tuple[int, int]] = (),
 ) -> Collision | None:
-    """Return the first collision on the straight θ path from thetas_from to thetas_to, or None.
+    """Return the first collision on the path from thetas_from to thetas_to, or None.
 
-    Modules missing from a mapping keep the configuration's θ. The fraction is refined by
-    bisection between the last free sample and the first colliding one.
+    `path`: "theta", the straight θ path; "cable", every cable length moving linearly
+    (mechanics.cable_path: what constant-speed winch servos drive). Modules missing from a
+    mapping keep the configuration's θ. `ignore`: module pairs not tested (latched
+    neighbours: off the straight θ path a strained loop shows as their overlap, which the
+    loop-residual check measures). The fraction is refined by bisection between the last
+    free sample and the first colliding one.
     """
+    if path not in ("theta", "cable"):
+        raise ValueError(f"path must be 'theta' or 'cable', got {path!r}")
     if samples < 1:
         raise ValueError(f"samples must be >= 1, got {samples}")
     tree = tree if tree is not None else KinematicTree.build(config)
@@ -108,10 +116,15 @@ def check_morph_path(
     a = np.array([start[m] for m in tree.order])
     b = np.array([end[m] for m in tree.order])
 
-    def hits(f: float) -> list[tuple[int, int, float]]:
-        return overlapping_pairs(tree.forward(a + f * (b - a)), tol_mm)
+    def at(f: npt.ArrayLike) -> npt.NDArray[np.float64]:
+        return cable_path(a, b, f) if path == "cable" else a + np.asarray(f) * (b - a)
 
-    s = _first_colliding_sample(tree, a, b, samples, tol_mm)
+    skip = frozenset(frozenset(pair) for pair in ignore)
+
+    def hits(f: float) -> list[tuple[int, int, float]]:
+        return [h for h in overlapping_pairs(tree.forward(at(f)), tol_mm) if frozenset(h[:2]) not in skip]
+
+    s = _first_colliding_sample(tree, at, samples, tol_mm, skip)
     if s is None:
         return None
     if s == 0:
@@ -128,16 +141,22 @@ def check_morph_path(
     return Collision(ma, mb, hi, depth)
 
 
-def _first_colliding_sample(tree: KinematicTree, a: npt.NDArray[np.float64],
-                            b: npt.NDArray[np.float64], samples: int, tol_mm: float) -> int | None:
-    """Index of the first of samples + 1 evenly spaced θ on a -> b with an overlap > tol_mm.
+def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], npt.NDArray[np.float64]],
+                            samples: int, tol_mm: float,
+                            skip: frozenset[frozenset[int]] = frozenset()) -> int | None:
+    """Index of the first of samples + 1 evenly spaced fractions of the path `at` (fractions
+    (k, 1) -> θ (k, n)) with an overlap > tol_mm.
 
     Every sample in one vectorised pass (FK, centre distances, separating axes); the same
     verdict as `overlapping_pairs` sample by sample.
     """
     f = np.arange(samples + 1, dtype=float)[:, None] / samples
-    ks, _, _, depth = _near_pair_depths(*tree.outlines_batch(a + f * (b - a)))
-    hit = ks[depth > tol_mm]
+    ks, i, j, depth = _near_pair_depths(*tree.outlines_batch(at(f)))
+    over = depth > tol_mm
+    if skip and over.any():
+        order = tree.order
+        over[over] = [frozenset((order[a], order[b])) not in skip for a, b in zip(i[over], j[over])]
+    hit = ks[over]
     return int(hit.min()) if len(hit) else None
 
 

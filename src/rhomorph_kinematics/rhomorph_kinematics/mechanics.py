@@ -6,6 +6,9 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
+import numpy.typing as npt
+
 from .constants import (
     A_MM,
     B_MM,
@@ -54,3 +57,14 @@ def check_release(module_id: int, theta: float) -> None:
 def cable_length_mm(theta: float) -> float:
     """Return the cable length L(θ) = 4a·cos(θ/2) [mm], the diagonal through the θ vertex."""
     return 4.0 * A_MM * math.cos(theta / 2.0)
+
+
+def cable_path(a: npt.ArrayLike, b: npt.ArrayLike, f: npt.ArrayLike) -> npt.NDArray[np.float64]:
+    """θ [rad] at fractions f of a morph from θ a to θ b that winds every cable at a constant
+    speed: L(θ) moves linearly from L(a) to L(b) (the path the servos drive, see
+    rhomorph_planner.executor.synchronised_speeds). Vectorised: f of shape (k, 1) with a, b
+    of shape (n,) gives (k, n)."""
+    la = 4.0 * A_MM * np.cos(np.asarray(a, dtype=float) / 2.0)
+    lb = 4.0 * A_MM * np.cos(np.asarray(b, dtype=float) / 2.0)
+    length = la + np.asarray(f, dtype=float) * (lb - la)
+    return 2.0 * np.arccos(np.clip(length / (4.0 * A_MM), -1.0, 1.0))

@@ -64,3 +64,39 @@ def test_virtual_work_cable_length(deg):
     cable_force_kgf = 4.5 / 0.5 * 12 / 24  # T/r (r = 0.5 cm), halved by Z1/Z2 = 12/24
     assert cable_force_kgf * abs(dl) / 10.0 == pytest.approx(actuation_torque_kgcm(th), rel=1e-6)
     assert cable_length_mm(math.pi / 2) == pytest.approx(4 * 140 * math.cos(math.pi / 4))
+
+
+def test_cable_path_winds_every_cable_linearly_between_the_end_thetas() -> None:
+    import numpy as np
+
+    from rhomorph_kinematics.mechanics import cable_length_mm, cable_path
+
+    a = np.radians([90.0, 90.0, 60.0])
+    b = np.radians([135.0, 67.5, 60.0])
+    f = np.linspace(0.0, 1.0, 11)[:, None]
+    th = cable_path(a, b, f)
+    assert th.shape == (11, 3)
+    np.testing.assert_allclose(th[0], a, atol=1e-12)
+    np.testing.assert_allclose(th[-1], b, atol=1e-12)
+    lengths = np.vectorize(cable_length_mm)(th)
+    np.testing.assert_allclose(np.diff(lengths, axis=0), np.diff(lengths, axis=0)[:1].repeat(10, 0), atol=1e-9)
+    assert abs(th[5, 0] - math.radians(112.5)) > math.radians(1.0)  # not the straight θ path
+
+
+def test_morph_path_check_on_the_cable_path_ignores_latched_neighbours() -> None:
+    """Off the straight θ path a strained latched loop shows as overlap of latched neighbours;
+    `ignore` leaves that to the loop-residual check, other pairs are still tested."""
+    from rhomorph_kinematics.collision import check_morph_path
+
+    # the loop M3-M4-M7-M5 of the μ → F demonstration's step 2, with its morph targets
+    cfg = configuration_from_lattice({3: (0, 1), 4: (1, 1), 5: (0, 0), 7: (1, 0)}, {7: 1}, root=3)
+    start = cfg.thetas()
+    goal = {3: math.radians(67.5), 4: math.radians(112.5), 5: math.radians(67.5), 7: math.radians(67.5)}
+    assert check_morph_path(cfg, start, goal, path="theta") is None  # the loop closes all the way
+    hit = check_morph_path(cfg, start, goal, path="cable")
+    assert hit is not None and (hit.module_a, hit.module_b) == (4, 7)  # latched: M4.P0-M7.P1
+    latched = [(c.module_a, c.module_b) for c in cfg.connections]
+    assert check_morph_path(cfg, start, goal, path="cable", ignore=latched) is None
+    assert check_morph_path(cfg, start, goal, path="cable", ignore=[(3, 4)]) is not None
+    with pytest.raises(ValueError, match="path"):
+        check_morph_path(cfg, start, goal, path="spline")

@@ -96,7 +96,7 @@ def test_batched_path_check_finds_the_first_overlapping_sample(config, goal):
     b = np.array(goal[:len(a)])
     one_by_one = next((s for s in range(9)
                        if overlapping_pairs(tree.forward(a + s / 8 * (b - a)), 0.5)), None)
-    assert _first_colliding_sample(tree, a, b, 8, 0.5) == one_by_one
+    assert _first_colliding_sample(tree, lambda f: a + f * (b - a), 8, 0.5) == one_by_one
 
 
 def test_root_frame_is_base_and_root_edge_relabels():

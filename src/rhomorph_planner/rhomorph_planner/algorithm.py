@@ -13,6 +13,8 @@ import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from rhomorph_kinematics import collision, contacts, ik, lattice, mechanics
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
@@ -38,7 +40,9 @@ class PlannerSettings:
 
     contact_tol_mm: float = 6.0   # capture tolerance of the connectors
     contact_tol_deg: float = 4.0
-    loop_tol_mm: float = 2.0
+    # a latched loop may open this far along a morph: on the cable path the servos drive, the
+    # μ → F loop opens 2.7 mm (measured 3.1-3.6 mm with tracking); the simulator tears at 15 mm
+    loop_tol_mm: float = 4.0
     loop_tol_deg: float = 2.0
     separation_mm: float = 15.0   # > 2 × capture: released edges clear of each other
     collision_samples: int = 24
@@ -193,7 +197,7 @@ class Planner:
         start = config.thetas()
         tree = self._build(config, parents)
 
-        # Morph: θ targets from the morph IK, then prove the whole θ path on the model.
+        # Morph: θ targets from the morph IK, then prove the whole (cable) path on the model.
         targets = self._solve_morph(index, config, tree, pair.connect)
         goal_thetas = dict(start)
         goal_thetas.update(targets)
@@ -322,20 +326,29 @@ class Planner:
     def _check_path(self, index: int, phase: str, config: Configuration, tree: KinematicTree,
                     start: Mapping[int, float], goal: Mapping[int, float],
                     allowed: Connection | None, capture: bool = False) -> None:
-        """Collision-free straight θ path; loops stay closed; at the end no contact but
-        `allowed` (or, with `capture`, any contact: it latches and the caller models it)."""
+        """Collision-free path; loops stay closed; at the end no contact but `allowed` (or,
+        with `capture`, any contact: it latches and the caller models it).
+
+        The path is the one the executor drives: every module's cable length moving linearly
+        (constant-speed winches, mechanics.cable_path), not the straight θ path; in a latched
+        loop the two differ (the μ → F loop stays closed on the straight θ path, and opens by
+        2.7 mm on the cable path)."""
         where = f"step {index + 1}"
         hit = collision.check_morph_path(config, dict(start), dict(goal), tree=tree,
-                                         samples=self.settings.collision_samples)
+                                         samples=self.settings.collision_samples, path="cable",
+                                         ignore=[(c.module_a, c.module_b) for c in config.connections])
         if hit is not None:
             raise PlanningError(f"{where}: {phase}: M{hit.module_a} and M{hit.module_b} would "
                                 f"collide at {100.0 * hit.fraction:.0f}% of the morph",
                                 index, ErrorCode.COLLISION)
         n = self.settings.collision_samples
         s = self.settings
+        ids = sorted(start)
+        a = np.array([start[m] for m in ids])
+        b = np.array([goal[m] for m in ids])
         for k in range(1, n + 1):
             f = k / n
-            th = {m: start[m] + f * (goal[m] - start[m]) for m in start}
+            th = dict(zip(ids, (float(x) for x in mechanics.cable_path(a, b, f))))
             poses = tree.forward(th)
             for res in tree.loop_residuals(poses):
                 if res.position_mm > s.loop_tol_mm or res.angle_deg > s.loop_tol_deg:

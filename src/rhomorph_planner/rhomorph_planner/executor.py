@@ -219,9 +219,9 @@ def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], 
                       ratio_cap: float = 1.0, min_travel_mm: float = 1.0) -> MorphSchedule:
     """synchronised_speeds, plus lockstep for the modules of a closed loop.
 
-    The modules of a latched loop must move θ together all the way, not only arrive at
-    once: the dry run proved the straight θ path, and a loop whose modules leave that path
-    is pulled apart. A module that reverses first takes up its cable slack while θ stands
+    The modules of a latched loop must move together all the way, not only arrive at
+    once: the dry run proved the cable path (every cable winding linearly, at one common
+    fraction), and a loop whose modules leave that path is pulled apart. A module that reverses first takes up its cable slack while θ stands
     still; when every module starts at once, the others move θ during that time and the loop
     opens (the simulator measured 15.6 mm in the μ → F demonstration's step 2, and tore the
     latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the

@@ -139,3 +139,16 @@ def test_the_torque_check_uses_the_releasing_child_at_its_morphed_theta() -> Non
         {1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 1)}, root=1)
     err = _reject(config, [Pair(Connection(3, 1, 5, 2), Connection(2, 2, 3, 0))])
     assert err.code == ErrorCode.TORQUE_INSUFFICIENT and "by M3 at θ = 45.0°" in err.message
+
+
+def test_the_dry_run_checks_the_cable_path_the_servos_drive() -> None:
+    """μ → F step 2: on the straight θ path the loop M3-M4-M7-M5 stays closed; on the cable
+    path (constant-speed winches) it opens 2.7 mm. A loop tolerance below that rejects it."""
+    from rhomorph_planner.algorithm import PlannerSettings
+
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    assert len(Planner().plan(config, pairs).steps) == 2  # the default 4 mm allows 2.7 mm
+    with pytest.raises(PlanningError) as err:
+        Planner(PlannerSettings(loop_tol_mm=2.0)).plan(config, pairs)
+    assert err.value.code == ErrorCode.UNREACHABLE
+    assert "step 2" in str(err.value) and "M4 P0 – M7 P1" in str(err.value) and "torn open" in str(err.value)
