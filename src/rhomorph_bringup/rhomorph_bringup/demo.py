@@ -95,13 +95,14 @@ def main(argv: list[str] | None = None) -> int:
                 client.wait_for_telemetry(sorted(config.modules), 60.0)  # the fleet is up
                 sup.check_alive()
                 recorder = start_recorder(out)
-                last: list[tuple[int, int, float]] = []
+                last: list[tuple[int, int, float]] = [(-1, -1, 0.0)]  # step, phase, progress printed
 
                 def show(fb: Any) -> None:
                     # every phase of every step, and the progress every 2.5 % in between
-                    if not last or last[-1][:2] != (fb.step, fb.phase) or fb.progress >= last[-1][2] + 0.025:
+                    step, phase, progress = last[0]
+                    if (step, phase) != (fb.step, fb.phase) or fb.progress >= progress + 0.025:
                         print("  " + format_feedback(fb), flush=True)
-                        last.append((fb.step, fb.phase, fb.progress))
+                        last[0] = (fb.step, fb.phase, fb.progress)
 
                 outcome = client.send(pairs_to_goal(goal_file.pairs), 170.0, show)
             finally:

@@ -199,13 +199,9 @@ class GatewayLink:
         `on_done(ok, reason)` is called from the I/O thread once acked, refused or timed out.
         With `supersede`, a not-yet-written command of the same kind for the module is dropped.
         """
-        now = time.monotonic()
         with self._lock:
-            self._seq = (self._seq + 1) & 0xFFFF or 1
-            seq = self._seq
-            frame = p.encode_frame(seq, module, body)
-            cmd = _Pending(seq, module, body, frame, now + self.config.command_timeout_s, on_done,
-                           t_request if t_request is not None else math.nan, kind=type(body).__name__)
+            cmd = self._new_pending(module, body, on_done, t_request)
+            seq = cmd.seq
             if supersede:
                 for old in [c for c in self._queue if c.module == module and c.kind == cmd.kind]:
                     self._queue.remove(old)
@@ -407,12 +403,8 @@ class GatewayLink:
                 self._queue.remove(old)
             # the poll rate is a command like any other (docs/protocol.md): acknowledged, retried
             # until acked or timed out, and the first thing the gateway hears after its HELLO
-            self._seq = (self._seq + 1) & 0xFFFF or 1
-            body = p.TelemetryRate(self.config.telemetry_period_ms)
-            self._queue.appendleft(_Pending(
-                self._seq, p.BROADCAST_MODULE, body, p.encode_frame(self._seq, p.BROADCAST_MODULE, body),
-                time.monotonic() + self.config.command_timeout_s, self._on_rate_done, math.nan,
-                kind="TelemetryRate"))
+            self._queue.appendleft(self._new_pending(
+                p.BROADCAST_MODULE, p.TelemetryRate(self.config.telemetry_period_ms), self._on_rate_done))
         self.connected.set()
         self._pump()
 
@@ -424,10 +416,14 @@ class GatewayLink:
             self._log.warning(f"gateway {self.name}: telemetry rate {self.config.telemetry_period_ms} ms "
                               f"not confirmed ({why}); the gateway keeps its own rate")
 
-    def _next_seq(self) -> int:
-        with self._lock:
-            self._seq = (self._seq + 1) & 0xFFFF or 1
-            return self._seq
+    def _new_pending(self, module: int, body: p.Body, on_done: DoneCallback | None,
+                     t_request: float | None = None) -> _Pending:
+        """A command with the next sequence number, encoded, due within command_timeout_s
+        (caller holds the lock)."""
+        self._seq = (self._seq + 1) & 0xFFFF or 1
+        return _Pending(self._seq, module, body, p.encode_frame(self._seq, module, body),
+                        time.monotonic() + self.config.command_timeout_s, on_done,
+                        t_request if t_request is not None else math.nan, kind=type(body).__name__)
 
     def _disconnect(self, why: str) -> None:
         if self.connected.is_set():

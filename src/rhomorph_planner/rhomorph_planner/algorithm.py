@@ -344,12 +344,11 @@ class Planner:
         n = self.settings.collision_samples
         s = self.settings
         ids = sorted(start)
-        a = np.array([start[m] for m in ids])
-        b = np.array([goal[m] for m in ids])
-        for k in range(1, n + 1):
+        path = mechanics.cable_path(np.array([start[m] for m in ids]), np.array([goal[m] for m in ids]),
+                                    np.arange(1, n + 1)[:, None] / n)
+        for k, row in enumerate(path, start=1):
             f = k / n
-            th = dict(zip(ids, (float(x) for x in mechanics.cable_path(a, b, f))))
-            poses = tree.forward(th)
+            poses = tree.forward(dict(zip(ids, row.tolist())))
             for res in tree.loop_residuals(poses):
                 if res.position_mm > s.loop_tol_mm or res.angle_deg > s.loop_tol_deg:
                     raise PlanningError(

@@ -224,15 +224,15 @@ def main(argv: list[str] | None = None) -> int:
     cancel = threading.Event()
     tty = sys.stdout.isatty()
     last = [""]
-    shown: list[tuple[int, int]] = []  # (step, phase) already printed to a pipe
+    shown: list[tuple[int, int] | None] = [None]  # (step, phase) last printed to a pipe
 
     def show(fb: Reconfigure.Feedback) -> None:
         line = format_feedback(fb)
         if tty:
             sys.stdout.write("\r" + line[:160].ljust(len(last[0])))
             sys.stdout.flush()
-        elif not shown or shown[-1] != (fb.step, fb.phase):
-            shown.append((fb.step, fb.phase))
+        elif shown[0] != (fb.step, fb.phase):
+            shown[0] = (fb.step, fb.phase)
             print(line, flush=True)  # pipes and logs: one line per phase of each step
         last[0] = line
 

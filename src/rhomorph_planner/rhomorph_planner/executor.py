@@ -16,6 +16,8 @@ from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
 
+import networkx as nx
+
 from rhomorph_driver.control import DEFAULT_SLACK_COUNTS, CableModel, slack_to_take_up
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import mechanics
@@ -182,26 +184,11 @@ def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float]
 
 
 def loop_modules(config: Configuration) -> set[int]:
-    """Modules on a closed loop of latched connections: an end of a connection whose two
-    modules stay joined without it."""
-    adj: dict[int, set[int]] = {}
-    for c in config.connections:
-        adj.setdefault(c.module_a, set()).add(c.module_b)
-        adj.setdefault(c.module_b, set()).add(c.module_a)
-    out: set[int] = set()
-    for c in config.connections:
-        a, b = c.module_a, c.module_b
-        seen, todo = {a}, [a]
-        while todo:
-            u = todo.pop()
-            for v in adj[u]:
-                if (u, v) in ((a, b), (b, a)) or v in seen:
-                    continue
-                seen.add(v)
-                todo.append(v)
-        if b in seen:
-            out.update((a, b))
-    return out
+    """Modules on a closed loop of latched connections: the ends of every connection that is
+    not a bridge of the connection graph."""
+    bridges = {frozenset(e) for e in nx.bridges(config.graph())}
+    return {m for c in config.connections if frozenset((c.module_a, c.module_b)) not in bridges
+            for m in (c.module_a, c.module_b)}
 
 
 @dataclass(frozen=True)
@@ -221,10 +208,10 @@ def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], 
 
     The modules of a latched loop must move together all the way, not only arrive at
     once: the dry run proved the cable path (every cable winding linearly, at one common
-    fraction), and a loop whose modules leave that path is pulled apart. A module that reverses first takes up its cable slack while θ stands
-    still; when every module starts at once, the others move θ during that time and the loop
-    opens (the simulator measured 15.6 mm in the μ → F demonstration's step 2, and tore the
-    latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the
+    fraction), and a loop whose modules leave that path is pulled apart. A module that
+    reverses first takes up its cable slack while θ stands still; when every module starts
+    at once, the others move θ during that time and the loop opens (15.7 mm in the μ → F
+    demonstration's step 2; the simulator tore the latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the
     phase: module m winds its θ travel T_m over τ = D − t_s and is commanded S_m / v_m before
     t_s (S_m its slack, v_m = T_m / τ), the one with the largest S/T first, at once. With
     r = max S/T, t_s = r τ, and D grows only if the loop's fastest module would otherwise
