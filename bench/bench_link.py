@@ -10,8 +10,9 @@ Figures per scenario, from the drivers' own /diagnostics: achieved telemetry rat
 radio utilisation (gateway status), command latency ROS message in (the middleware's reception
 time, from the message info) -> frame written (median, p99; pooled over the gateways through
 the drivers' latency histograms) while this script publishes servo targets. The fake hardware
-runs at nice 10 (it stands in for radios that cost the PC no CPU); scenario C is repeated with
-it at normal priority ("C0") to show what sharing two cores with the simulator costs. Baselines measured in the same run:
+runs at nice 10 (it stands in for radios that cost the PC no CPU; on a kernel with autogroup
+scheduling that is its session's nice, see autogroup_nice); scenario C is repeated with it at
+normal priority ("C0") to show what sharing two cores with the simulator costs. Baselines measured in the same run:
 encode + write of one frame straight through pyserial on a pty, without ROS; and per scenario the
 machine's scheduling floor, the wake-up lateness of a separate idle process during the measurement.
 """
@@ -79,6 +80,22 @@ def cpu_s(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def autogroup_nice(pid: int, nice: int) -> str:
+    """Give a process's autogroup the niceness `nice`; returns what was done.
+
+    With autogroup scheduling (kernel.sched_autogroup_enabled = 1) every session is its own
+    scheduling group and the groups share the CPU equally, whatever their tasks' nice: `nice -n`
+    on a process that leads its own session (start_new_session) changes nothing against the
+    other sessions. The group's own niceness, /proc/PID/autogroup, does."""
+    try:
+        if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
+            return "autogroup off"
+        Path(f"/proc/{pid}/autogroup").write_text(str(nice))
+        return f"autogroup nice {nice}"
+    except OSError as err:
+        return f"autogroup nice refused ({err.strerror})"
+
+
 def fleet_file(path: Path, n: int, gateways: int) -> None:
     """A line of n modules (no loops), split evenly over `gateways` gateways."""
     per = math.ceil(n / gateways)
@@ -144,6 +161,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
                                "-p", "ground_truth_rate_hz:=2.0", "-p", f"telemetry_period_ms:={period_ms}",
                                "--log-level", "warn"],
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)]
+    sim_sched = autogroup_nice(procs[0].pid, sim_nice) if sim_nice else "normal"
     groups = [[f"gw{g}"] for g in range(gateways)] if split else [[]]
     for grp in groups:
         sel = ["-p", f"gateways:={','.join(grp)}"] if grp else []
@@ -233,7 +251,7 @@ def run(name: str, n: int, gateways: int, period_ms: int, cmd_hz_per_module: flo
             "cmds": sum(int(s["cmd_latency_n"]) for s in last.values()), "sent": k,
             "deferred": sum(int(s["cmd_deferred"]) for s in last.values()),
             "lat_p99_direct": max(float(s["cmd_latency_direct_p99_ms"]) for s in last.values()),
-            "cpu_sim": cpu[0], "cpu_fleet": sum(cpu[1:]), "load": load,
+            "cpu_sim": cpu[0], "sim_sched": sim_sched, "cpu_fleet": sum(cpu[1:]), "load": load,
             "fleet_us_per_tel": sum(cpu[1:]) / max(1e-9, sum(rates)) * 1e6,
             "floor_med": floor_med * 1e3, "floor_p99": floor_p99 * 1e3}
 
@@ -285,7 +303,7 @@ def main() -> int:
           "the middleware's reception of the ROS message to the frame written; with several gateways the p99 is\n"
           "of all gateways' commands pooled (50 µs histogram bins, upper edge).")
     for r in results:
-        print(f"{r['name']:16} CPU: fake_hardware {r['cpu_sim'] * 100:.0f} %, fleet process(es) "
+        print(f"{r['name']:16} CPU: fake_hardware {r['cpu_sim'] * 100:.0f} % ({r['sim_sched']}), fleet process(es) "
               f"{r['cpu_fleet'] * 100:.0f} % ({r['fleet_us_per_tel']:.0f} µs CPU per telemetry message), "
               f"machine load average {r['load']:.1f} on {os.cpu_count()} cores; "
               f"{r['sent']} commands published, {r['cmds']} written, {r['deferred']} of them after waiting "
