@@ -1,6 +1,7 @@
 """Threads serving rclpy entities. CommandThread: a fixed set of subscriptions (the drivers'
 commands, the planner's telemetry) from one static wait set. SpinThread: an executor in a
-background thread that can be stopped safely.
+background thread that can be stopped safely. PeriodicThread: a periodic callback that keeps
+the executor asleep.
 
 Why not an rclpy executor: on every wake-up an executor rebuilds its wait set in Python from
 every entity of every node (parameter services, timers, QoS-event waitables...). In a fleet
@@ -10,16 +11,18 @@ reception to the frame on the serial line (bench_link, 7 modules). The command s
 never change after start-up, so, like rclcpp's StaticSingleThreadedExecutor, this thread
 builds its wait set once per wake-up from a fixed list (the same low-level calls as
 rclpy.wait_for_message) and calls the callback at once. Everything else of the nodes
-(parameter services, timers) stays on an ordinary executor: the subscriptions are created in
-a ThreadServedCallbackGroup, which no executor may execute.
+(parameter services) stays on an ordinary executor: the subscriptions are created in a
+ThreadServedCallbackGroup, which no executor may execute. Periodic work (diagnostics) runs on a
+PeriodicThread, so that executor sleeps until a service is called.
 """
 from __future__ import annotations
 
 import logging
 import os
 import threading
+import time
 import traceback
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from contextlib import ExitStack
 
 from rclpy.callback_groups import CallbackGroup
@@ -174,3 +177,56 @@ class SpinThread:
         self.executor.wake()
         self._thread.join(timeout)
         self.executor.shutdown(timeout_sec=2.0)
+
+
+class PeriodicThread:
+    """Calls `fn()` every `period_s` of the monotonic clock, in its own thread.
+
+    For the drivers' diagnostics. An rclpy timer would wake the executor, and each wake-up
+    of an executor walks every entity of every node in Python with the GIL held: 1.2 ms of
+    CPU per wake-up in a 20-module fleet process, and on a busy machine the walk stretched to
+    5-13 ms of wall time, during which a command waited for the GIL (half of the commands over
+    2 ms in bench_link scenario C). Here nothing but `fn` runs. The pace is the wall clock's
+    (a driver of real hardware reports at its own rate even while a simulated clock pauses);
+    `fn` stamps its messages with the node clock. A late tick is not made up for by a burst.
+    """
+
+    def __init__(self, fn: Callable[[], None], period_s: float, name: str = "periodic",
+                 logger: object = None, context: Context | None = None) -> None:
+        """With `context`, ticking stops when that context shuts down (Ctrl-C), so no tick
+        publishes into a middleware that is going away."""
+        if not period_s > 0:
+            raise ValueError(f"period_s must be > 0, got {period_s}")
+        self._fn = fn
+        self.period_s = period_s
+        self._log = logger or logging.getLogger("rhomorph_driver.periodic")
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self.ticks = 0
+        self.failures = 0
+        if context is not None:
+            context.on_shutdown(self._stop.set)
+
+    def start(self) -> PeriodicThread:
+        """Start ticking; returns self."""
+        self._thread.start()
+        return self
+
+    def _run(self) -> None:
+        next_t = time.monotonic() + self.period_s
+        while not self._stop.wait(max(0.0, next_t - time.monotonic())):
+            try:
+                self._fn()
+                self.ticks += 1
+            except Exception:  # noqa: BLE001 - one failed tick must not end the diagnostics
+                if self._stop.is_set():
+                    return  # shutting down under the tick
+                self.failures += 1
+                self._log.error(f"periodic callback failed: {traceback.format_exc()}")
+            next_t = max(next_t + self.period_s, time.monotonic())
+
+    def stop(self, timeout: float = 2.0) -> None:
+        """Stop and join the thread (a tick in progress finishes first)."""
+        self._stop.set()
+        if self._thread.is_alive() and self._thread is not threading.current_thread():
+            self._thread.join(timeout)

@@ -10,7 +10,7 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
 from builtin_interfaces.msg import Time
@@ -27,7 +27,7 @@ from rhomorph_msgs.msg import MagnetCommand, ModuleTelemetry, ServoCommand
 from . import cdr
 from . import conversions as cv
 from . import protocol as p
-from .command_thread import CommandThread, ThreadServedCallbackGroup
+from .command_thread import CommandThread, PeriodicThread, ThreadServedCallbackGroup
 from .control import Calibration, ControllerConfig, ThetaController, validate_theta_target
 from .errors import CommandRejectedError, DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, GatewayConfig, load_driver_config, read_ports_file
@@ -72,7 +72,7 @@ class ModuleDriver(Node):
 
     def __init__(self, link: GatewayLink, module_id: int | None = None,
                  parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
-                 context: rclpy.context.Context | None = None, own_timer: bool = True) -> None:
+                 context: rclpy.context.Context | None = None) -> None:
         ns = f"/rhomorph/module_{module_id}" if module_id is not None else None
         super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
         self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
@@ -130,9 +130,8 @@ class ModuleDriver(Node):
                                      event_callbacks=sub_ev, callback_group=group),
             self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS,
                                      event_callbacks=sub_ev, callback_group=group)]
+        # published by a PeriodicThread (see _spin), not an executor timer
         self.diagnostics_period_s = float(prm["diagnostics_period_s"])
-        if own_timer:  # in `fleet` one timer serves every module (fewer executor wake-ups)
-            self.create_timer(self.diagnostics_period_s, self._on_timer)
         self.get_logger().info(f"module {self.module_id} on gateway {link.name} "
                                f"(calibration zero {self.calibration.zero_offset_count}, "
                                f"direction {self.calibration.direction})")
@@ -245,7 +244,8 @@ class ModuleDriver(Node):
                                                    flags, self._link_msg, stamp, self._tel_msg))
 
     # ------------------------------------------------------------ diagnostics
-    def _on_timer(self) -> None:
+    def publish_diagnostics(self) -> None:
+        """Publish this module's DiagnosticArray (one status)."""
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.diagnostic_status()]
@@ -389,7 +389,7 @@ class FleetProcess:
             self.links[gw.name] = link
             for mid in gw.modules:
                 drv = ModuleDriver(link, mid, _calibration_overrides(self.config.calibration_of(mid), mid),
-                                   context=context, own_timer=False)
+                                   context=context)
                 self.drivers[mid] = drv
             link.add_telemetry_callback(self._route)
         self._diag_pub = self.manager.create_publisher(DiagnosticArray, "/diagnostics", 10)
@@ -400,12 +400,12 @@ class FleetProcess:
         ids = sorted(self.drivers)
         self._diag_chunks = [ids[k:k + DIAG_CHUNK] for k in range(0, len(ids), DIAG_CHUNK)] or [[]]
         self._diag_next = 0
-        self.manager.create_timer(period / len(self._diag_chunks), self._on_timer)
+        self.diagnostics_tick_s = period / len(self._diag_chunks)
         for link in self.links.values():
             link.start()
 
-    def _on_timer(self) -> None:
-        """One DiagnosticArray with the statuses of the next chunk of modules."""
+    def publish_diagnostics(self) -> None:
+        """One DiagnosticArray with the statuses of the next chunk of modules (every diagnostics_tick_s)."""
         chunk = self._diag_chunks[self._diag_next]
         self._diag_next = (self._diag_next + 1) % len(self._diag_chunks)
         if not chunk:
@@ -432,10 +432,15 @@ class FleetProcess:
             n.destroy_node()
 
 
-def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver], rt_priority: int = 0) -> None:
-    """Spin until shutdown: the drivers' commands on a CommandThread, everything else on an executor."""
+def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver], diagnostics: Callable[[], None],
+          diagnostics_tick_s: float, rt_priority: int = 0) -> None:
+    """Spin until shutdown: the drivers' commands on a CommandThread, `diagnostics()` every
+    `diagnostics_tick_s` on a PeriodicThread, the rest (parameter services) on an executor,
+    which therefore sleeps unless a service is called."""
     commands = CommandThread([s for d in drivers for s in d.command_subscriptions], nodes[0].context,
                              logger=nodes[0].get_logger(), rt_priority=rt_priority)
+    periodic = PeriodicThread(diagnostics, diagnostics_tick_s, name="diagnostics", logger=nodes[0].get_logger(),
+                              context=nodes[0].context)
     for d in drivers:
         d.command_thread = commands
     executor = SingleThreadedExecutor()
@@ -447,11 +452,13 @@ def _spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver], rt_priority: i
     gc.collect()
     gc.freeze()
     commands.start()
+    periodic.start()
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        periodic.stop()
         commands.stop()
         executor.shutdown(timeout_sec=2.0)
 
@@ -463,7 +470,8 @@ def main_fleet(args: list[str] | None = None) -> None:
     fleet: FleetProcess | None = None
     try:
         fleet = FleetProcess()
-        _spin(fleet.nodes(), list(fleet.drivers.values()), fleet.command_rt_priority)
+        _spin(fleet.nodes(), list(fleet.drivers.values()), fleet.publish_diagnostics, fleet.diagnostics_tick_s,
+              fleet.command_rt_priority)
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_fleet").fatal(str(err))
         sys.exit(1)
@@ -501,7 +509,8 @@ def main_driver(args: list[str] | None = None) -> None:
         drv = node
         link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)
         link.start()
-        _spin([node], [node], int(lp["command_rt_priority"]))  # type: ignore[call-overload]
+        _spin([node], [node], node.publish_diagnostics, node.diagnostics_period_s,
+              int(lp["command_rt_priority"]))  # type: ignore[call-overload]
     except DriverError as err:
         rclpy.logging.get_logger("rhomorph_driver").fatal(str(err))
         sys.exit(1)

@@ -257,3 +257,69 @@ def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(r
         threading.excepthook = old_hook
     assert errors == []
     node.destroy_node()
+
+
+def test_periodic_thread_ticks_at_its_period_and_does_not_burst_after_a_stall() -> None:
+    from rhomorph_driver.command_thread import PeriodicThread
+
+    times: list[float] = []
+    stall = threading.Event()
+
+    def tick() -> None:
+        times.append(time.monotonic())
+        if len(times) == 5:
+            stall.set()
+            time.sleep(0.25)  # a tick that overran 5 periods
+    periodic = PeriodicThread(tick, 0.05, name="periodic-test").start()
+    assert _wait(lambda: len(times) >= 12, 5.0)
+    periodic.stop()
+    assert not periodic._thread.is_alive()
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert all(0.035 < g < 0.2 for g in gaps[:4]), gaps[:4]  # on period before the stall
+    assert gaps[4] >= 0.25
+    # after the overrun: back on period at once, no catch-up burst of the 5 missed ticks
+    assert all(g > 0.035 for g in gaps[5:]), gaps[5:]
+    assert periodic.ticks == len(times)
+
+
+def test_periodic_thread_survives_a_failing_tick_and_stops_with_its_context(ros_context) -> None:  # type: ignore[no-untyped-def]
+    from rhomorph_driver.command_thread import PeriodicThread
+
+    calls: list[int] = []
+
+    def tick() -> None:
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("one bad tick")
+    periodic = PeriodicThread(tick, 0.02, context=ros_context).start()
+    assert _wait(lambda: len(calls) >= 5, 5.0)
+    assert periodic.failures == 1 and periodic.ticks >= 3
+    ros_context.try_shutdown()  # Ctrl-C path
+    assert _wait(lambda: not periodic._thread.is_alive(), 2.0)
+    n = len(calls)
+    time.sleep(0.1)
+    assert len(calls) == n
+    with pytest.raises(ValueError, match="period_s"):
+        PeriodicThread(tick, 0.0)
+
+
+def test_driver_nodes_leave_the_executor_without_periodic_work(ros_context) -> None:  # type: ignore[no-untyped-def]
+    """No timer on a driver node: an executor wake-up walks every entity of every node with the
+    GIL held (1.2 ms in a 20-module fleet), and commands waited behind it."""
+    from diagnostic_msgs.msg import DiagnosticStatus
+
+    from rhomorph_driver.control import Calibration
+    from rhomorph_driver.driver_node import ModuleDriver, _calibration_overrides
+    from rhomorph_driver.link import GatewayLink, LinkConfig
+
+    link = GatewayLink("gw0", ["/dev/null"], LinkConfig(baud=1000000))
+    node = ModuleDriver(link, 3, _calibration_overrides(Calibration(), 3), context=ros_context)
+    try:
+        assert list(node.timers) == []
+        sent: list[object] = []
+        node._diag_pub.publish = sent.append  # what the diagnostics thread would publish
+        node.publish_diagnostics()
+        assert sent and sent[0].status[0].name == "rhomorph_driver: module_3"
+        assert sent[0].status[0].level == DiagnosticStatus.ERROR  # the link never connected
+    finally:
+        node.destroy_node()
