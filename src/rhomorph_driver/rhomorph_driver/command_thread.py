@@ -204,6 +204,7 @@ class PeriodicThread:
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.ticks = 0
         self.failures = 0
+        self._context = context
         if context is not None:
             context.on_shutdown(self._stop.set)
 
@@ -219,8 +220,8 @@ class PeriodicThread:
                 self._fn()
                 self.ticks += 1
             except Exception:  # noqa: BLE001 - one failed tick must not end the diagnostics
-                if self._stop.is_set():
-                    return  # shutting down under the tick
+                if self._stop.is_set() or (self._context is not None and not self._context.ok()):
+                    return  # shut down under the tick: nothing left to publish to
                 self.failures += 1
                 self._log.error(f"periodic callback failed: {traceback.format_exc()}")
             next_t = max(next_t + self.period_s, time.monotonic())

@@ -215,7 +215,13 @@ class ModuleDriver(Node):
             self._brownout = False
         if send is not None:
             self._link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
-        self._publish(tel, theta, target, reached, flags)
+        try:
+            self._publish(tel, theta, target, reached, flags)
+        except Exception:
+            if self.context.ok():
+                raise
+            # Ctrl-C: the context shut down while the link still delivers telemetry (the link
+            # stops after the executor); there is nothing left to publish to
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
         with self._pub_lock:

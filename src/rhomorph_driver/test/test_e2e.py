@@ -177,6 +177,19 @@ def test_theta_commands_reach_the_target_forward_and_reverse(rig: Rig) -> None:
     assert rig.latched() == before  # these moves bring no connector into contact
 
 
+def test_ctrl_c_stops_the_fleet_cleanly_while_telemetry_flows(rig: Rig) -> None:
+    """SIGINT shuts the context down while the links still deliver telemetry: the fleet exits 0
+    and logs no traceback (it used to log 'publisher's context is invalid' for each message
+    that arrived before the links stopped)."""
+    rig.start()
+    rig.wait_telemetry(count=20)
+    fleet = rig.popen["fleet"]
+    rig.proc.stop("fleet")
+    log = rig.proc.log_text("fleet")
+    assert fleet.returncode == 0, log[-2000:]
+    assert "Traceback" not in log and "context is invalid" not in log, log[-2000:]
+
+
 def test_magnet_commands_latch_and_release(rig: Rig) -> None:
     rig.start({"servo_speed_counts_s": 27000.0})  # a 120°/s servo: honest physics, shorter test
     rig.wait_telemetry()
