@@ -89,7 +89,7 @@ def autogroup_nice(pid: int, nice: int) -> str:
     other sessions. The group's own niceness, /proc/PID/autogroup, does."""
     try:
         if Path("/proc/sys/kernel/sched_autogroup_enabled").read_text().strip() != "1":
-            return "autogroup off"
+            return f"nice {nice}"  # no autogroups: the plain nice applies
         Path(f"/proc/{pid}/autogroup").write_text(str(nice))
         return f"autogroup nice {nice}"
     except OSError as err:

@@ -154,6 +154,17 @@ def slack_to_take_up_mm(last_dir: Mapping[int, int], start: Mapping[int, float],
             for m, target in targets.items()}
 
 
+def _cable_travel_mm(start: Mapping[int, float], targets: Mapping[int, float]) -> dict[int, float]:
+    """|L(target) - L(start)| per module [mm]: how far each cable winds."""
+    return {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m])) for m in targets}
+
+
+def _theta_speed(cable_speed_mm_s: float, theta: float) -> float:
+    """The θ speed limit [rad/s] at `theta` that winds the cable at `cable_speed_mm_s`
+    (dL/dθ = -2a sin(θ/2)); at least 1e-3 (0 would mean the module's default speed)."""
+    return max(cable_speed_mm_s / (2.0 * A_MM * math.sin(theta / 2.0)), 1e-3)
+
+
 def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
                         max_speed: float, slack_mm: Mapping[int, float] | None = None
                         ) -> tuple[dict[int, float], float]:
@@ -170,17 +181,12 @@ def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float]
     short move's low speed and arrived long after the others.
     """
     slack = slack_mm or {}
-    travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
-              + slack.get(m, 0.0) for m in targets}
+    travel = {m: t + slack.get(m, 0.0) for m, t in _cable_travel_mm(start, targets).items()}
     longest = max(travel.values(), default=0.0)
     if longest <= 1e-9:
         return {m: max_speed for m in targets}, 0.0
     duration = longest / _cable_speed_mm_s(max_speed)
-    speeds = {}
-    for m in targets:
-        cable_speed = travel[m] / duration  # mm/s
-        speeds[m] = max(cable_speed / (2.0 * A_MM * math.sin(start[m] / 2.0)), 1e-3)
-    return speeds, duration
+    return {m: _theta_speed(travel[m] / duration, start[m]) for m in targets}, duration
 
 
 def loop_modules(config: Configuration) -> set[int]:
@@ -220,8 +226,7 @@ def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], 
     """
     speeds, duration = synchronised_speeds(start, targets, max_speed, slack_mm)
     delays = {m: 0.0 for m in targets}
-    travel = {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m]))
-              for m in targets}
+    travel = _cable_travel_mm(start, targets)
     ratio = {m: slack_mm.get(m, 0.0) / travel[m] for m in targets if travel[m] > min_travel_mm}
     group = [m for m in targets if m in lockstep and m in ratio and ratio[m] <= ratio_cap]
     if len(group) < 2 or duration <= 0.0:
@@ -236,8 +241,7 @@ def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], 
         duration = need
     tau = duration / (1.0 + r)
     for m in group:
-        cable_speed = travel[m] / tau
-        speeds[m] = max(cable_speed / (2.0 * A_MM * math.sin(start[m] / 2.0)), 1e-3)
+        speeds[m] = _theta_speed(travel[m] / tau, start[m])
         delays[m] = tau * (r - ratio[m])
     return MorphSchedule(speeds, delays, duration)
 
