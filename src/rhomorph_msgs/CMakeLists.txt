@@ -19,6 +19,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/LoopResidual.msg"
   "msg/KinematicTree.msg"
   "msg/ConnectDisconnectPair.msg"
+  "msg/TargetShape.msg"
   "action/Reconfigure.action"
   DEPENDENCIES builtin_interfaces std_msgs geometry_msgs
 )

@@ -33,9 +33,10 @@ def connection_from_msg(m: rm.Connection, what: str = "connection") -> Connectio
 
 def pairs_from_goal(goal: Reconfigure.Goal, known: Iterable[int]) -> list[Pair]:
     """Goal -> pairs; unknown modules / edges and malformed goals raise PlanningError."""
-    if goal.target_shape.modules or goal.target_shape.connections:
-        raise PlanningError("target_shape is reserved for a target-shape planner and must be "
-                            "empty", None, ErrorCode.INVALID_GOAL)
+    if len(goal.target_shape.cells_x) or len(goal.target_shape.cells_y):
+        # Target-shape goals are planned first (issue 12); until then they are refused here.
+        raise PlanningError("target_shape goals are not supported by this planner yet", None,
+                            ErrorCode.INVALID_GOAL)
     if not math.isfinite(goal.max_speed) or goal.max_speed < 0.0:
         raise PlanningError(f"max_speed {goal.max_speed} rad/s must be finite and >= 0", None,
                             ErrorCode.INVALID_GOAL)
