@@ -39,7 +39,7 @@ def _samples() -> dict[type, object]:
     return {
         rm.LinkStats: tele.link,
         rm.ModuleTelemetry: tele,
-        rm.ServoCommand: rm.ServoCommand(target_theta=2.0944, max_speed=0.5),
+        rm.ServoCommand: rm.ServoCommand(mode=rm.ServoCommand.MODE_HOLD, target_theta=2.0944, max_speed=0.5),
         rm.MagnetCommand: rm.MagnetCommand(edges=[rm.MagnetCommand.KEEP, rm.MagnetCommand.RELEASE,
                                                   rm.MagnetCommand.HOLD, rm.MagnetCommand.KEEP]),
         rm.Connection: _conn(3, 2, 4, 0),
@@ -49,6 +49,9 @@ def _samples() -> dict[type, object]:
         rm.LoopResidual: tree.residuals[0],
         rm.KinematicTree: tree,
         rm.ConnectDisconnectPair: rm.ConnectDisconnectPair(connect=_conn(2, 2, 3, 1), disconnect=_conn(1, 2, 3, 0)),
+        rm.TargetShape: rm.TargetShape(cells_x=[0, 1, -2], cells_y=[0, 0, 5],
+                                       placement=rm.TargetShape.PLACEMENT_RIGID,
+                                       pinned_ids=[3], pinned_x=[1], pinned_y=[0]),
     }
 
 
