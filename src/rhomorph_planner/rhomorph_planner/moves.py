@@ -1,0 +1,317 @@
+"""The move generator of the target-shape search: every morphpivoting step the dry run accepts.
+
+A move is one Con_DisconPair. It is legal only if `Planner.morphpivoting` (the dry run of
+Algorithm 1) accepts it; nothing here replaces that proof. What this module adds is the
+order of the work, so that the expensive parts (morph IK, sampled collision checks) run only
+for candidates that could pass:
+
+1. **Lattice-level necessary conditions** (no IK), each sound — a candidate they reject
+   would be rejected by the dry run too:
+   - *rotation*: the connect's two edges must end antiparallel. Along the tree path between
+     the two modules (the only modules whose θ changes their relative pose), a module whose
+     two path edges are opposite (P0/P2, P1/P3) keeps their directions parallel at any θ; a
+     module whose two path edges are adjacent turns one against the other by exactly the
+     change of θ (the interior angle at their shared vertex is θ or π − θ), at most
+     ±45° within [45°, 135°] from the lattice's 90°. So the quarter turns the pair is away
+     from antiparallel, times 90°, must be ≤ 45° × (number of such "bending" modules).
+   - *reach*: the two edge midpoints are joined by the chain of path modules, each
+     contributing the distance between the midpoints of its two path edges: 2a for opposite
+     edges, 2a·sin(φ/2) ≤ 2a·sin(67.5°) for adjacent ones (φ the interior angle between
+     them, within [45°, 135°]). Their sum bounds the distance the morph can close.
+   - *release*: after the morph back every θ is restored, so two modules whose relative
+     pose is fixed by a path that avoids the new connection end exactly where they started.
+     The released edges then still coincide and re-latch (the dry run's SEPARATION_FAILED),
+     unless the released connection is a **bridge** of the start's connection graph whose
+     removal separates the two modules of the new connection (then the connect is the only
+     path and the far side pivots). So the disconnect candidates are the bridges on the tree
+     path between the connect's modules — which also keeps the structure connected.
+2. **A cache of the morph IK keyed by the local neighbourhood**: the IK's answer depends only
+   on the modules whose θ it may change (the tree path and the latched loops through it),
+   their cells, orientations and θ, and the edges it must close. The key is that set
+   translated to the first module's cell, so the same local morph elsewhere in the lattice,
+   in another state or with another disconnect, is solved once. The cached solution is then
+   checked for overlaps against the *whole* structure, exactly as `ik.solve_morph` does
+   (that part is global and never cached), and the rest of `morphpivoting` runs unchanged.
+
+`MoveGenerator.verify` re-runs a finished sequence through the plain `Planner.plan` (no
+cache): a plan is returned only with that proof.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import dataclass, field
+
+import networkx as nx
+import numpy as np
+
+from rhomorph_kinematics import ik, lattice
+from rhomorph_kinematics import errors as kerr
+from rhomorph_kinematics.collision import overlapping_pairs
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.constants import THETA_LATTICE, THETA_MAX, THETA_MIN
+from rhomorph_kinematics.tree import KinematicTree
+
+from .algorithm import LATTICE_THETA, Pair, Planner, PlannerSettings, StepPlan, describe
+from .errors import ErrorCode, PlanningError
+
+_BEND_MAX = max(THETA_MAX - THETA_LATTICE, THETA_LATTICE - THETA_MIN)  # 45°: per adjacent-edge module
+_ADJ_REACH = math.sin(max(THETA_MAX, math.pi - THETA_MIN) / 2.0)       # sin 67.5° (in units of 2a)
+_EPS = 1e-9
+
+Parents = Mapping[int, Connection | None]
+
+
+@dataclass
+class MoveStats:
+    """Counters of the work done (for benchmarks, feedback and the README's figures)."""
+
+    states_expanded: int = 0
+    edge_pairs: int = 0          # free edge pairs looked at
+    after_lattice_filter: int = 0  # connect candidates that passed rotation + reach
+    candidates: int = 0          # (connect, disconnect) pairs given to the dry run
+    ik_solved: int = 0           # IK runs (cache misses)
+    ik_cached: int = 0           # IK answers taken from the cache
+    accepted: int = 0            # moves the dry run accepted
+
+    def as_dict(self) -> dict[str, int]:
+        """The counters as a plain dict."""
+        return dict(self.__dict__)
+
+
+def lattice_state(config: Configuration) -> bool:
+    """True if every module is a square on a lattice cell (θ = 90°, cells known)."""
+    return all(s.cell is not None and abs(s.theta - LATTICE_THETA) < 1e-6
+               for s in config.modules.values())
+
+
+def _side_mid(cell: tuple[int, int], side: int) -> tuple[float, float]:
+    """Midpoint of a cell side in units of the edge length 2a."""
+    dx, dy = ((0.0, -0.5), (0.5, 0.0), (0.0, 0.5), (-0.5, 0.0))[side]
+    return cell[0] + 0.5 + dx, cell[1] + 0.5 + dy
+
+
+class _CachingPlanner(Planner):
+    """The dry run with its morph IK behind a cache keyed by the local neighbourhood."""
+
+    def __init__(self, settings: PlannerSettings | None, stats: MoveStats, max_entries: int) -> None:
+        super().__init__(settings)
+        self.stats = stats
+        self.max_entries = max_entries
+        self._ik: dict[tuple, tuple[str, object]] = {}
+
+    def _solve_morph(self, index: int, config: Configuration, tree: KinematicTree,
+                     connect: Connection) -> dict[int, float]:
+        if not lattice_state(config):
+            self.stats.ik_solved += 1
+            return super()._solve_morph(index, config, tree, connect)
+        variables, constraints = _ik_scope(tree, connect)
+        key, cells = _local_key(config, tree, variables, constraints, connect)
+        hit = self._ik.get(key)
+        if hit is None:
+            self.stats.ik_solved += 1
+            try:
+                sol = ik.solve_morph(config, connect, thetas=config.thetas(), tree=tree,
+                                     allow_overlap=True)
+                base = config.modules[connect.module_a].cell
+                assert base is not None
+                value: tuple[str, object] = ("ok", tuple(sorted(
+                    ((cells[m][0] - base[0], cells[m][1] - base[1]), float(sol.thetas[m]))
+                    for m in sol.moved)))
+            except kerr.UnreachableError as err:
+                value = ("unreachable", (getattr(err, "reason", ""), str(err)))
+            except kerr.ThetaOutOfRangeError as err:
+                value = ("range", ("", str(err)))
+            if len(self._ik) < self.max_entries:
+                self._ik[key] = value
+            hit = value
+        else:
+            self.stats.ik_cached += 1
+        kind, payload = hit
+        where = f"step {index + 1}"
+        if kind != "ok":
+            reason, text = payload  # type: ignore[misc]
+            code = {ik.RANGE_LIMITS: ErrorCode.THETA_OUT_OF_RANGE, ik.OVERLAP: ErrorCode.COLLISION
+                    }.get(reason, ErrorCode.UNREACHABLE)
+            if kind == "range":
+                code = ErrorCode.THETA_OUT_OF_RANGE
+            raise PlanningError(f"{where}: morph IK cannot bring {describe(connect)} together: "
+                                f"{text} (same local morph as before)", index, code)
+        base = config.modules[connect.module_a].cell
+        assert base is not None
+        by_cell = {(s.cell[0] - base[0], s.cell[1] - base[1]): m  # type: ignore[index]
+                   for m, s in config.modules.items()}
+        targets = {by_cell[rel]: th for rel, th in payload}  # type: ignore[union-attr]
+        self._check_overlap(index, config, tree, connect, targets)
+        return targets
+
+    @staticmethod
+    def _check_overlap(index: int, config: Configuration, tree: KinematicTree,
+                       connect: Connection, targets: Mapping[int, float]) -> None:
+        """ik.solve_morph's overlap refusal, on the whole structure (never cached)."""
+        current = config.thetas()
+        result = dict(current)
+        result.update(targets)
+        p_new = tree.forward(result)
+        hits = overlapping_pairs(p_new, 0.5)
+        if not hits:
+            return
+        p_now = tree.forward(current)
+        for a, b, depth in hits:
+            rel_now = np.linalg.inv(p_now.frame(a)) @ p_now.frame(b)
+            rel_new = np.linalg.inv(p_new.frame(a)) @ p_new.frame(b)
+            if not np.allclose(rel_now, rel_new, atol=1e-6):
+                raise PlanningError(
+                    f"step {index + 1}: morph IK cannot bring {describe(connect)} together: "
+                    f"{connect}: {ik.OVERLAP}: the closest closure puts modules {a} and {b} "
+                    f"{depth:.1f} mm into each other", index, ErrorCode.COLLISION)
+
+
+def _ik_scope(tree: KinematicTree, connect: Connection) -> tuple[set[int], list[Connection]]:
+    """The modules the morph IK may move and the loops it keeps closed (as ik.solve_morph)."""
+    variables = set(tree.path(connect.module_a, connect.module_b))
+    constraints = [connect]
+    pending = list(tree.cut_connections)
+    changed = True
+    while changed:
+        changed = False
+        for c in list(pending):
+            infl = set(tree.path(c.module_a, c.module_b))
+            if infl & variables:
+                variables |= infl
+                constraints.append(c)
+                pending.remove(c)
+                changed = True
+    return variables, constraints
+
+
+def _local_key(config: Configuration, tree: KinematicTree, variables: set[int],
+               constraints: list[Connection], connect: Connection,
+               ) -> tuple[tuple, dict[int, tuple[int, int]]]:
+    """Translation-normalised description of everything the morph IK depends on."""
+    cells = {m: config.modules[m].cell for m in config.modules}
+    base = cells[connect.module_a]
+    assert base is not None
+
+    def rel(m: int) -> tuple[int, int]:
+        c = cells[m]
+        assert c is not None
+        return c[0] - base[0], c[1] - base[1]
+
+    def end(m: int, e: int) -> tuple[tuple[int, int], int]:
+        return rel(m), lattice.side_of(e, config.modules[m].orientation)
+
+    mods = tuple(sorted((rel(m), config.modules[m].orientation, round(config.modules[m].theta, 9))
+                        for m in variables))
+    links = tuple(sorted(tuple(sorted((end(c.module_a, c.edge_a), end(c.module_b, c.edge_b))))
+                         for m in variables if (c := tree.parent.get(m)) is not None
+                         and c.other(m) in variables))
+    loops = tuple(sorted(tuple(sorted((end(c.module_a, c.edge_a), end(c.module_b, c.edge_b))))
+                         for c in constraints[1:]))
+    con = (end(connect.module_a, connect.edge_a), end(connect.module_b, connect.edge_b))
+    return (mods, links, loops, con), cells  # type: ignore[return-value]
+
+
+@dataclass
+class MoveGenerator:
+    """Legal moves of a configuration, each proven by the dry run (see the module docstring)."""
+
+    settings: PlannerSettings | None = None
+    max_cache_entries: int = 200_000
+    stats: MoveStats = field(default_factory=MoveStats)
+
+    def __post_init__(self) -> None:
+        self.planner = _CachingPlanner(self.settings, self.stats, self.max_cache_entries)
+
+    # ------------------------------------------------------------------ candidates
+    def candidates(self, config: Configuration, tree: KinematicTree) -> list[Pair]:
+        """(connect, disconnect) pairs that pass the lattice-level necessary conditions.
+
+        On a configuration that is not on the lattice (θ ≠ 90° somewhere) only the graph
+        conditions apply (every free edge pair × every bridge between them)."""
+        on_lattice = lattice_state(config)
+        latched = {end for c in config.connections for end in c.ends()}
+        free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
+        graph = nx.Graph()
+        graph.add_nodes_from(config.modules)
+        multi: set[frozenset[int]] = set()
+        for c in config.connections:
+            k = frozenset((c.module_a, c.module_b))
+            if graph.has_edge(c.module_a, c.module_b):
+                multi.add(k)
+            graph.add_edge(c.module_a, c.module_b)
+        bridge_set = {frozenset(b) for b in nx.bridges(graph)} - multi
+        out: list[Pair] = []
+        for i, (a, ea) in enumerate(free):
+            for b, eb in free[i + 1:]:
+                if a == b:
+                    continue
+                self.stats.edge_pairs += 1
+                path = tree.path(a, b)
+                if on_lattice and not self._could_meet(config, tree, path, a, ea, b, eb):
+                    continue
+                self.stats.after_lattice_filter += 1
+                connect = Connection(a, ea, b, eb)
+                for u, v in zip(path, path[1:]):
+                    if frozenset((u, v)) not in bridge_set:
+                        continue
+                    link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
+                    assert link is not None
+                    out.append(Pair(connect, link))
+        return out
+
+    @staticmethod
+    def _could_meet(config: Configuration, tree: KinematicTree, path: list[int],
+                    a: int, ea: int, b: int, eb: int) -> bool:
+        """Rotation and reach conditions (module docstring) for edges (a, ea) and (b, eb)."""
+        spec_a, spec_b = config.modules[a], config.modules[b]
+        side_a = lattice.side_of(ea, spec_a.orientation)
+        side_b = lattice.side_of(eb, spec_b.orientation)
+        quarter = (side_a - side_b - 2) % 4
+        turn = min(quarter, 4 - quarter) * (math.pi / 2.0)
+        # path edges of each module: the connect edge at the ends, the tree links between
+        edges: dict[int, list[int]] = {m: [] for m in path}
+        edges[a].append(ea)
+        edges[b].append(eb)
+        for u, v in zip(path, path[1:]):
+            link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
+            assert link is not None
+            edges[u].append(link.edge_of(u))
+            edges[v].append(link.edge_of(v))
+        bends, reach = 0, 0.0
+        for m in path:
+            e1, e2 = edges[m]
+            if (e1 - e2) % 2 == 1:
+                bends += 1
+                reach += _ADJ_REACH
+            else:
+                reach += 1.0
+        if turn > bends * _BEND_MAX + _EPS:
+            return False
+        ma = _side_mid(spec_a.cell, side_a)  # type: ignore[arg-type]
+        mb = _side_mid(spec_b.cell, side_b)  # type: ignore[arg-type]
+        return math.hypot(ma[0] - mb[0], ma[1] - mb[1]) <= reach + _EPS
+
+    # ------------------------------------------------------------------ moves
+    def moves(self, config: Configuration, parents: Parents,
+              should_stop: Callable[[], None] | None = None) -> Iterator[tuple[Pair, StepPlan]]:
+        """Yield every (pair, step) the dry run accepts from (config, parents).
+
+        should_stop is called before each dry run (it raises to end the search: deadline, cancel)."""
+        tree = self.planner._build(config, parents)
+        self.stats.states_expanded += 1
+        for pair in self.candidates(config, tree):
+            if should_stop is not None:
+                should_stop()
+            self.stats.candidates += 1
+            try:
+                step = self.planner.morphpivoting(0, config, parents, pair)
+            except PlanningError:
+                continue
+            self.stats.accepted += 1
+            yield pair, step
+
+    def verify(self, config: Configuration, pairs: list[Pair],
+               parents: Parents | None = None) -> object:
+        """The plain dry run (`Planner.plan`, no cache) of a finished sequence: its Plan."""
+        return Planner(self.settings).plan(config, pairs, parents)

@@ -1,0 +1,297 @@
+"""Target-shape search: the shortest morphpivoting sequence the dry run proves (pure, no rclpy).
+
+States are (configuration, tree parents): the dry run's outcome depends on both (which side
+of a release is the root side, which tree path the morph IK bends), so two states are the
+same only if cells, orientations, latches and parents all agree. Every step costs 1.
+
+- `bfs` (fleets of up to `BFS_MAX_MODULES`, the default there): breadth-first over the
+  legal moves; the first plan found is the shortest there is (proven_shortest), and a search
+  that runs dry has visited every reachable configuration ("no sequence exists"). When the
+  deadline ends it, every depth completed is a proven lower bound.
+- `greedy` (larger fleets): best-first on the number of target cells left empty, ties by
+  depth; returns the first plan found within the deadline, with its length and the lower
+  bound (1 unless the start already is the target: a move can carry a whole subtree, so
+  no count of misplaced cells bounds the number of moves).
+
+The result always says which of five things happened: found, no sequence (all N reachable
+configurations searched), timeout (none found within T s after N states), no legal move at
+all, canceled. A found plan has been re-proven by the plain `Planner.plan` (no cache).
+"""
+from __future__ import annotations
+
+import heapq
+import itertools
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+from rhomorph_kinematics.configuration import Configuration, Connection
+
+from .algorithm import Pair, Plan, Planner, PlannerSettings, tree_parents
+from .errors import ErrorCode, PlannerError
+from .moves import MoveGenerator, lattice_state
+from .target import TargetError, TargetShape
+
+FOUND, NO_SEQUENCE, TIMEOUT, NO_LEGAL_MOVE, CANCELED = (
+    "found", "no_sequence", "timeout", "no_legal_move", "canceled")
+BFS_MAX_MODULES = 10
+_CODES = {FOUND: ErrorCode.NONE, NO_SEQUENCE: ErrorCode.NO_SEQUENCE,
+          TIMEOUT: ErrorCode.PLANNING_TIMEOUT, NO_LEGAL_MOVE: ErrorCode.NO_LEGAL_MOVE,
+          CANCELED: ErrorCode.CANCELED}
+
+Parents = Mapping[int, Connection | None]
+StateKey = tuple
+
+
+@dataclass
+class SearchResult:
+    """What the search found, and how much it searched."""
+
+    outcome: str
+    pairs: list[Pair]
+    plan: Plan | None
+    proven_shortest: bool
+    lower_bound: int
+    states_searched: int
+    planning_time_s: float
+    message: str
+    method: str
+    stats: dict[str, int] = field(default_factory=dict)
+
+    @property
+    def code(self) -> ErrorCode:
+        """The action's result code for this outcome (NONE when found)."""
+        return _CODES[self.outcome]
+
+    @property
+    def final(self) -> Configuration | None:
+        """The planned final configuration (None when nothing was found)."""
+        return self.plan.final if self.plan is not None else None
+
+
+def state_key(config: Configuration, parents: Parents) -> StateKey:
+    """Identity of a search state: cells, orientations, latches and tree parents."""
+    mods = tuple((m, s.cell, s.orientation) for m, s in config.modules.items())
+    return (mods, config.connections,
+            tuple(sorted((m, c) for m, c in parents.items() if c is not None)))
+
+
+def cells_of(config: Configuration) -> dict[int, tuple[int, int]]:
+    """id -> lattice cell (every module of a lattice state has one)."""
+    return {m: s.cell for m, s in config.modules.items() if s.cell is not None}
+
+
+class _Stop(Exception):
+    def __init__(self, outcome: str) -> None:
+        super().__init__(outcome)
+        self.outcome = outcome
+
+
+class Search:
+    """One planning problem: start (config, parents), target, deadline, cancel and progress."""
+
+    def __init__(self, config: Configuration, target: TargetShape, *,
+                 parents: Parents | None = None, deadline_s: float = 30.0,
+                 method: str = "auto", settings: PlannerSettings | None = None,
+                 cancel: Callable[[], bool] | None = None,
+                 progress: Callable[[int, int], None] | None = None,
+                 progress_period_s: float = 0.2, generator: MoveGenerator | None = None,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not deadline_s > 0.0 or deadline_s != deadline_s:
+            raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
+        if method not in ("auto", "bfs", "greedy"):
+            raise TargetError(f"search method {method!r} is not auto, bfs or greedy")
+        target.check_fleet(config)
+        if not lattice_state(config):
+            raise TargetError("the fleet is not on the lattice (every θ 90°, every module on a "
+                              "cell): plan from a lattice configuration")
+        self.config = config
+        self.target = target
+        self.settings = settings
+        planner = Planner(settings)
+        self.parents = dict(parents) if parents else tree_parents(planner.initialize_ktree(config))
+        self.deadline_s = float(deadline_s)
+        self.method = method if method != "auto" else (
+            "bfs" if len(config.modules) <= BFS_MAX_MODULES else "greedy")
+        self.cancel = cancel
+        self.progress = progress
+        self.progress_period_s = progress_period_s
+        self.generator = generator or MoveGenerator(settings)
+        self.clock = clock
+        self._t0 = 0.0
+        self._last_progress = -1e9
+        self.best_depth = 0
+
+    # ------------------------------------------------------------------ control
+    def _check(self, states: int) -> None:
+        now = self.clock()
+        if self.cancel is not None and self.cancel():
+            raise _Stop(CANCELED)
+        if now - self._t0 > self.deadline_s:
+            raise _Stop(TIMEOUT)
+        if self.progress is not None and now - self._last_progress >= self.progress_period_s:
+            self._last_progress = now
+            self.progress(states, self.best_depth)
+
+    def _moves(self, config: Configuration, parents: Parents, states: int):
+        stop = self._check
+        for pair, step in self.generator.moves(config, parents, should_stop=lambda: stop(states)):
+            yield pair, step
+
+    # ------------------------------------------------------------------ run
+    def run(self) -> SearchResult:
+        """Search; never raises for an unreachable target (see SearchResult.outcome)."""
+        self._t0 = self.clock()
+        if self.target.matches(cells_of(self.config)):
+            plan = Plan(initial=self.config, steps=(), initial_parents=self.parents)
+            return self._result(FOUND, [], plan, True, 0, 1,
+                                "the fleet already forms the target: nothing to do")
+        try:
+            if self.method == "bfs":
+                return self._bfs()
+            return self._greedy()
+        except PlannerError:
+            raise
+
+    def _result(self, outcome: str, pairs: list[Pair], plan: Plan | None, proven: bool,
+                bound: int, states: int, message: str) -> SearchResult:
+        return SearchResult(outcome, pairs, plan, proven, bound, states,
+                            self.clock() - self._t0, message, self.method,
+                            self.generator.stats.as_dict())
+
+    def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool) -> SearchResult:
+        plan = self.generator.verify(self.config, pairs, self.parents)
+        assert isinstance(plan, Plan)
+        if not self.target.matches(cells_of(plan.final)):
+            raise PlannerError("internal: the re-proven plan does not end in the target",
+                               None, ErrorCode.INTERNAL)
+        t = self.clock() - self._t0
+        what = "proven shortest" if proven else f"not proven shortest (lower bound {bound})"
+        return self._result(FOUND, pairs, plan, proven, bound, states,
+                            f"{len(pairs)} steps, {what}; {states} states searched in {t:.2f} s")
+
+    def _stopped(self, outcome: str, states: int, bound: int) -> SearchResult:
+        t = self.clock() - self._t0
+        if outcome == CANCELED:
+            msg = f"planning canceled after {states} states ({t:.2f} s)"
+        else:
+            msg = (f"no sequence found within {self.deadline_s:g} s after {states} states "
+                   f"(none shorter than {bound} steps exists)")
+        return self._result(outcome, [], None, False, bound, states, msg)
+
+    def _exhausted(self, states: int, first_moves: int) -> SearchResult:
+        if first_moves == 0:
+            s = self.generator.stats
+            return self._result(NO_LEGAL_MOVE, [], None, False, 0, 1,
+                                "no legal move at all: the dry run accepts none of the "
+                                f"{s.candidates} candidate pairs of this configuration")
+        return self._result(NO_SEQUENCE, [], None, False, 0, states,
+                            f"no sequence exists: all {states} reachable configurations were "
+                            "searched and none forms the target")
+
+    @staticmethod
+    def _path(nodes: dict, key: StateKey) -> list[Pair]:
+        out = []
+        while True:
+            _, _, prev, pair = nodes[key]
+            if prev is None:
+                return list(reversed(out))
+            out.append(pair)
+            key = prev
+
+    def _bfs(self) -> SearchResult:
+        start = state_key(self.config, self.parents)
+        nodes: dict[StateKey, tuple] = {start: (self.config, self.parents, None, None)}
+        frontier = [start]
+        depth = 0
+        first_moves = -1
+        try:
+            while frontier:
+                self.best_depth = depth
+                nxt = []
+                for key in frontier:
+                    config, parents, _, _ = nodes[key]
+                    self._check(len(nodes))
+                    count = 0
+                    for pair, step in self._moves(config, parents, len(nodes)):
+                        count += 1
+                        k = state_key(step.after, step.parents)
+                        if k in nodes:
+                            continue
+                        nodes[k] = (step.after, step.parents, key, pair)
+                        if self.target.matches(cells_of(step.after)):
+                            pairs = self._path(nodes, k)
+                            return self._found(pairs, len(pairs), len(nodes), True)
+                        nxt.append(k)
+                    if first_moves < 0:
+                        first_moves = count
+                frontier = nxt
+                depth += 1
+        except _Stop as stop:
+            # every plan of `depth` steps or fewer was looked at and none ends in the target
+            return self._stopped(stop.outcome, len(nodes), depth + 1)
+        return self._exhausted(len(nodes), first_moves)
+
+    def _greedy(self) -> SearchResult:
+        start = state_key(self.config, self.parents)
+        nodes: dict[StateKey, tuple] = {start: (self.config, self.parents, None, None)}
+        tie = itertools.count()
+        heap = [(self.target.distance(cells_of(self.config)), 0, next(tie), start)]
+        first_moves = -1
+        try:
+            while heap:
+                _, g, _, key = heapq.heappop(heap)
+                config, parents, _, _ = nodes[key]
+                self.best_depth = max(self.best_depth, g)
+                self._check(len(nodes))
+                count = 0
+                for pair, step in self._moves(config, parents, len(nodes)):
+                    count += 1
+                    k = state_key(step.after, step.parents)
+                    if k in nodes:
+                        continue
+                    nodes[k] = (step.after, step.parents, key, pair)
+                    cells = cells_of(step.after)
+                    if self.target.matches(cells):
+                        pairs = self._path(nodes, k)
+                        return self._found(pairs, 1, len(nodes), len(pairs) == 1)
+                    heapq.heappush(heap, (self.target.distance(cells), g + 1, next(tie), k))
+                if first_moves < 0:
+                    first_moves = count
+        except _Stop as stop:
+            return self._stopped(stop.outcome, len(nodes), 1)
+        return self._exhausted(len(nodes), first_moves)
+
+
+def plan_to_target(config: Configuration, target: TargetShape, **kwargs: object) -> SearchResult:
+    """Search from `config` to `target` (keyword arguments as `Search`)."""
+    return Search(config, target, **kwargs).run()  # type: ignore[arg-type]
+
+
+def reachable(config: Configuration, parents: Parents | None = None, *,
+              generator: MoveGenerator | None = None, max_states: int = 1_000_000,
+              deadline_s: float = 600.0) -> tuple[int, dict[int, int], bool]:
+    """Size of the reachable set: (states, states per depth, complete) by plain BFS over moves."""
+    gen = generator or MoveGenerator()
+    parents = dict(parents) if parents else tree_parents(Planner().initialize_ktree(config))
+    start = state_key(config, parents)
+    seen = {start}
+    frontier = [(config, parents)]
+    per_depth = {0: 1}
+    t0 = time.monotonic()
+    depth = 0
+    while frontier:
+        depth += 1
+        nxt = []
+        for c, p in frontier:
+            if len(seen) >= max_states or time.monotonic() - t0 > deadline_s:
+                return len(seen), per_depth, False
+            for _, step in gen.moves(c, p):
+                k = state_key(step.after, step.parents)
+                if k not in seen:
+                    seen.add(k)
+                    nxt.append((step.after, step.parents))
+        if nxt:
+            per_depth[depth] = len(nxt)
+        frontier = nxt
+    return len(seen), per_depth, True
