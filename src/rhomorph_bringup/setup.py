@@ -26,6 +26,7 @@ setup(
         "console_scripts": [
             "bringup = rhomorph_bringup.supervisor:main",
             "demo = rhomorph_bringup.demo:main",
+            "plan = rhomorph_bringup.plan_cli:entry",
         ],
     },
 )

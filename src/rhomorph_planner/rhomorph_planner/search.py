@@ -109,7 +109,8 @@ class Search:
         self.target = target
         self.settings = settings
         planner = Planner(settings)
-        self.parents = dict(parents) if parents else tree_parents(planner.initialize_ktree(config))
+        # the tree the dry run builds from these parents (BFS for modules they do not name)
+        self.parents = tree_parents(planner.initialize_ktree(config, parents))
         self.deadline_s = float(deadline_s)
         self.method = method if method != "auto" else (
             "bfs" if len(config.modules) <= BFS_MAX_MODULES else "greedy")
