@@ -1,0 +1,116 @@
+# Comb of 100 modules: a spine along y = 0 with 18 teeth (the paper's
+# three-module experiment on a stem, above and below); see rhomorph_planner/comb.py.
+# Written by scripts/make_comb_fleets.py. Every adjacent face latched.
+fleet: {name: comb_100, root: 1, root_edge: 0, base_frame: rhomorph_base}
+modules:
+  - {id: 1, cell: [0, 0], orientation: 0, theta_deg: 90}
+  - {id: 2, cell: [1, 0], orientation: 0, theta_deg: 90}
+  - {id: 3, cell: [2, 0], orientation: 0, theta_deg: 90}
+  - {id: 4, cell: [3, 0], orientation: 0, theta_deg: 90}
+  - {id: 5, cell: [4, 0], orientation: 0, theta_deg: 90}
+  - {id: 6, cell: [5, 0], orientation: 0, theta_deg: 90}
+  - {id: 7, cell: [6, 0], orientation: 0, theta_deg: 90}
+  - {id: 8, cell: [7, 0], orientation: 0, theta_deg: 90}
+  - {id: 9, cell: [8, 0], orientation: 0, theta_deg: 90}
+  - {id: 10, cell: [9, 0], orientation: 0, theta_deg: 90}
+  - {id: 11, cell: [10, 0], orientation: 0, theta_deg: 90}
+  - {id: 12, cell: [11, 0], orientation: 0, theta_deg: 90}
+  - {id: 13, cell: [12, 0], orientation: 0, theta_deg: 90}
+  - {id: 14, cell: [13, 0], orientation: 0, theta_deg: 90}
+  - {id: 15, cell: [14, 0], orientation: 0, theta_deg: 90}
+  - {id: 16, cell: [15, 0], orientation: 0, theta_deg: 90}
+  - {id: 17, cell: [16, 0], orientation: 0, theta_deg: 90}
+  - {id: 18, cell: [17, 0], orientation: 0, theta_deg: 90}
+  - {id: 19, cell: [18, 0], orientation: 0, theta_deg: 90}
+  - {id: 20, cell: [19, 0], orientation: 0, theta_deg: 90}
+  - {id: 21, cell: [20, 0], orientation: 0, theta_deg: 90}
+  - {id: 22, cell: [21, 0], orientation: 0, theta_deg: 90}
+  - {id: 23, cell: [22, 0], orientation: 0, theta_deg: 90}
+  - {id: 24, cell: [23, 0], orientation: 0, theta_deg: 90}
+  - {id: 25, cell: [24, 0], orientation: 0, theta_deg: 90}
+  - {id: 26, cell: [25, 0], orientation: 0, theta_deg: 90}
+  - {id: 27, cell: [26, 0], orientation: 0, theta_deg: 90}
+  - {id: 28, cell: [27, 0], orientation: 0, theta_deg: 90}
+  - {id: 29, cell: [1, 1], orientation: 0, theta_deg: 90}
+  - {id: 30, cell: [1, 2], orientation: 0, theta_deg: 90}
+  - {id: 31, cell: [2, 2], orientation: 1, theta_deg: 90}
+  - {id: 32, cell: [1, 3], orientation: 1, theta_deg: 90}
+  - {id: 33, cell: [1, -1], orientation: 2, theta_deg: 90}
+  - {id: 34, cell: [1, -2], orientation: 2, theta_deg: 90}
+  - {id: 35, cell: [0, -2], orientation: 3, theta_deg: 90}
+  - {id: 36, cell: [1, -3], orientation: 3, theta_deg: 90}
+  - {id: 37, cell: [4, 1], orientation: 0, theta_deg: 90}
+  - {id: 38, cell: [4, 2], orientation: 0, theta_deg: 90}
+  - {id: 39, cell: [5, 2], orientation: 1, theta_deg: 90}
+  - {id: 40, cell: [4, 3], orientation: 1, theta_deg: 90}
+  - {id: 41, cell: [4, -1], orientation: 2, theta_deg: 90}
+  - {id: 42, cell: [4, -2], orientation: 2, theta_deg: 90}
+  - {id: 43, cell: [3, -2], orientation: 3, theta_deg: 90}
+  - {id: 44, cell: [4, -3], orientation: 3, theta_deg: 90}
+  - {id: 45, cell: [7, 1], orientation: 0, theta_deg: 90}
+  - {id: 46, cell: [7, 2], orientation: 0, theta_deg: 90}
+  - {id: 47, cell: [8, 2], orientation: 1, theta_deg: 90}
+  - {id: 48, cell: [7, 3], orientation: 1, theta_deg: 90}
+  - {id: 49, cell: [7, -1], orientation: 2, theta_deg: 90}
+  - {id: 50, cell: [7, -2], orientation: 2, theta_deg: 90}
+  - {id: 51, cell: [6, -2], orientation: 3, theta_deg: 90}
+  - {id: 52, cell: [7, -3], orientation: 3, theta_deg: 90}
+  - {id: 53, cell: [10, 1], orientation: 0, theta_deg: 90}
+  - {id: 54, cell: [10, 2], orientation: 0, theta_deg: 90}
+  - {id: 55, cell: [11, 2], orientation: 1, theta_deg: 90}
+  - {id: 56, cell: [10, 3], orientation: 1, theta_deg: 90}
+  - {id: 57, cell: [10, -1], orientation: 2, theta_deg: 90}
+  - {id: 58, cell: [10, -2], orientation: 2, theta_deg: 90}
+  - {id: 59, cell: [9, -2], orientation: 3, theta_deg: 90}
+  - {id: 60, cell: [10, -3], orientation: 3, theta_deg: 90}
+  - {id: 61, cell: [13, 1], orientation: 0, theta_deg: 90}
+  - {id: 62, cell: [13, 2], orientation: 0, theta_deg: 90}
+  - {id: 63, cell: [14, 2], orientation: 1, theta_deg: 90}
+  - {id: 64, cell: [13, 3], orientation: 1, theta_deg: 90}
+  - {id: 65, cell: [13, -1], orientation: 2, theta_deg: 90}
+  - {id: 66, cell: [13, -2], orientation: 2, theta_deg: 90}
+  - {id: 67, cell: [12, -2], orientation: 3, theta_deg: 90}
+  - {id: 68, cell: [13, -3], orientation: 3, theta_deg: 90}
+  - {id: 69, cell: [16, 1], orientation: 0, theta_deg: 90}
+  - {id: 70, cell: [16, 2], orientation: 0, theta_deg: 90}
+  - {id: 71, cell: [17, 2], orientation: 1, theta_deg: 90}
+  - {id: 72, cell: [16, 3], orientation: 1, theta_deg: 90}
+  - {id: 73, cell: [16, -1], orientation: 2, theta_deg: 90}
+  - {id: 74, cell: [16, -2], orientation: 2, theta_deg: 90}
+  - {id: 75, cell: [15, -2], orientation: 3, theta_deg: 90}
+  - {id: 76, cell: [16, -3], orientation: 3, theta_deg: 90}
+  - {id: 77, cell: [19, 1], orientation: 0, theta_deg: 90}
+  - {id: 78, cell: [19, 2], orientation: 0, theta_deg: 90}
+  - {id: 79, cell: [20, 2], orientation: 1, theta_deg: 90}
+  - {id: 80, cell: [19, 3], orientation: 1, theta_deg: 90}
+  - {id: 81, cell: [19, -1], orientation: 2, theta_deg: 90}
+  - {id: 82, cell: [19, -2], orientation: 2, theta_deg: 90}
+  - {id: 83, cell: [18, -2], orientation: 3, theta_deg: 90}
+  - {id: 84, cell: [19, -3], orientation: 3, theta_deg: 90}
+  - {id: 85, cell: [22, 1], orientation: 0, theta_deg: 90}
+  - {id: 86, cell: [22, 2], orientation: 0, theta_deg: 90}
+  - {id: 87, cell: [23, 2], orientation: 1, theta_deg: 90}
+  - {id: 88, cell: [22, 3], orientation: 1, theta_deg: 90}
+  - {id: 89, cell: [22, -1], orientation: 2, theta_deg: 90}
+  - {id: 90, cell: [22, -2], orientation: 2, theta_deg: 90}
+  - {id: 91, cell: [21, -2], orientation: 3, theta_deg: 90}
+  - {id: 92, cell: [22, -3], orientation: 3, theta_deg: 90}
+  - {id: 93, cell: [25, 1], orientation: 0, theta_deg: 90}
+  - {id: 94, cell: [25, 2], orientation: 0, theta_deg: 90}
+  - {id: 95, cell: [26, 2], orientation: 1, theta_deg: 90}
+  - {id: 96, cell: [25, 3], orientation: 1, theta_deg: 90}
+  - {id: 97, cell: [25, -1], orientation: 2, theta_deg: 90}
+  - {id: 98, cell: [25, -2], orientation: 2, theta_deg: 90}
+  - {id: 99, cell: [24, -2], orientation: 3, theta_deg: 90}
+  - {id: 100, cell: [25, -3], orientation: 3, theta_deg: 90}
+connections: lattice
+gateways:            # at most 12 modules per radio (docs/protocol.md §6-7)
+  - {name: gw0, port: /dev/ttyUSB0, baud: 1000000, modules: [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11]}
+  - {name: gw1, port: /dev/ttyUSB1, baud: 1000000, modules: [12, 13, 14, 15, 16, 17, 18, 19, 20, 21, 22]}
+  - {name: gw2, port: /dev/ttyUSB2, baud: 1000000, modules: [23, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33]}
+  - {name: gw3, port: /dev/ttyUSB3, baud: 1000000, modules: [34, 35, 36, 37, 38, 39, 40, 41, 42, 43, 44]}
+  - {name: gw4, port: /dev/ttyUSB4, baud: 1000000, modules: [45, 46, 47, 48, 49, 50, 51, 52, 53, 54, 55]}
+  - {name: gw5, port: /dev/ttyUSB5, baud: 1000000, modules: [56, 57, 58, 59, 60, 61, 62, 63, 64, 65, 66]}
+  - {name: gw6, port: /dev/ttyUSB6, baud: 1000000, modules: [67, 68, 69, 70, 71, 72, 73, 74, 75, 76, 77]}
+  - {name: gw7, port: /dev/ttyUSB7, baud: 1000000, modules: [78, 79, 80, 81, 82, 83, 84, 85, 86, 87, 88]}
+  - {name: gw8, port: /dev/ttyUSB8, baud: 1000000, modules: [89, 90, 91, 92, 93, 94, 95, 96, 97, 98, 99, 100]}
