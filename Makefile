@@ -6,11 +6,12 @@ VENV_STAMP := .venv/.rhomorph-setup
 BUILD_STAMP := install/.rhomorph-build
 SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null) colcon.meta
 
-.PHONY: help setup build test demo clean distclean lock bench
+.PHONY: help setup build test test-loaded demo clean distclean lock bench
 
 help:
 	@echo "make demo   - set up, build and run the main job (a reconfiguration on fake hardware)"
 	@echo "make test   - set up, build and run every test"
+	@echo "make test-loaded - the same tests beside a CPU hog on every core (robustness to load)"
 	@echo "make setup  - create .venv with the pinned dependencies"
 	@echo "make build  - colcon build into build/ and install/"
 	@echo "make bench  - run the benchmarks in bench/"
@@ -29,6 +30,9 @@ $(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
 
 test: build
 	scripts/run_tests.sh
+
+test-loaded: build
+	scripts/run_tests_loaded.sh
 
 demo: build
 	scripts/demo.sh

@@ -218,3 +218,32 @@ def thetas_deg(msg: Any) -> dict[int, float]:
 def settle(seconds: float) -> None:
     """Give late DDS messages time to arrive before counting (not a timing assertion)."""
     time.sleep(seconds)
+
+
+def set_sim_params(ros: RosTestNode, timeout: float = 15.0, **params: Any) -> None:
+    """Set parameters of the running fake hardware (faults: dropout_modules, unplug_s, ...)
+    through its real parameter service; asserts that it accepted them."""
+    from rcl_interfaces.msg import Parameter, ParameterType, ParameterValue
+    from rcl_interfaces.srv import SetParameters
+
+    def value(v: Any) -> ParameterValue:
+        if isinstance(v, bool):
+            return ParameterValue(type=ParameterType.PARAMETER_BOOL, bool_value=v)
+        if isinstance(v, int):
+            return ParameterValue(type=ParameterType.PARAMETER_INTEGER, integer_value=v)
+        if isinstance(v, float):
+            return ParameterValue(type=ParameterType.PARAMETER_DOUBLE, double_value=v)
+        if isinstance(v, (list, tuple)):
+            return ParameterValue(type=ParameterType.PARAMETER_INTEGER_ARRAY,
+                                  integer_array_value=[int(x) for x in v])
+        raise TypeError(f"no parameter type for {v!r}")
+
+    cli = ros.node.create_client(SetParameters, "/rhomorph/fake_hardware/set_parameters")
+    try:
+        assert cli.wait_for_service(timeout_sec=timeout), "no fake_hardware parameter service"
+        fut = cli.call_async(SetParameters.Request(parameters=[
+            Parameter(name=k, value=value(v)) for k, v in params.items()]))
+        wait_for(fut.done, timeout, what=f"set {sorted(params)}")
+        assert all(r.successful for r in fut.result().results), fut.result().results
+    finally:
+        ros.node.destroy_client(cli)

@@ -94,6 +94,12 @@ class ExecutionSettings:
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
     silent_timeout_s: float = 1.5
+    # before the first command: how long to wait for every involved module's first fresh
+    # telemetry (and the latch source's first message) before aborting NOT_READY; a goal sent
+    # right after bringup may come before the planner's subscriptions are matched (DDS
+    # discovery takes seconds on a loaded machine), which is not a module gone silent
+    ready_timeout_s: float = 15.0
+    require_latch_source: bool = False  # readiness includes a first message of the latch source
     align_tol_mm: float = 5.0
     align_tol_deg: float = 3.0
     separation_mm: float = 15.0
@@ -293,6 +299,7 @@ class Executor:
         total = len(plan.steps)
         done = 0
         try:
+            self._await_ready(plan)
             for step in plan.steps:
                 self._run_step(step, total, speed)
                 done += 1
@@ -315,10 +322,8 @@ class Executor:
         i = step.index
         where = f"step {i + 1}"
         con, dis = step.pair.connect, step.pair.disconnect
-        involved = sorted(set(step.morph_targets) | {con.module_a, con.module_b,
-                                                     dis.module_a, dis.module_b})
         self._check_cancel(i, Phase.MORPH)
-        self._await_alive(i, involved)
+        self._await_alive(i, sorted(_involved(step)))
 
         # Morph (all moving modules synchronised).
         self._mark(i, "start")
@@ -498,6 +503,33 @@ class Executor:
                                  "module holds its θ, no magnet released", index,
                                  ErrorCode.CANCELED)
 
+    def _await_ready(self, plan: Plan) -> None:
+        """Before the first command: every module the plan involves has sent fresh telemetry
+        (and the latch source its first message, when one is required), within
+        `ready_timeout_s`; else NOT_READY and nothing was sent. Never start a motion that
+        cannot be watched."""
+        s = self.settings
+        modules = sorted(set().union(*(_involved(step) for step in plan.steps)))
+        t0 = self.io.now()
+        while True:
+            now = self.io.now()
+            missing = [m for m in modules if (r := self.io.theta(m)) is None
+                       or now - r.stamp > s.silent_timeout_s]
+            no_latches = s.require_latch_source and self.io.latched() is None
+            if not missing and not no_latches:
+                return
+            if now - t0 > s.ready_timeout_s:
+                what = []
+                if missing:
+                    what.append("no telemetry from " + ", ".join(f"M{m}" for m in missing) + " yet")
+                if no_latches:
+                    what.append("no message from the latch source yet")
+                raise ExecutionError(f"not ready: {'; '.join(what)} (waited "
+                                     f"{s.ready_timeout_s:.1f} s); nothing moved", 0,
+                                     ErrorCode.NOT_READY)
+            self._check_cancel(0, Phase.MORPH)
+            self.io.wait_update(s.poll_s)
+
     def _await_alive(self, index: int, modules: Sequence[int]) -> None:
         """Before a step: give the modules one silent timeout to show a fresh reading (a goal
         right after the planner started may precede its first telemetry)."""
@@ -595,6 +627,12 @@ class Executor:
         if force or now - self._last_feedback >= self.settings.feedback_period_s:
             self._last_feedback = now
             self._feedback_cb(fb)
+
+
+def _involved(step: StepPlan) -> set[int]:
+    """The modules a step moves or switches: its morphing modules and the pairs' ends."""
+    con, dis = step.pair.connect, step.pair.disconnect
+    return set(step.morph_targets) | {con.module_a, con.module_b, dis.module_a, dis.module_b}
 
 
 def _keep_cells(measured: Configuration, planned: Configuration) -> Configuration:

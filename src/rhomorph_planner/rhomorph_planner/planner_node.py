@@ -58,6 +58,9 @@ PARAMS: dict[str, Param] = {
     "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
     "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
     "silent_timeout_s": Param(1.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    "ready_timeout_s": Param(15.0, "before any motion, wait this long for fresh telemetry of "
+                             "every module the goal involves (and the latch source), else "
+                             "ERROR_NOT_READY [s]", 0.1, 300.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
     "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
@@ -101,6 +104,8 @@ class PlannerNode(Node):
         self._saved = False  # the current configuration is in the state file
         self._sequence: dict[int, int] = {}
         self._latched: frozenset[Connection] | None = None
+        self._t_start = time.monotonic()
+        self._unheard: set[int] | None = None  # modules not heard yet (None until configured)
         fleet_file = str(self._p["fleet_file"])
         state_file = str(self._p["state_file"])
         self._state_file = Path(state_file) if state_file else None
@@ -133,6 +138,8 @@ class PlannerNode(Node):
             deadline_factor=float(self._p["deadline_factor"]),
             deadline_margin_s=float(self._p["deadline_margin_s"]),
             silent_timeout_s=float(self._p["silent_timeout_s"]),
+            ready_timeout_s=float(self._p["ready_timeout_s"]),
+            require_latch_source=self._p["latch_source"] == "ground_truth",
             align_tol_mm=float(self._p["align_tol_mm"]),
             align_tol_deg=float(self._p["align_tol_deg"]),
             separation_mm=float(self._p["separation_mm"]),
@@ -141,6 +148,7 @@ class PlannerNode(Node):
             magnet_settle_s=float(self._p["magnet_settle_s"]))
 
         self._wind_dir: dict[int, int] = {}
+        self._unheard = set(self._config.modules)
         sensors = MutuallyExclusiveCallbackGroup()
         # telemetry (every module at 50 Hz) on its own static wait set: through the executor
         # each message cost a Python wait-set rebuild that fought the dry run for the GIL
@@ -209,6 +217,11 @@ class PlannerNode(Node):
             prev = self._thetas.get(module)
             fresh = not (msg.fault_flags & rm.ModuleTelemetry.FAULT_STALE) and (
                 prev is None or self._sequence.get(module) != msg.sequence)
+            if fresh and self._unheard and module in self._unheard:
+                self._unheard.discard(module)
+                if not self._unheard:
+                    self.get_logger().info(f"hearing every module's telemetry "
+                                           f"{time.monotonic() - self._t_start:.2f} s after start")
             if fresh:
                 self._sequence[module] = msg.sequence
                 self._thetas[module] = ThetaReading(theta, time.monotonic())

@@ -352,3 +352,44 @@ def test_edges_still_together_after_the_morph_back_fail_the_separation_check() -
     assert result.code == ErrorCode.SEPARATION_FAILED, result.message
     assert "M1" in result.message and "M3" in result.message and "apart" in result.message
     assert [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1][3] == Magnet.HOLD
+
+
+class LateFleet(SimFleet):
+    """Modules whose first telemetry reaches the planner only at `first_at` [s] (DDS discovery)."""
+
+    def __init__(self, thetas: dict[int, float], first_at: dict[int, float]) -> None:
+        super().__init__(thetas)
+        self.first_at = first_at
+
+    def theta(self, module: int) -> ThetaReading | None:
+        if self.t < self.first_at.get(module, 0.0):
+            return None
+        return super().theta(module)
+
+
+def test_a_goal_before_the_first_telemetry_waits_for_it_beyond_the_silent_timeout() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = LateFleet(three().thetas(), {1: 0.5, 2: 1.2, 3: 0.9})  # silent_timeout_s is 0.2 here
+    result = _run(fleet, plan)
+    assert result.success, result.message
+    assert min(t for t, *_ in fleet.log) >= 1.2  # nothing was sent before M2 was heard
+
+
+def test_a_module_never_heard_aborts_not_ready_and_sends_nothing() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = LateFleet(three().thetas(), {2: math.inf, 3: math.inf})
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2,
+                                               ready_timeout_s=1.0)).run(plan)
+    assert result.code == ErrorCode.NOT_READY and result.steps_executed == 0
+    assert result.message.startswith("not ready: no telemetry from M2, M3 yet"), result.message
+    assert fleet.log == []  # zero commands
+    assert result.configuration.connections == three().connections
+
+
+def test_a_required_latch_source_that_never_spoke_aborts_not_ready() -> None:
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())  # latches None: the source has not published yet
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, ready_timeout_s=0.5,
+                                               require_latch_source=True)).run(plan)
+    assert result.code == ErrorCode.NOT_READY and "latch source" in result.message
+    assert fleet.log == []

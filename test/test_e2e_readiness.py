@@ -1,0 +1,71 @@
+"""End to end on fake hardware: before it moves anything the planner hears every module the
+goal involves (issue 17.6).
+
+The fault: a goal sent right after bringup, before the planner's telemetry subscriptions
+had heard the modules (DDS discovery takes seconds on a loaded machine), aborted
+MODULE_SILENT "no telemetry from M1, M2, M3 for 1.5 s": the planner gave the first telemetry
+only the silent timeout. Now it waits up to ready_timeout_s, and past it aborts NOT_READY
+with zero commands.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from ros_testing import ProcessGroup, RosTestNode, wait_for
+from test_e2e_support import (CONFIG_DIR, Probe, connections, set_sim_params, start_hardware,
+                              start_planner)
+
+FLEET = CONFIG_DIR / "three_module.yaml"
+A = [([2, 1, 3, 0], [1, 2, 3, 3])]
+A_START = {(1, 1, 2, 2), (1, 2, 3, 3)}
+A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
+SILENT_S = 1.5  # the planner's silent_timeout_s (its default)
+READY_S = 8.0
+
+
+@pytest.mark.slow
+def test_a_goal_before_the_first_telemetry_waits_for_it_and_a_silent_module_is_not_ready(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    from rhomorph_msgs.action import Reconfigure
+
+    # every module silent from the start: the planner hears nobody when the goal comes
+    start_hardware(processes, FLEET, tmp_path, {"dropout_modules": "[1,2,3]"})
+    start_planner(processes, FLEET, tmp_path / "state.yaml", ready_timeout_s=READY_S,
+                  silent_timeout_s=SILENT_S)
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    feedback: list = []
+    handle = probe.send(probe.goal(A), feedback)
+    wait_for(lambda: any(f.phase == 0 for f in feedback), 20.0, what="the PLANNING feedback")
+    # the telemetry comes later than the silent timeout (and well inside the readiness
+    # deadline): this is the time of the scenario, not a wait for a condition
+    time.sleep(SILENT_S + 1.0)
+    assert probe.commands() == 0, "a command went out before any module was heard"
+    set_sim_params(ros_node, dropout_modules=[0])
+    result = probe.result(handle, 60.0)
+    assert result.success, f"{result.error_code}: {result.error_msg}"
+    assert connections(result.final_configuration) == A_FINAL
+    wait_for(lambda: probe.latches == A_FINAL, 10.0, what="ground-truth latches of (a)")
+
+    # a module that stays silent: NOT_READY after the readiness deadline, nothing sent
+    set_sim_params(ros_node, dropout_modules=[2])
+    n = dict(probe.joint_count)
+    wait_for(lambda: probe.joint_count.get(1, 0) > n.get(1, 0) + 100
+             and probe.joint_count.get(2, 0) < n.get(2, 0) + 5, 20.0,
+             what="M1 still talking, M2 silent")  # the drivers republish stale, rarely
+    before = probe.commands()
+    back = [([1, 2, 3, 3], [2, 1, 3, 0])]
+    t0 = time.monotonic()
+    result = probe.run(back, timeout=60.0)
+    assert result.error_code == Reconfigure.Result.ERROR_NOT_READY, result.error_msg
+    assert result.error_msg.startswith("not ready: no telemetry from M2 yet"), result.error_msg
+    assert time.monotonic() - t0 >= READY_S - 0.5
+    assert result.steps_executed == 0
+    assert connections(result.final_configuration) == A_FINAL
+    from test_e2e_support import settle
+    settle(0.5)
+    assert probe.commands() == before, "NOT_READY sent commands"
+    assert probe.latches == A_FINAL
