@@ -1,0 +1,288 @@
+"""Execution of proven rounds (rounds.RoundsPlan) through the FleetIO protocol (no rclpy).
+
+A round of one step is Algorithm 1's step as `Executor` runs it. A round of several steps
+runs their phases together: every group's morph at once (each group synchronised and, on a
+latched loop, in lockstep, exactly as a step alone), then every connect (FK of the measured
+θ, both magnets HOLD, the latch source), and only when every new latch of the round is
+confirmed, every release (torque at the measured θ, the module's report), then every morph
+back, the separations and the planned connections. A fault or a cancel anywhere in a round
+stops every module of every group of the round (`Executor._safe_stop`) and releases
+nothing more. Times in s (FleetIO.now clock), angles in rad.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field, fields
+
+from rhomorph_kinematics import errors as kerr
+from rhomorph_kinematics import mechanics
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.tree import KinematicTree
+
+from .algorithm import describe, edge_alignment
+from .errors import ErrorCode, ExecutionError
+from .executor import (_BEFORE, _W, ExecutionResult, Executor, Feedback, Magnet, Phase,
+                       _keep_cells, lockstep_schedule, loop_modules, slack_to_take_up_mm)
+from .rounds import RoundPlan, RoundsPlan
+
+
+@dataclass(frozen=True)
+class RoundFeedback(Feedback):
+    """Feedback with the round: its index, the step indices in it, each group's phase."""
+
+    round: int = 0
+    rounds_total: int = 0
+    round_steps: tuple[int, ...] = ()
+    group_phases: tuple[Phase, ...] = ()
+
+
+@dataclass
+class RoundsResult(ExecutionResult):
+    """ExecutionResult with the rounds completed."""
+
+    rounds_executed: int = 0
+    rounds_total: int = 0
+    round_timings: list[tuple[int, float]] = field(default_factory=list)  # (round, s)
+
+
+class RoundExecutor(Executor):
+    """Drive a RoundsPlan; `run_rounds` returns a RoundsResult and never raises."""
+
+    def run_rounds(self, plan: RoundsPlan, max_speed: float | None = None,
+                   on_feedback: Callable[[Feedback], None] | None = None,
+                   cancel_requested: Callable[[], bool] | None = None,
+                   on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
+                   | None = None) -> RoundsResult:
+        """Execute every round; faults and cancel end in a safe stop of the whole round."""
+        speed = max_speed if max_speed and max_speed > 0 else self.settings.max_speed
+        self._feedback_cb = on_feedback or (lambda fb: None)
+        self._cancel = cancel_requested or (lambda: False)
+        self._on_config = on_configuration or (lambda c, p: None)
+        self._released = []
+        self._moving = set()
+        self._timings = []
+        self._t_mark = self.io.now()
+        self._current = plan.initial
+        self._parents = plan.initial_parents
+        total, n_rounds = plan.steps_total, len(plan.rounds)
+        self._rounds_total = n_rounds
+        self._round: RoundPlan | None = None
+        self._steps_done = 0
+        self._group_phases: dict[int, Phase] = {}
+        round_timings: list[tuple[int, float]] = []
+        done_rounds = 0
+
+        def result(ok: bool, code: ErrorCode, msg: str, config: Configuration) -> RoundsResult:
+            return RoundsResult(ok, code, msg, self._steps_done, total, config, self._parents,
+                                self._timings, done_rounds, n_rounds, round_timings)
+        try:
+            for rnd in plan.rounds:
+                t0 = self.io.now()
+                self._round = rnd
+                self._group_phases = {g.index: Phase.MORPH for g in rnd.groups}
+                if len(rnd.groups) == 1:
+                    self._run_step(rnd.steps[0], total, speed)
+                else:
+                    self._run_round(rnd, total, speed)
+                self._steps_done += len(rnd.groups)
+                done_rounds += 1
+                round_timings.append((rnd.index, self.io.now() - t0))
+        except ExecutionError as err:
+            self._safe_stop()
+            return result(False, err.code, err.message, self._measured_config())
+        except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
+            self._safe_stop()
+            return result(False, ErrorCode.INTERNAL, f"round {done_rounds + 1}: {err}",
+                          self._measured_config())
+        self._round = None
+        self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None, progress=1.0),
+                   force=True)
+        return result(True, ErrorCode.NONE, f"{total} morphpivoting steps done in {n_rounds} "
+                      f"round{'s' if n_rounds != 1 else ''}", self._current)
+
+    # ---------------------------------------------------------------- one round
+    def _run_round(self, rnd: RoundPlan, total: int, speed: float) -> None:
+        s = self.settings
+        first = rnd.groups[0].index
+        where = self._where(rnd)
+        involved: set[int] = set()
+        for g in rnd.groups:
+            involved |= set(g.morph_targets)
+            for c in (g.pair.connect, g.pair.disconnect):
+                involved |= {c.module_a, c.module_b}
+        self._check_cancel(first, Phase.MORPH)
+        self._await_alive(first, sorted(involved))
+        # a fault anywhere in the round holds every module of every group
+        self._moving = set(involved)
+
+        # Morph: every group at once.
+        self._mark(first, "start")
+        self._morph_groups(rnd, total, Phase.MORPH, self._current, speed,
+                           {g.index: g.morph_targets for g in rnd.groups})
+        self._mark(first, "morph")
+
+        # Connect every pair; every latch confirmed before anything is released.
+        self._check_cancel(first, Phase.CONNECT)
+        self._set_phase(rnd, Phase.CONNECT, total)
+        tree = KinematicTree.build(self._current, self._prefer(self._current))
+        measured = self._measured_thetas()
+        for g in rnd.groups:
+            con = g.pair.connect
+            err_mm, err_deg = edge_alignment(tree, measured, con)
+            if err_mm > s.align_tol_mm or err_deg > s.align_tol_deg:
+                raise ExecutionError(f"{where}, step {g.index + 1}: measured θ put {describe(con)} "
+                                     f"{err_mm:.1f} mm / {err_deg:.1f}° apart; not declaring the "
+                                     "connection", g.index, ErrorCode.LATCH_NOT_CONFIRMED)
+        for g in rnd.groups:
+            con = g.pair.connect
+            for m in (con.module_a, con.module_b):
+                self._magnet(m, con.edge_of(m), Magnet.HOLD)
+        connected = self._current.with_thetas(measured)
+        for g in rnd.groups:
+            self._wait_latch(g.index, g.pair.connect, present=True,
+                             what=f"{where}: latch of {describe(g.pair.connect)}")
+            connected = connected.connect(g.pair.connect)
+        self._current = connected
+        self._publish()
+        self._mark(first, "connect")
+
+        # Disconnect every pair: the torque condition at the measured θ of each, then release.
+        self._check_cancel(first, Phase.DISCONNECT)
+        self._set_phase(rnd, Phase.DISCONNECT, total)
+        for g in rnd.groups:
+            try:
+                mechanics.check_release(g.releasing_module, measured[g.releasing_module])
+            except kerr.TorqueInsufficientError as err:
+                raise ExecutionError(f"{where}, step {g.index + 1}: release of "
+                                     f"{describe(g.pair.disconnect)}: {err}", g.index,
+                                     ErrorCode.TORQUE_INSUFFICIENT) from err
+        for g in rnd.groups:
+            self._released.append((g.releasing_module, g.releasing_edge))
+            self._magnet(g.releasing_module, g.releasing_edge, Magnet.RELEASE)
+        for g in rnd.groups:
+            self._wait_released(g.index, g.releasing_module, g.releasing_edge)
+        self._mark(first, "disconnect")
+
+        # Morph back, every group at once; then every released pair apart.
+        self._morph_groups(rnd, total, Phase.MORPH_BACK, rnd.released, speed,
+                           {g.index: g.back_targets for g in rnd.groups})
+        self._mark(first, "morph back")
+        measured = self._measured_thetas()
+        tree_r = KinematicTree.build(rnd.released, self._prefer_from(rnd.parents, rnd.released))
+        for g in rnd.groups:
+            dis = g.pair.disconnect
+            gap, _ = edge_alignment(tree_r, measured, dis)
+            if gap < s.separation_mm:
+                raise ExecutionError(f"{where}, step {g.index + 1}: after the release "
+                                     f"{describe(dis)} are only {gap:.1f} mm apart (need "
+                                     f"{s.separation_mm:.1f} mm)", g.index,
+                                     ErrorCode.SEPARATION_FAILED)
+        for g in rnd.groups:
+            self._wait_latch(g.index, g.pair.disconnect, present=False,
+                             what=f"{where}: separation of {describe(g.pair.disconnect)}")
+        self._wait_connections(first, rnd.after.connections)
+        for g in rnd.groups:  # back to normally-on, the edges are apart
+            self._magnet(g.releasing_module, g.releasing_edge, Magnet.HOLD)
+            self._released.remove((g.releasing_module, g.releasing_edge))
+        self._moving = set()
+        self._current = _keep_cells(
+            rnd.after.with_thetas({m: measured[m] for m in rnd.after.modules}), rnd.after)
+        self._parents = dict(rnd.parents)
+        self._publish()
+        self._mark(first, "confirm")
+
+    def _morph_groups(self, rnd: RoundPlan, total: int, phase: Phase, latched: Configuration,
+                      speed: float, targets_by_step: Mapping[int, Mapping[int, float]]) -> None:
+        """Every group's morph at once: each group on its own synchronised (lockstep) schedule,
+        one deadline for the longest; a group's phase is reported until all have arrived."""
+        s = self.settings
+        first = rnd.groups[0].index
+        self._check_cancel(first, phase)
+        self._set_phase(rnd, phase, total)
+        loops = loop_modules(latched)
+        owner = {m: i for i, t in targets_by_step.items() for m in t}
+        targets = {m: th for t in targets_by_step.values() for m, th in t.items()}
+        if not targets:
+            return
+        start = {m: self._read(first, m).theta for m in targets}
+        pending: list[tuple[float, int]] = []
+        speeds: dict[int, float] = {}
+        longest = 0.0
+        for t in targets_by_step.values():
+            if not t:
+                continue
+            g_start = {m: start[m] for m in t}
+            slack = slack_to_take_up_mm(self.wind_dir, g_start, t, s.slack_mm)
+            sched = lockstep_schedule(g_start, t, speed, slack, loops)
+            speeds.update(sched.speeds)
+            pending.extend((sched.delays[m], m) for m in t)
+            longest = max(longest, sched.duration)
+        for m in targets:
+            self.wind_dir[m] = 1 if targets[m] > start[m] else -1
+        pending.sort()
+        t0 = self.io.now()
+        deadline = t0 + longest * s.deadline_factor + s.deadline_margin_s
+        while True:
+            while pending and self.io.now() - t0 >= pending[0][0]:
+                m = pending.pop(0)[1]
+                self.io.send_servo(m, targets[m], speeds[m])
+            measured = {m: self._read(first, m).theta for m in targets}
+            if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
+                break
+            self._check_cancel(first, phase)
+            for i in targets_by_step:
+                self._check_alive(i, sorted(targets_by_step[i]))
+            if self.io.now() > deadline:
+                late = [m for m in sorted(targets) if abs(measured[m] - targets[m]) > s.theta_tol]
+                raise ExecutionError(
+                    f"{self._where(rnd)}, step {owner[late[0]] + 1}: {phase.name.lower()}: "
+                    + ", ".join(f"M{m} at {math.degrees(measured[m]):.1f}° (target "
+                                f"{math.degrees(targets[m]):.1f}°)" for m in late)
+                    + f" after {self.io.now() - t0:.1f} s", owner[late[0]], ErrorCode.TIMEOUT)
+            frac = min(1.0, (self.io.now() - t0) / longest) if longest > 0 else 1.0
+            self._emit(self._round_fb(rnd, total, phase, targets, frac, measured))
+            wait = s.poll_s if not pending else max(0.0, min(s.poll_s, t0 + pending[0][0] - self.io.now()))
+            self.io.wait_update(wait)
+        self._current = self._current.with_thetas(self._measured_thetas())
+        self._emit(self._round_fb(rnd, total, phase, targets, 1.0,
+                                  {m: self._read(first, m).theta for m in targets}), force=True)
+
+    # ---------------------------------------------------------------- feedback
+    @staticmethod
+    def _where(rnd: RoundPlan) -> str:
+        return f"round {rnd.index + 1} (steps {', '.join(str(i + 1) for i in rnd.step_indices)})"
+
+    def _set_phase(self, rnd: RoundPlan, phase: Phase, total: int) -> None:
+        self._group_phases = {g.index: phase for g in rnd.groups}
+        self._emit(self._round_fb(rnd, total, phase, {}, 0.0), force=True)
+
+    def _round_fb(self, rnd: RoundPlan, total: int, phase: Phase, targets: Mapping[int, float],
+                  frac: float, measured: Mapping[int, float] | None = None) -> Feedback:
+        ids = tuple(sorted(targets))
+        meas = measured or {}
+        n = len(rnd.groups)
+        progress = (self._steps_done + n * (_BEFORE[phase] + _W[phase] * frac)) / max(total, 1)
+        g0 = rnd.groups[0]
+        return Feedback(g0.index, total, phase, g0.pair.connect, g0.pair.disconnect, ids,
+                        tuple(targets[m] for m in ids), tuple(meas.get(m, math.nan) for m in ids),
+                        min(1.0, progress))
+
+    def _emit(self, fb: Feedback, force: bool = False) -> None:
+        """Every feedback with the round it belongs to (one-step rounds come from _run_step)."""
+        rnd = getattr(self, "_round", None)
+        if rnd is not None and not isinstance(fb, RoundFeedback):
+            if len(rnd.groups) == 1:
+                self._group_phases = {rnd.groups[0].index: fb.phase}
+            base = {f.name: getattr(fb, f.name) for f in fields(Feedback)}
+            if len(rnd.groups) == 1:  # _run_step's progress counts steps before this one
+                base["progress"] = fb.progress
+            fb = RoundFeedback(**base, round=rnd.index, rounds_total=self._rounds_total,
+                               round_steps=rnd.step_indices,
+                               group_phases=tuple(self._group_phases.get(i, fb.phase)
+                                                  for i in rnd.step_indices))
+        elif rnd is None and not isinstance(fb, RoundFeedback) and fb.phase == Phase.DONE:
+            base = {f.name: getattr(fb, f.name) for f in fields(Feedback)}
+            fb = RoundFeedback(**base, round=max(self._rounds_total - 1, 0),
+                               rounds_total=self._rounds_total)
+        super()._emit(fb, force)

@@ -1,0 +1,131 @@
+"""Rounds on the simulated FleetIO (pure: simulated clock, first-order servos)."""
+from __future__ import annotations
+
+import math
+
+from rhomorph_planner.algorithm import Planner
+from rhomorph_planner.comb import comb_fleet
+from rhomorph_planner.errors import ErrorCode
+from rhomorph_planner.executor import ExecutionSettings, Executor, Magnet, Phase
+from rhomorph_planner.round_executor import RoundExecutor, RoundFeedback
+from rhomorph_planner.rounds import plan_rounds
+
+from test_executor import SimFleet
+
+SETTINGS = ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2)
+
+
+def _teeth_round():  # type: ignore[no-untyped-def]
+    config, teeth = comb_fleet(1)
+    plan = plan_rounds(Planner(), config, [t.forward() for t in teeth])
+    assert [r.step_indices for r in plan.rounds] == [(0, 1)]
+    return config, teeth, plan
+
+
+def _servo_log(fleet: SimFleet, after: float = -1.0) -> list[tuple[float, int, float]]:
+    return [(t, m, th) for t, k, m, th in fleet.log if k == "servo" and t > after]  # type: ignore[misc]
+
+
+def test_a_round_drives_both_groups_at_once_and_releases_after_every_latch() -> None:
+    config, teeth, plan = _teeth_round()
+    fleet = SimFleet(config.thetas())
+    feedback: list = []
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, on_feedback=feedback.append)
+    assert result.success, result.message
+    assert (result.steps_executed, result.steps_total) == (2, 2)
+    assert (result.rounds_executed, result.rounds_total) == (1, 1)
+    assert result.configuration.connections == plan.final.connections
+    # both groups' modules commanded in the first instant
+    first = {m for t, m, _ in _servo_log(fleet) if t < 0.02}
+    assert first == {m for t in teeth for m in (t.g1, t.g2, t.g3)}
+    # every latch (HOLD on both ends of both connects) before the first release
+    magnets = [(m, e) for _, k, m, e in fleet.log if k == "magnet"]
+    i_release = next(i for i, (_, e) in enumerate(magnets) if Magnet.RELEASE in e)  # type: ignore[operator]
+    holds = {m for m, e in magnets[:i_release] if Magnet.HOLD in e}  # type: ignore[operator]
+    assert holds == {m for t in teeth for m in (t.g2, t.g3)}
+    assert sorted(fleet.releases()) == sorted((t.g3, 3) for t in teeth)
+    # feedback names the round, its steps and each group's phase, in order
+    rf = [f for f in feedback if isinstance(f, RoundFeedback) and f.round_steps]
+    assert all(f.round == 0 and f.rounds_total == 1 and f.round_steps == (0, 1) for f in rf)
+    seen = []
+    for f in rf:
+        assert len(set(f.group_phases)) == 1 and len(f.group_phases) == 2
+        if not seen or seen[-1] != f.group_phases[0]:
+            seen.append(f.group_phases[0])
+    assert seen == [Phase.MORPH, Phase.CONNECT, Phase.DISCONNECT, Phase.MORPH_BACK]
+    assert feedback[-1].phase == Phase.DONE and feedback[-1].progress == 1.0
+
+
+def test_a_round_takes_the_time_of_one_step() -> None:
+    config, teeth, plan = _teeth_round()
+    par = SimFleet(config.thetas())
+    assert RoundExecutor(par, SETTINGS).run_rounds(plan).success
+    seq = SimFleet(config.thetas())
+    assert Executor(seq, SETTINGS).run(plan.sequential).success
+    assert par.t < 0.6 * seq.t, (par.t, seq.t)
+
+
+def test_a_fault_in_one_group_holds_every_module_of_every_group() -> None:
+    config, teeth, plan = _teeth_round()
+    fleet = SimFleet(config.thetas())
+    fleet.silent_after[teeth[0].g3] = 0.3  # the upper tooth's G3 stops reporting mid-morph
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan)
+    assert result.code == ErrorCode.MODULE_SILENT and f"M{teeth[0].g3}" in result.message
+    assert result.rounds_executed == 0 and result.steps_executed == 0
+    t_fault = max(t for t, _, _ in _servo_log(fleet)) - 1e-9
+    held = {m: th for t, m, th in _servo_log(fleet, t_fault)}
+    everyone = {m for t in teeth for m in (t.g1, t.g2, t.g3)}
+    assert everyone <= set(held)  # the other tooth holds too
+    for m in everyone - {teeth[0].g3}:  # held where measured, on the way to 120°
+        assert math.radians(90) < held[m] < math.radians(120)
+        assert abs(fleet.th[m] - held[m]) < 1e-9
+    before = dict(fleet.th)
+    fleet.sleep(1.0)  # nothing moves afterwards
+    assert all(abs(fleet.th[m] - before[m]) < 1e-9 for m in everyone)
+    assert fleet.releases() == []
+
+
+def test_a_latch_of_one_group_that_never_confirms_releases_nothing_in_the_round() -> None:
+    config, teeth, plan = _teeth_round()
+    fleet = SimFleet(config.thetas())
+    fleet.latches = frozenset(config.connections | {teeth[1].forward().connect})  # not teeth[0]'s
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan)
+    assert result.code == ErrorCode.LATCH_NOT_CONFIRMED, result.message
+    assert f"M{teeth[0].g2} P1 – M{teeth[0].g3} P0" in result.message
+    assert fleet.releases() == []
+
+
+def test_cancel_mid_round_holds_both_groups() -> None:
+    config, teeth, plan = _teeth_round()
+    fleet = SimFleet(config.thetas())
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, cancel_requested=lambda: fleet.t > 0.3)
+    assert result.code == ErrorCode.CANCELED
+    held = {m for _, m, _ in _servo_log(fleet, 0.3)}
+    assert held == {m for t in teeth for m in (t.g1, t.g2, t.g3)}
+    assert fleet.releases() == []
+
+
+def test_two_rounds_of_two_steps_each_end_where_the_steps_end() -> None:
+    config, teeth = comb_fleet(1)
+    up, down = teeth
+    pairs = [up.forward(), up.reverse(), down.forward(), down.reverse()]
+    plan = plan_rounds(Planner(), config, pairs)
+    fleet = SimFleet(config.thetas())
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan)
+    assert result.success, result.message
+    assert (result.rounds_executed, result.steps_executed) == (2, 4)
+    assert result.configuration.connections == config.connections
+    assert [r for r, _ in result.round_timings] == [0, 1]
+
+
+def test_a_sequential_rounds_plan_runs_like_the_executor() -> None:
+    config, teeth = comb_fleet(1)
+    plan = plan_rounds(Planner(), config, [t.forward() for t in teeth], sequential=True)
+    fleet = SimFleet(config.thetas())
+    feedback: list = []
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, on_feedback=feedback.append)
+    assert result.success and (result.rounds_executed, result.rounds_total) == (2, 2)
+    rounds = [f.round for f in feedback if isinstance(f, RoundFeedback)]
+    assert rounds[0] == 0 and rounds[-1] == 1 and sorted(set(rounds)) == [0, 1]
+    assert all(len(f.group_phases) == 1 for f in feedback
+               if isinstance(f, RoundFeedback) and f.round_steps)
