@@ -77,6 +77,7 @@ class RoundExecutor(Executor):
             return RoundsResult(ok, code, msg, self._steps_done, total, config, self._parents,
                                 self._timings, done_rounds, n_rounds, round_timings)
         try:
+            self._await_ready(plan.sequential)  # every module of every step, before any command
             for rnd in plan.rounds:
                 t0 = self.io.now()
                 self._round = rnd
