@@ -38,8 +38,8 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import SingleThreadedExecutor
 
 from rhomorph_driver import protocol as p
-from rhomorph_driver.command_thread import SpinThread
-from rhomorph_driver.link import histogram_quantile
+from rhomorph_common.threads import SpinThread
+from rhomorph_driver.link_stats import histogram_quantile
 from rhomorph_msgs.msg import ServoCommand
 
 WS = Path(__file__).resolve().parent.parent

@@ -100,23 +100,14 @@ class RosTestNode:
     """An rclpy node in a private context, spun by one executor in a background thread."""
 
     def __init__(self, name: str = "rhomorph_test_client") -> None:
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
+        from rhomorph_common.background import BackgroundNode
 
-        from rhomorph_driver.command_thread import SpinThread
-
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context)
-        self.node = rclpy.create_node(name, context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._spin = SpinThread(self.executor, name="ros-test-node").start()
+        self._bg = BackgroundNode(name, signal_handlers=True, thread_name="ros-test-node")
+        self.context, self.node, self.executor = self._bg.context, self._bg.node, self._bg.executor
 
     def close(self) -> None:
         """Stop spinning and shut the executor down before the context (avoids an abort at exit)."""
-        self._spin.stop()
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self._bg.close()
 
 
 def python() -> str:

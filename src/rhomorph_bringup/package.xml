@@ -9,6 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>rhomorph_msgs</exec_depend>
+  <exec_depend>rhomorph_common</exec_depend>
   <exec_depend>rhomorph_kinematics</exec_depend>
   <exec_depend>rhomorph_driver</exec_depend>
   <exec_depend>rhomorph_planner</exec_depend>

@@ -13,6 +13,7 @@
   <exec_depend>diagnostic_msgs</exec_depend>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>rhomorph_msgs</exec_depend>
+  <exec_depend>rhomorph_common</exec_depend>
   <exec_depend>rhomorph_kinematics</exec_depend>
   <exec_depend>python3-serial</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -20,9 +20,9 @@ setup(
     tests_require=["pytest"],
     entry_points={
         "console_scripts": [
-            "driver = rhomorph_driver.driver_node:main_driver",
-            "fleet = rhomorph_driver.driver_node:main_fleet",
-            "fake_hardware = rhomorph_driver.fake_hardware:main",
+            "driver = rhomorph_driver.main:main_driver",
+            "fleet = rhomorph_driver.main:main_fleet",
+            "fake_hardware = rhomorph_driver.fake.fake_hardware:main",
         ],
     },
 )

@@ -17,6 +17,7 @@
   <exec_depend>action_msgs</exec_depend>
   <exec_depend>unique_identifier_msgs</exec_depend>
   <exec_depend>rhomorph_msgs</exec_depend>
+  <exec_depend>rhomorph_common</exec_depend>
   <exec_depend>rhomorph_kinematics</exec_depend>
   <exec_depend>rhomorph_driver</exec_depend>
   <!-- scenario reconfig: the planner's action and the bringup supervisor/config files -->

@@ -12,7 +12,7 @@
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>rhomorph_msgs</exec_depend>
   <exec_depend>rhomorph_kinematics</exec_depend>
-  <exec_depend>rhomorph_driver</exec_depend>
+  <exec_depend>rhomorph_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-networkx</exec_depend>
   <exec_depend>python3-yaml</exec_depend>

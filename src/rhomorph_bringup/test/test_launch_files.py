@@ -18,7 +18,8 @@ FILES = sorted(LAUNCH_DIR.glob("*.launch.py"))
 
 
 def _declared_params() -> dict[tuple[str, str], set[str]]:
-    from rhomorph_driver.params import LINK_PARAMS, SIM_PARAMS
+    from rhomorph_driver.fake.params import SIM_PARAMS
+    from rhomorph_driver.params import LINK_PARAMS
     from rhomorph_kinematics.node import KinematicsNode
     from rhomorph_planner.planner_node import PARAMS
 

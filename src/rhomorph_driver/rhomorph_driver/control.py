@@ -1,60 +1,17 @@
-"""θ calibration, nominal cable model and the closed θ loop on the AS5600 reading (pure, no rclpy).
+"""θ calibration and the closed θ loop on the AS5600 reading (pure, no rclpy).
 
-Angles in rad unless a name ends in _deg; lengths in mm; servo positions in servo counts
-(4096 per servo output turn, multi-turn). The servo winds the cable on a winch of radius r
-through the bevel pair (winch turns = servo turns * Z2 / Z1); winding shortens the diagonal
-through the θ vertex, L(θ) = 4a cos(θ/2), so θ grows with the servo count.
+Angles in rad unless a name ends in _deg; servo positions in servo counts. The actuator model
+(CableModel, slack_to_take_up) is rhomorph_kinematics.mechanics'.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
 
+from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS, THETA_MAX, THETA_MIN
+from rhomorph_kinematics.mechanics import CableModel, slack_to_take_up
+
 from .errors import CalibrationError, CommandRejectedError
-
-A_MM = 140.0
-THETA_MIN = math.radians(45.0)
-THETA_MAX = math.radians(135.0)
-SERVO_COUNTS_PER_TURN = 4096
-WINCH_RADIUS_MM = 5.0
-GEAR_Z1 = 12  # output (winch) gear teeth
-GEAR_Z2 = 24  # input (servo) gear teeth
-DEFAULT_SLACK_COUNTS = 1500.0  # paper, Discussion: forward/reverse stroke offset
-
-
-def cable_length_mm(theta: float, a_mm: float = A_MM) -> float:
-    """Diagonal length through the θ vertex [mm] for θ [rad]."""
-    return 4.0 * a_mm * math.cos(theta / 2.0)
-
-
-@dataclass(frozen=True)
-class CableModel:
-    """Nominal servo-count <-> θ map (no slack); servo count 0 at θ = 90°."""
-
-    a_mm: float = A_MM
-    winch_radius_mm: float = WINCH_RADIUS_MM
-    z1: int = GEAR_Z1
-    z2: int = GEAR_Z2
-    counts_per_turn: int = SERVO_COUNTS_PER_TURN
-
-    @property
-    def mm_per_count(self) -> float:
-        """Cable wound per servo count [mm]."""
-        return 2.0 * math.pi * self.winch_radius_mm * (self.z2 / self.z1) / self.counts_per_turn
-
-    def counts(self, theta: float) -> float:
-        """Servo counts (relative to θ = 90°) that put the module at θ [rad] with a taut cable."""
-        return (cable_length_mm(math.pi / 2, self.a_mm) - cable_length_mm(theta, self.a_mm)) / self.mm_per_count
-
-    def theta(self, counts: float) -> float:
-        """Inverse of `counts`: θ [rad] (not clamped to the mechanical range)."""
-        length = cable_length_mm(math.pi / 2, self.a_mm) - counts * self.mm_per_count
-        return 2.0 * math.acos(max(-1.0, min(1.0, length / (4.0 * self.a_mm))))
-
-    def counts_per_rad(self, theta: float) -> float:
-        """d(servo counts)/dθ at θ [counts/rad] (= 2a sin(θ/2) / mm_per_count)."""
-        return 2.0 * self.a_mm * math.sin(theta / 2.0) / self.mm_per_count
-
 
 @dataclass(frozen=True)
 class Calibration:
@@ -82,17 +39,6 @@ class Calibration:
         """Raw count (0..counts_per_turn-1) the encoder reads at θ [rad] (inverse of `theta`)."""
         steps = round(theta * self.counts_per_turn / (2.0 * math.pi))
         return (self.zero_offset_count + self.direction * steps) % self.counts_per_turn
-
-
-def slack_to_take_up(last_dir: int, direction: int, slack: float) -> float:
-    """Cable slack (unsigned, same unit as `slack`) a move in `direction` takes up first.
-
-    Against the last winding direction: all of it; the same direction: none; the first move
-    (last_dir 0, the slack's side unknown): half.
-    """
-    if last_dir == 0:
-        return slack / 2.0
-    return slack if direction != last_dir else 0.0
 
 
 def validate_theta_target(theta: float, max_speed: float = 0.0) -> None:

@@ -78,7 +78,7 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
     from rclpy.parameter import Parameter
     from rclpy.qos import qos_profile_sensor_data
 
-    from rhomorph_driver.command_thread import SpinThread
+    from rhomorph_common.threads import SpinThread
     from rhomorph_driver.driver_node import ModuleDriver
     from rhomorph_driver.link import GatewayLink
 

@@ -6,11 +6,13 @@ import random
 
 import pytest
 
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.mechanics import CableModel, cable_length_mm
+
 from rhomorph_driver import protocol as p
-from rhomorph_driver.control import (THETA_MAX, THETA_MIN, CableModel, Calibration, ThetaController,
-                                     cable_length_mm, validate_theta_target)
+from rhomorph_driver.control import Calibration, ThetaController, validate_theta_target
 from rhomorph_driver.errors import CalibrationError, CommandRejectedError
-from rhomorph_driver.sim import PhysicsParams, SimModule
+from rhomorph_driver.fake.sim import PhysicsParams, SimModule
 
 D = math.radians
 

@@ -12,8 +12,8 @@ import pytest
 
 from rhomorph_driver import protocol as p
 from rhomorph_driver.link import GatewayLink, LinkConfig
-from rhomorph_driver.sim import PhysicsParams, RadioParams, SimGateway, build_modules
-from rhomorph_driver.sim_runner import SimRunner
+from rhomorph_driver.fake.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.fake.sim_runner import SimRunner
 from ros_testing import wait_for
 
 

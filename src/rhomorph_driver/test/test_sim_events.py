@@ -15,9 +15,9 @@ from rhomorph_kinematics import tree as tree_module
 from rhomorph_kinematics.configuration import Connection, load_fleet_file
 
 from rhomorph_driver import protocol as p
-from rhomorph_driver.sim import PhysicsParams, RadioParams, SimGateway, build_modules
-from rhomorph_driver.sim_runner import SimRunner
-from rhomorph_driver.world import World
+from rhomorph_driver.fake.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.fake.sim_runner import SimRunner
+from rhomorph_driver.fake.world import World
 
 DATA = Path(__file__).parent / "data"
 D = math.radians

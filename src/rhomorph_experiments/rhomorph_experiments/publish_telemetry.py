@@ -36,14 +36,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         print("publish_telemetry: --modules 1..512, --rate 0.1..1000, --duration > 0", file=sys.stderr)
         return 2
     import rclpy
-    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from rhomorph_common.qos import SENSOR_QOS
 
     from rhomorph_msgs.msg import ModuleTelemetry
 
     rclpy.init()
     node = rclpy.create_node("rhomorph_telemetry_load")
     try:
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+        qos = SENSOR_QOS
         ids = list(range(1, args.modules + 1))
         pubs = {i: node.create_publisher(ModuleTelemetry, f"/rhomorph/module_{i}/telemetry", qos) for i in ids}
         waited = {i: pubs[i] for i in (map(int, args.wait_modules.split(",")) if args.wait_modules else ids)}

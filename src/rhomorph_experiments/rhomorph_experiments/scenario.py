@@ -100,35 +100,28 @@ class FleetClient:
 
     def __init__(self, modules: list[int]) -> None:
         """Create the node and spin it in a thread."""
-        import rclpy
-        from rclpy.executors import SingleThreadedExecutor
-        from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-        from rhomorph_driver.command_thread import SpinThread
+        from rhomorph_common.background import BackgroundNode
+        from rhomorph_common.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 
         from rhomorph_msgs.msg import FleetConfiguration, MagnetCommand, ModuleTelemetry, ServoCommand
 
         self._ServoCommand, self._MagnetCommand = ServoCommand, MagnetCommand
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)
-        self.node = rclpy.create_node("rhomorph_scenario", context=self.context)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self._bg = BackgroundNode("rhomorph_scenario", thread_name="scenario")
+        self.context, self.node = self._bg.context, self._bg.node
+        qos, latched = SENSOR_QOS, LATCHED_QOS
         self.modules = modules
         self.published: dict[str, int] = {}
         self._lock = threading.Lock()
         self.telemetry: dict[int, object] = {}
         self.latches: set[tuple[int, int, int, int]] | None = None
-        self.servo = {m: self.node.create_publisher(ServoCommand, f"/rhomorph/module_{m}/servo_command", qos)
-                      for m in modules}
-        self.magnet = {m: self.node.create_publisher(MagnetCommand, f"/rhomorph/module_{m}/magnet_command", qos)
-                       for m in modules}
+        self.servo = {m: self.node.create_publisher(ServoCommand, f"/rhomorph/module_{m}/servo_command",
+                                                    COMMAND_QOS) for m in modules}
+        self.magnet = {m: self.node.create_publisher(MagnetCommand, f"/rhomorph/module_{m}/magnet_command",
+                                                     COMMAND_QOS) for m in modules}
         for m in modules:
             self.node.create_subscription(ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
                                           lambda msg, m=m: self._on_tel(m, msg), qos)
         self.node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches, latched)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._spin = SpinThread(self.executor, name="scenario").start()
 
     def _on_tel(self, module: int, msg: object) -> None:
         with self._lock:
@@ -203,9 +196,7 @@ class FleetClient:
 
     def close(self) -> None:
         """Stop spinning and shut the executor down before the context."""
-        self._spin.stop()
-        self.node.destroy_node()
-        self.context.try_shutdown()
+        self._bg.close()
 
 
 def run_steps(client: FleetClient, steps: list[Step], procs: Processes, log) -> None:  # type: ignore[no-untyped-def]

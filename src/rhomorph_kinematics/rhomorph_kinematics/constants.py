@@ -30,5 +30,9 @@ FRICTION_EPS_KGCM: Final[float] = 0.84
 """Extra frictional resistance ε at the contact surface [kg·cm] (measured, Sec. III)."""
 G0: Final[float] = 9.80665
 """Standard gravity [m/s²], converts N to kgf."""
+SERVO_COUNTS_PER_TURN: Final[int] = 4096
+"""Servo position counts per servo output turn (multi-turn)."""
+DEFAULT_SLACK_COUNTS: Final[float] = 1500.0
+"""Cable slack: the servo's forward/reverse stroke offset [servo counts] (paper, Discussion)."""
 NUM_EDGES: Final[int] = 4
 """Edges per module."""

@@ -19,7 +19,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 from rclpy.subscription import Subscription
 from rhomorph_msgs.msg import FleetConfiguration
 from rhomorph_msgs.msg import KinematicTree as KinematicTreeMsg
@@ -30,10 +30,6 @@ from . import conversions
 from .configuration import Configuration, load_fleet_file
 from .errors import KinematicsError
 from .tree import KinematicTree
-
-SENSOR_QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-CONFIG_QOS = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 @dataclass
 class _Theta:
@@ -79,7 +75,7 @@ class KinematicsNode(Node):
         self._tree_pub = self.create_publisher(KinematicTreeMsg, "/rhomorph/kinematic_tree", SENSOR_QOS)
         self._pose_pub = self.create_publisher(PoseArray, "/rhomorph/module_poses", SENSOR_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, "/rhomorph/markers", SENSOR_QOS)
-        self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, CONFIG_QOS)
+        self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, LATCHED_QOS)
         fleet_file = str(self.get_parameter("fleet_file").value)
         if fleet_file:
             # a bad file is a start-up error (fail fast, main() exits 2): raises KinematicsError

@@ -19,10 +19,9 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
-from rhomorph_driver.command_thread import SpinThread
+from rhomorph_common.background import BackgroundNode
 from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.executors import SingleThreadedExecutor
-from rclpy.signals import SignalHandlerOptions
 
 from rhomorph_msgs.action import Reconfigure
 
@@ -57,25 +56,15 @@ class ReconfigureClient:
 
     def __init__(self, name: str = "rhomorph_reconfigure_client",
                  context: rclpy.context.Context | None = None) -> None:
-        self._own_context = context is None
-        self.context = context or rclpy.Context()
-        if self._own_context:
-            rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node(name, context=self.context)
+        self._bg = BackgroundNode(name, context=context, thread_name="reconfigure-client")
+        self.context, self.node = self._bg.context, self._bg.node
         self._client = ThreadSafeActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
-        executor = SingleThreadedExecutor(context=self.context)
-        executor.add_node(self.node)
-        self._spin = SpinThread(executor, name="reconfigure-client").start()
         self._goal_handle = None
         self._send_future = None
 
     def close(self) -> None:
         """Stop spinning and release the context."""
-        self._spin.stop()
-        self._client.destroy()
-        self.node.destroy_node()
-        if self._own_context:
-            self.context.try_shutdown()
+        self._bg.close(before_node=self._client.destroy)
 
     def wait_for_server(self, timeout: float) -> None:
         """Raise ClientError if the action server does not appear within `timeout` s."""

@@ -11,7 +11,7 @@ from rhomorph_msgs.action import Reconfigure
 
 from .algorithm import Pair
 from .errors import ErrorCode, PlanningError
-from .executor import Feedback
+from .fleet_io import Feedback
 
 
 def connection_to_msg(c: Connection) -> rm.Connection:

@@ -6,262 +6,29 @@ confirms a connection from FK of the measured θ (and the latch source, when the
 before it releases anything, and checks the separation after a release. Any fault or a
 cancel ends in a safe stop: every moving module is told to hold its measured θ and no
 magnet is ever released afterwards (a release not yet separated is set back to HOLD).
-Times in s (FleetIO.now clock), angles in rad.
+Times in s (FleetIO.now clock), angles in rad. The fleet interface and the value types are
+in fleet_io, the morph timing in timing.
 """
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, field
-from enum import IntEnum
-from typing import Protocol
 
-import networkx as nx
-
-from rhomorph_driver.control import DEFAULT_SLACK_COUNTS, CableModel, slack_to_take_up
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection
-from rhomorph_kinematics.constants import A_MM, THETA_MAX, THETA_MIN
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
 from .errors import ErrorCode, ExecutionError
-
-
-class Phase(IntEnum):
-    """Mirror of the Reconfigure feedback PHASE_* constants."""
-
-    PLANNING = 0
-    MORPH = 1
-    CONNECT = 2
-    DISCONNECT = 3
-    MORPH_BACK = 4
-    DONE = 5
-
-
-class Magnet(IntEnum):
-    """Mirror of MagnetCommand KEEP / HOLD / RELEASE."""
-
-    KEEP = 0
-    HOLD = 1
-    RELEASE = 2
-
-
-@dataclass(frozen=True)
-class ThetaReading:
-    """A measured θ [rad] and when it arrived [s, FleetIO.now clock]."""
-
-    theta: float
-    stamp: float
-
-
-class FleetIO(Protocol):
-    """What the executor needs from the fleet (the ROS node implements it over topics)."""
-
-    def now(self) -> float:
-        """Monotonic time [s]."""
-
-    def sleep(self, seconds: float) -> None:
-        """Wait `seconds` [s]."""
-
-    def wait_update(self, seconds: float) -> None:
-        """Wait at most `seconds` [s], less when new telemetry or latch data arrives."""
-
-    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
-        """Command module θ to `target_theta` [rad] at most `max_speed` [rad/s] (> 0)."""
-
-    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
-        """Command the four connectors P0..P3 of a module (KEEP/HOLD/RELEASE each)."""
-
-    def theta(self, module: int) -> ThetaReading | None:
-        """Latest measured θ of a module, or None if nothing arrived yet."""
-
-    def latched(self) -> frozenset[Connection] | None:
-        """Latched connections reported by a latch sensor (None: no such source)."""
-
-    def magnets(self, module: int) -> tuple[bool, ...] | None:
-        """Holding state of P0..P3 in the module's latest telemetry (None: nothing reported)."""
-
-
-@dataclass(frozen=True)
-class ExecutionSettings:
-    """Tolerances and deadlines of execution (rad, rad/s, s, mm, deg)."""
-
-    max_speed: float = 0.5
-    theta_tol: float = math.radians(0.5)
-    slack_mm: float = DEFAULT_SLACK_COUNTS * CableModel().mm_per_count  # the drivers' default
-    deadline_factor: float = 1.5
-    deadline_margin_s: float = 2.0
-    silent_timeout_s: float = 1.5
-    # before the first command: how long to wait for every involved module's first fresh
-    # telemetry (and the latch source's first message) before aborting NOT_READY; a goal sent
-    # right after bringup may come before the planner's subscriptions are matched (DDS
-    # discovery takes seconds on a loaded machine), which is not a module gone silent
-    ready_timeout_s: float = 15.0
-    require_latch_source: bool = False  # readiness includes a first message of the latch source
-    align_tol_mm: float = 5.0
-    align_tol_deg: float = 3.0
-    separation_mm: float = 15.0
-    latch_timeout_s: float = 2.0
-    magnet_switch_s: float = 0.05  # wait after a release when the module does not report it
-    magnet_settle_s: float = 0.005  # after the module reports the release: the field decays
-    poll_s: float = 0.005
-    feedback_period_s: float = 0.1
-
-
-@dataclass(frozen=True)
-class Feedback:
-    """Progress of a running goal (module ids with target / measured θ [rad])."""
-
-    step: int
-    steps_total: int
-    phase: Phase
-    pair_connect: Connection | None
-    pair_disconnect: Connection | None
-    module_ids: tuple[int, ...] = ()
-    target_theta: tuple[float, ...] = ()
-    measured_theta: tuple[float, ...] = ()
-    progress: float = 0.0
-
-
-@dataclass
-class ExecutionResult:
-    """Outcome: the code, a message naming step and modules, the real configuration."""
-
-    success: bool
-    code: ErrorCode
-    message: str
-    steps_executed: int
-    steps_total: int
-    configuration: Configuration
-    parents: Mapping[int, Connection | None] = field(default_factory=dict)
-    timings: list[tuple[int, str, float]] = field(default_factory=list)  # (step, phase, s)
+from .fleet_io import ExecutionResult, ExecutionSettings, Feedback, FleetIO, Magnet, Phase, ThetaReading
+from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
 
 
 # weights of the phases in the progress bar (sum 1)
 _W = {Phase.MORPH: 0.4, Phase.CONNECT: 0.1, Phase.DISCONNECT: 0.1, Phase.MORPH_BACK: 0.4}
 _BEFORE = {Phase.MORPH: 0.0, Phase.CONNECT: 0.4, Phase.DISCONNECT: 0.5, Phase.MORPH_BACK: 0.6}
-
-
-def _cable_speed_mm_s(max_speed: float) -> float:
-    """Cable winding speed [mm/s] that moves θ at `max_speed` [rad/s] at θ = 90° (|dL/dθ| = 2a sin(θ/2))."""
-    return max_speed * 2.0 * A_MM * math.sin(math.pi / 4.0)
-
-
-def slack_to_take_up_mm(last_dir: Mapping[int, int], start: Mapping[int, float],
-                        targets: Mapping[int, float], slack_mm: float) -> dict[int, float]:
-    """Cable slack [mm of cable-equivalent servo travel] each module's servo must take up first.
-
-    The drivers' own rule (rhomorph_driver.control.slack_to_take_up) on the planner's record
-    of each module's last commanded direction.
-    """
-    return {m: slack_to_take_up(last_dir.get(m, 0), 1 if target > start[m] else -1, slack_mm)
-            for m, target in targets.items()}
-
-
-def _cable_travel_mm(start: Mapping[int, float], targets: Mapping[int, float]) -> dict[int, float]:
-    """|L(target) - L(start)| per module [mm]: how far each cable winds."""
-    return {m: abs(mechanics.cable_length_mm(targets[m]) - mechanics.cable_length_mm(start[m])) for m in targets}
-
-
-def _theta_speed(cable_speed_mm_s: float, theta: float) -> float:
-    """The θ speed limit [rad/s] at `theta` that winds the cable at `cable_speed_mm_s`
-    (dL/dθ = -2a sin(θ/2)); at least 1e-3 (0 would mean the module's default speed)."""
-    return max(cable_speed_mm_s / (2.0 * A_MM * math.sin(theta / 2.0)), 1e-3)
-
-
-def synchronised_speeds(start: Mapping[int, float], targets: Mapping[int, float],
-                        max_speed: float, slack_mm: Mapping[int, float] | None = None
-                        ) -> tuple[dict[int, float], float]:
-    """Per-module θ speed limits [rad/s, at each start θ] so every module arrives at once, and
-    the duration [s].
-
-    A module's servo winds its cable at a constant speed (the driver turns a θ speed at the
-    start θ into a constant servo speed), so arrival is synchronised in cable length
-    L(θ) = 4a cos(θ/2): the module with the longest cable travel winds at the speed limit
-    (`max_speed` read as the θ speed at 90°), the others slower, all for the same duration.
-
-    Servo travel that only takes up cable slack (`slack_mm`, see slack_to_take_up_mm) counts
-    as travel: without it, a short move after a reversal crawled through its slack at the
-    short move's low speed and arrived long after the others.
-    """
-    slack = slack_mm or {}
-    travel = {m: t + slack.get(m, 0.0) for m, t in _cable_travel_mm(start, targets).items()}
-    longest = max(travel.values(), default=0.0)
-    if longest <= 1e-9:
-        return {m: max_speed for m in targets}, 0.0
-    duration = longest / _cable_speed_mm_s(max_speed)
-    return {m: _theta_speed(travel[m] / duration, start[m]) for m in targets}, duration
-
-
-def loop_modules(config: Configuration) -> set[int]:
-    """Modules on a closed loop of latched connections: the ends of every connection that is
-    not a bridge of the connection graph."""
-    bridges = {frozenset(e) for e in nx.bridges(config.graph())}
-    return {m for c in config.connections if frozenset((c.module_a, c.module_b)) not in bridges
-            for m in (c.module_a, c.module_b)}
-
-
-@dataclass(frozen=True)
-class MorphSchedule:
-    """When to command each module [s after the first command], at which θ speed limit
-    [rad/s, at its start θ], and the morph's duration [s]."""
-
-    speeds: dict[int, float]
-    delays: dict[int, float]
-    duration: float
-
-
-def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], max_speed: float,
-                      slack_mm: Mapping[int, float], lockstep: set[int],
-                      ratio_cap: float = 1.0, min_travel_mm: float = 1.0) -> MorphSchedule:
-    """synchronised_speeds, plus lockstep for the modules of a closed loop.
-
-    The modules of a latched loop must move together all the way, not only arrive at
-    once: the dry run proved the cable path (every cable winding linearly, at one common
-    fraction), and a loop whose modules leave that path is pulled apart. A module that
-    reverses first takes up its cable slack while θ stands still; when every module starts
-    at once, the others move θ during that time and the loop opens (15.7 mm in the μ → F
-    demonstration's step 2; the simulator tore the latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the
-    phase: module m winds its θ travel T_m over τ = D − t_s and is commanded S_m / v_m before
-    t_s (S_m its slack, v_m = T_m / τ), the one with the largest S/T first, at once. With
-    r = max S/T, t_s = r τ, and D grows only if the loop's fastest module would otherwise
-    exceed the speed limit. A module with S/T above `ratio_cap` (a short move after a
-    reversal) would make the loop crawl; it keeps the plain synchronised schedule.
-    """
-    speeds, duration = synchronised_speeds(start, targets, max_speed, slack_mm)
-    delays = {m: 0.0 for m in targets}
-    travel = _cable_travel_mm(start, targets)
-    ratio = {m: slack_mm.get(m, 0.0) / travel[m] for m in targets if travel[m] > min_travel_mm}
-    group = [m for m in targets if m in lockstep and m in ratio and ratio[m] <= ratio_cap]
-    if len(group) < 2 or duration <= 0.0:
-        return MorphSchedule(speeds, delays, duration)
-    r = max(ratio[m] for m in group)
-    v_max = _cable_speed_mm_s(max_speed)
-    need = max(travel[m] for m in group) / v_max * (1.0 + r)
-    if need > duration:  # the loop sets the pace: every other module slows to arrive with it
-        for m in targets:
-            if m not in group:
-                speeds[m] *= duration / need
-        duration = need
-    tau = duration / (1.0 + r)
-    for m in group:
-        speeds[m] = _theta_speed(travel[m] / tau, start[m])
-        delays[m] = tau * (r - ratio[m])
-    return MorphSchedule(speeds, delays, duration)
-
-
-def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:
-    """Lower bound of a plan's execution [s]: synchronised cable travel at the speed limit
-    (no acceleration, no slack) + one magnet switch for the latch and one for the release."""
-    total = 0.0
-    for step in plan.steps:
-        start = step.before.thetas()
-        total += synchronised_speeds(start, step.morph_targets, max_speed)[1]
-        total += synchronised_speeds(dict(step.morph_targets), step.back_targets, max_speed)[1]
-        total += 2.0 * magnet_switch_s
-    return total
 
 
 class Executor:

@@ -23,18 +23,20 @@ from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 
-from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
-from rhomorph_driver.control import DEFAULT_SLACK_COUNTS, CableModel
+from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
 from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS
+from rhomorph_kinematics.mechanics import CableModel
 from rhomorph_msgs import msg as rm
 from rhomorph_msgs.action import Reconfigure
 
 from . import conversions
 from .algorithm import Planner, PlannerSettings
 from .errors import ErrorCode, PlannerError, PlanningError
-from .executor import ExecutionSettings, Executor, Feedback, Magnet, ThetaReading
+from .executor import Executor
+from .fleet_io import ExecutionSettings, Feedback, Magnet, ThetaReading
 from .persistence import load_configuration, save_configuration
 
 
@@ -79,12 +81,6 @@ PARAMS: dict[str, Param] = {
     "publish_period_s": Param(1.0, "period of re-publishing /rhomorph/configuration [s]",
                               0.05, 60.0),
 }
-
-_SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                         depth=10, durability=DurabilityPolicy.VOLATILE)
-_LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST,
-                          depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL)
-
 
 class ParameterError(ValueError):
     """A parameter value outside its declared range or meaning."""
@@ -152,7 +148,7 @@ class PlannerNode(Node):
         sensors = MutuallyExclusiveCallbackGroup()
         # telemetry (every module at 50 Hz) on its own static wait set: through the executor
         # each message cost a Python wait-set rebuild that fought the dry run for the GIL
-        # (the dry run of (b) took 0.1-1.9 s instead of 0.1 s; see rhomorph_driver.command_thread)
+        # (the dry run of (b) took 0.1-1.9 s instead of 0.1 s; see rhomorph_common.threads)
         streams = ThreadServedCallbackGroup()
         self.stream_subscriptions = []
         self._action_group = ReentrantCallbackGroup()
@@ -165,13 +161,13 @@ class PlannerNode(Node):
                                                          10)
             self.stream_subscriptions.append(self.create_subscription(
                 rm.ModuleTelemetry, f"{ns}/telemetry", lambda msg, m=m: self._on_telemetry(m, msg),
-                _SENSOR_QOS, callback_group=streams))
+                SENSOR_QOS, callback_group=streams))
         if self._p["latch_source"] == "ground_truth":
             self.stream_subscriptions.append(self.create_subscription(
                 rm.FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches,
-                _SENSOR_QOS, callback_group=streams))
+                SENSOR_QOS, callback_group=streams))
         self._config_pub = self.create_publisher(rm.FleetConfiguration, "/rhomorph/configuration",
-                                                 _LATCHED_QOS)
+                                                 LATCHED_QOS)
         self._publish_configuration()
         self.create_timer(float(self._p["publish_period_s"]), self._publish_configuration,
                           callback_group=sensors)

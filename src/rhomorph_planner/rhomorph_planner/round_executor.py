@@ -22,8 +22,9 @@ from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import describe, edge_alignment
 from .errors import ErrorCode, ExecutionError
-from .executor import (_BEFORE, _W, ExecutionResult, Executor, Feedback, Magnet, Phase,
-                       _keep_cells, lockstep_schedule, loop_modules, slack_to_take_up_mm)
+from .executor import _BEFORE, _W, Executor, _keep_cells
+from .fleet_io import ExecutionResult, Feedback, Magnet, Phase
+from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
 from .rounds import RoundPlan, RoundsPlan
 
 

@@ -9,8 +9,9 @@ from rhomorph_kinematics.configuration import Connection
 
 from rhomorph_planner.algorithm import Planner
 from rhomorph_planner.errors import ErrorCode
-from rhomorph_planner.executor import (ExecutionSettings, Executor, Magnet, ThetaReading,
-                                       physical_minimum_s, synchronised_speeds)
+from rhomorph_planner.executor import Executor
+from rhomorph_planner.fleet_io import ExecutionSettings, Magnet, ThetaReading
+from rhomorph_planner.timing import physical_minimum_s, synchronised_speeds
 
 from planner_fleets import PAIR_A, demo, three
 
@@ -229,7 +230,7 @@ def test_mu_to_f_runs_on_the_simulated_fleet_with_fk_confirmation() -> None:
 def test_synchronised_speeds_count_the_slack_a_module_takes_up() -> None:
     from rhomorph_kinematics.mechanics import cable_length_mm
 
-    from rhomorph_planner.executor import slack_to_take_up_mm
+    from rhomorph_planner.timing import slack_to_take_up_mm
 
     start = {1: math.radians(90), 2: math.radians(100), 3: math.radians(100)}
     target = {1: math.radians(120), 2: math.radians(95), 3: math.radians(105)}
@@ -248,7 +249,7 @@ def test_synchronised_speeds_count_the_slack_a_module_takes_up() -> None:
 
 
 def test_loop_modules_are_the_ends_of_connections_on_a_cycle() -> None:
-    from rhomorph_planner.executor import loop_modules
+    from rhomorph_planner.timing import loop_modules
 
     assert loop_modules(three()) == set()  # an L: a tree
     assert loop_modules(three().connect(PAIR_A.connect)) == {1, 2, 3}  # the closed triangle
@@ -263,7 +264,7 @@ def test_lockstep_moves_a_loop_through_theta_together() -> None:
     M6 (not on the loop) keeps the plain synchronised schedule; the phase is not longer."""
     from rhomorph_kinematics.mechanics import cable_length_mm
 
-    from rhomorph_planner.executor import lockstep_schedule, loop_modules, slack_to_take_up_mm
+    from rhomorph_planner.timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
 
     config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
     step = Planner().plan(config, pairs).steps[1]
@@ -296,7 +297,7 @@ def test_lockstep_moves_a_loop_through_theta_together() -> None:
 
 def test_lockstep_leaves_a_short_move_after_a_reversal_alone() -> None:
     """A loop module whose slack exceeds ratio_cap × its travel would make the loop crawl."""
-    from rhomorph_planner.executor import lockstep_schedule
+    from rhomorph_planner.timing import lockstep_schedule
 
     start = {1: math.radians(90), 2: math.radians(90)}
     targets = {1: math.radians(110), 2: math.radians(92)}  # M2: ~3.5 mm of travel, 23 mm slack

@@ -6,7 +6,8 @@ import math
 from rhomorph_planner.algorithm import Planner
 from rhomorph_planner.comb import comb_fleet
 from rhomorph_planner.errors import ErrorCode
-from rhomorph_planner.executor import ExecutionSettings, Executor, Magnet, Phase
+from rhomorph_planner.executor import Executor
+from rhomorph_planner.fleet_io import ExecutionSettings, Magnet, Phase
 from rhomorph_planner.round_executor import RoundExecutor, RoundFeedback
 from rhomorph_planner.rounds import plan_rounds
 

@@ -17,9 +17,12 @@ import random
 from collections import OrderedDict, deque
 from dataclasses import dataclass, field
 
-from . import protocol as p
-from .control import THETA_MAX, THETA_MIN, Calibration, CableModel
-from .errors import SimulationError
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.mechanics import CableModel
+
+from .. import protocol as p
+from ..control import Calibration
+from ..errors import SimulationError
 
 
 @dataclass

@@ -16,8 +16,8 @@ import time
 import tty
 from collections.abc import Callable
 
-from .errors import SimulationError
-from .fleet_config import write_ports_file
+from ..errors import SimulationError
+from ..fleet_config import write_ports_file
 from .sim import SimGateway, SimModule
 from .world import World
 

@@ -1,4 +1,4 @@
-"""Threads serving rclpy entities. CommandThread: a fixed set of subscriptions (the drivers'
+"""Threads serving rclpy entities (and received_monotonic, the reception time of a message). CommandThread: a fixed set of subscriptions (the drivers'
 commands, the planner's telemetry) from one static wait set. SpinThread: an executor in a
 background thread that can be stopped safely. PeriodicThread: a periodic callback that keeps
 the executor asleep.
@@ -33,6 +33,20 @@ from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.subscription import Subscription
 
 
+def received_monotonic(info: object) -> float:
+    """time.monotonic() at which the middleware received a message (rclpy message info).
+
+    The command latency is counted from there, not from the callback's start, so the time a
+    message waits in the process for the executor counts too. Falls back to "now" when the
+    RMW gives no reception time.
+    """
+    now_mono, now_ns = time.monotonic(), time.time_ns()
+    received = info.get("received_timestamp", 0) if isinstance(info, dict) else 0
+    if not received or received > now_ns:
+        return now_mono
+    return now_mono - (now_ns - received) * 1e-9
+
+
 class ThreadServedCallbackGroup(CallbackGroup):
     """Callback group whose entities executors skip: a CommandThread serves them."""
 
@@ -64,7 +78,7 @@ class CommandThread:
                 raise ValueError(f"subscription {sub.topic_name} is not in a ThreadServedCallbackGroup: "
                                  "an executor would take its messages too")
         self._context = context
-        self._log = logger or logging.getLogger("rhomorph_driver.commands")
+        self._log = logger or logging.getLogger("rhomorph_common.commands")
         self._stop = threading.Event()
         self._wake = GuardCondition(None, None, context)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
@@ -199,7 +213,7 @@ class PeriodicThread:
             raise ValueError(f"period_s must be > 0, got {period_s}")
         self._fn = fn
         self.period_s = period_s
-        self._log = logger or logging.getLogger("rhomorph_driver.periodic")
+        self._log = logger or logging.getLogger("rhomorph_common.periodic")
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self.ticks = 0

@@ -22,16 +22,17 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rhomorph_common.params import declare
+from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 from rhomorph_kinematics.configuration import load_fleet_file
 from rhomorph_kinematics.errors import KinematicsError
 
 from rhomorph_msgs.msg import Connection as ConnectionMsg
 from rhomorph_msgs.msg import FleetConfiguration, ModuleState
 
-from .errors import DriverError, SimulationError
-from .fleet_config import load_driver_config
-from .params import SIM_PARAMS, declare
+from ..errors import DriverError, SimulationError
+from ..fleet_config import load_driver_config
+from .params import SIM_PARAMS
 from .sim import PhysicsParams, RadioParams, SimGateway, build_modules
 from .sim_runner import SimRunner
 from .world import World
@@ -70,9 +71,7 @@ class FakeHardware(Node):
                              str(self.p["ports_file"]), on_event=lambda s: self.get_logger().info(s),
                              on_latch_change=self._latch_wake.trigger)
         self._apply_faults(self.p)
-        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
-        latch_qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                               durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        qos, latch_qos = SENSOR_QOS, LATCHED_QOS
         self._gt_pub = self.create_publisher(PoseArray, "/rhomorph/ground_truth", qos)
         self._latch_pub = self.create_publisher(FleetConfiguration, "/rhomorph/ground_truth_latches", latch_qos)
         self._status_pub = self.create_publisher(DiagnosticArray, "/rhomorph/fake_hardware/status", qos)

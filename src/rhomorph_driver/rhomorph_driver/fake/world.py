@@ -16,10 +16,9 @@ import networkx as nx
 import numpy as np
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
 from rhomorph_kinematics.contacts import find_contacts
 from rhomorph_kinematics.tree import KinematicTree, connection_residual
-
-from .control import THETA_MAX, THETA_MIN
 
 Frame = np.ndarray  # 3x3 SE(2), base frame, mm
 

@@ -1,16 +1,11 @@
 """CommandThread over real DDS: it, not the executor, delivers the commands; it stops cleanly.
-
-Also the latency histogram the drivers publish in their diagnostics (pure).
-"""
+SpinThread and PeriodicThread start, serve and stop without racing the executor's shutdown."""
 from __future__ import annotations
 
-import math
 import threading
 import time
 
 import pytest
-
-from rhomorph_driver.link import histogram_quantile, latency_bin, latency_bin_upper_s
 
 
 def _wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
@@ -69,7 +64,7 @@ def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ro
     import rclpy
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+    from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
 
     node = rclpy.create_node("cmd_thread_rt_test", context=ros_context)
     got: list[tuple[int, int]] = []
@@ -101,7 +96,7 @@ def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ro
 
 _REFUSED_SCRIPT = """
 import time, rclpy
-from rhomorph_driver.command_thread import CommandThread
+from rhomorph_common.threads import CommandThread
 ctx = rclpy.Context(); rclpy.init(context=ctx)
 t = CommandThread([], ctx, name="cmd-refused", rt_priority=7); t.start()
 deadline = time.monotonic() + 10
@@ -136,8 +131,8 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import CommandThread, SpinThread, ThreadServedCallbackGroup
-    from rhomorph_driver.driver_node import received_monotonic
+    from rhomorph_common.threads import CommandThread, SpinThread, ThreadServedCallbackGroup
+    from rhomorph_common.threads import received_monotonic
 
     node = rclpy.create_node("cmd_thread_test", context=ros_context)
     got: list[tuple[int, str, float, float]] = []
@@ -173,7 +168,7 @@ def test_command_thread_stops_on_context_shutdown(ros_context) -> None:  # type:
     import rclpy
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import CommandThread, ThreadServedCallbackGroup
+    from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
 
     node = rclpy.create_node("cmd_thread_stop", context=ros_context)
     sub = node.create_subscription(Int32, "cmd_stop_topic", lambda m, i: None, 10,
@@ -190,7 +185,7 @@ def test_command_thread_refuses_a_subscription_an_executor_would_also_take(ros_c
     import rclpy
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import CommandThread
+    from rhomorph_common.threads import CommandThread
 
     node = rclpy.create_node("cmd_thread_refuse", context=ros_context)
     sub = node.create_subscription(Int32, "cmd_refuse_topic", lambda m: None, 10)
@@ -200,7 +195,7 @@ def test_command_thread_refuses_a_subscription_an_executor_would_also_take(ros_c
 
 
 def test_received_monotonic_falls_back_to_now_without_a_reception_time() -> None:
-    from rhomorph_driver.driver_node import received_monotonic
+    from rhomorph_common.threads import received_monotonic
 
     for info in (None, {}, {"received_timestamp": 0}, {"received_timestamp": time.time_ns() + 10 ** 12}):
         t = received_monotonic(info)
@@ -209,32 +204,12 @@ def test_received_monotonic_falls_back_to_now_without_a_reception_time() -> None
     assert 0.04 < time.monotonic() - t < 0.2
 
 
-def test_latency_histogram_bins_and_pooled_quantile() -> None:
-    assert latency_bin(0.0) == 0
-    assert latency_bin(49e-6) == 0 and latency_bin(51e-6) == 1
-    assert latency_bin(4.99e-3) == 99 and latency_bin(5.0e-3) == 100
-    assert latency_bin(5.5e-3) == 100 and latency_bin(6.1e-3) == 101
-    assert latency_bin(1.0) == 145 and latency_bin_upper_s(145) == math.inf
-    for lat in (1e-5, 3.3e-4, 1.9e-3, 4.97e-3, 7.2e-3, 0.0449):  # a bin's upper edge bounds its values
-        b = latency_bin(lat)
-        assert lat < latency_bin_upper_s(b)
-        assert b == 0 or lat >= latency_bin_upper_s(b - 1)
-    # two links pooled: 990 fast commands on one, 10 slow ones on the other
-    fast = {latency_bin(3.2e-4): 990}
-    slow = {latency_bin(8e-3): 10}
-    pooled = {**fast, **slow}
-    assert histogram_quantile(pooled, 0.99) == pytest.approx(3.5e-4)
-    assert histogram_quantile(pooled, 0.995) == pytest.approx(9e-3)
-    assert histogram_quantile(slow, 0.5) == pytest.approx(9e-3)
-    assert math.isnan(histogram_quantile({}, 0.99))
-
-
 def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(ros_context) -> None:  # type: ignore[no-untyped-def]
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int32
 
-    from rhomorph_driver.command_thread import SpinThread
+    from rhomorph_common.threads import SpinThread
 
     node = rclpy.create_node("spin_thread_test", context=ros_context)
     got: list[int] = []
@@ -260,7 +235,7 @@ def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(r
 
 
 def test_periodic_thread_ticks_at_its_period_and_does_not_burst_after_a_stall() -> None:
-    from rhomorph_driver.command_thread import PeriodicThread
+    from rhomorph_common.threads import PeriodicThread
 
     times: list[float] = []
     stall = threading.Event()
@@ -283,7 +258,7 @@ def test_periodic_thread_ticks_at_its_period_and_does_not_burst_after_a_stall() 
 
 
 def test_periodic_thread_survives_a_failing_tick_and_stops_with_its_context(ros_context) -> None:  # type: ignore[no-untyped-def]
-    from rhomorph_driver.command_thread import PeriodicThread
+    from rhomorph_common.threads import PeriodicThread
 
     calls: list[int] = []
 
@@ -301,25 +276,3 @@ def test_periodic_thread_survives_a_failing_tick_and_stops_with_its_context(ros_
     assert len(calls) == n
     with pytest.raises(ValueError, match="period_s"):
         PeriodicThread(tick, 0.0)
-
-
-def test_driver_nodes_leave_the_executor_without_periodic_work(ros_context) -> None:  # type: ignore[no-untyped-def]
-    """No timer on a driver node: an executor wake-up walks every entity of every node with the
-    GIL held (1.2 ms in a 20-module fleet), and commands waited behind it."""
-    from diagnostic_msgs.msg import DiagnosticStatus
-
-    from rhomorph_driver.control import Calibration
-    from rhomorph_driver.driver_node import ModuleDriver, _calibration_overrides
-    from rhomorph_driver.link import GatewayLink, LinkConfig
-
-    link = GatewayLink("gw0", ["/dev/null"], LinkConfig(baud=1000000))
-    node = ModuleDriver(link, 3, _calibration_overrides(Calibration(), 3), context=ros_context)
-    try:
-        assert list(node.timers) == []
-        sent: list[object] = []
-        node._diag_pub.publish = sent.append  # what the diagnostics thread would publish
-        node.publish_diagnostics()
-        assert sent and sent[0].status[0].name == "rhomorph_driver: module_3"
-        assert sent[0].status[0].level == DiagnosticStatus.ERROR  # the link never connected
-    finally:
-        node.destroy_node()

@@ -1,0 +1,129 @@
+"""What the executor needs from the fleet (FleetIO) and the values it takes and gives: phases,
+magnet actions, θ readings, settings, feedback, the result (pure, no rclpy).
+
+The ROS node implements FleetIO over the per-module topics; the executor's tests over a
+simulated clock. Times in s (FleetIO.now clock), angles in rad.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import IntEnum
+from typing import Protocol
+
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS
+from rhomorph_kinematics.mechanics import CableModel
+
+from .errors import ErrorCode
+
+
+class Phase(IntEnum):
+    """Mirror of the Reconfigure feedback PHASE_* constants."""
+
+    PLANNING = 0
+    MORPH = 1
+    CONNECT = 2
+    DISCONNECT = 3
+    MORPH_BACK = 4
+    DONE = 5
+
+
+class Magnet(IntEnum):
+    """Mirror of MagnetCommand KEEP / HOLD / RELEASE."""
+
+    KEEP = 0
+    HOLD = 1
+    RELEASE = 2
+
+
+@dataclass(frozen=True)
+class ThetaReading:
+    """A measured θ [rad] and when it arrived [s, FleetIO.now clock]."""
+
+    theta: float
+    stamp: float
+
+
+class FleetIO(Protocol):
+    """What the executor needs from the fleet (the ROS node implements it over topics)."""
+
+    def now(self) -> float:
+        """Monotonic time [s]."""
+
+    def sleep(self, seconds: float) -> None:
+        """Wait `seconds` [s]."""
+
+    def wait_update(self, seconds: float) -> None:
+        """Wait at most `seconds` [s], less when new telemetry or latch data arrives."""
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        """Command module θ to `target_theta` [rad] at most `max_speed` [rad/s] (> 0)."""
+
+    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
+        """Command the four connectors P0..P3 of a module (KEEP/HOLD/RELEASE each)."""
+
+    def theta(self, module: int) -> ThetaReading | None:
+        """Latest measured θ of a module, or None if nothing arrived yet."""
+
+    def latched(self) -> frozenset[Connection] | None:
+        """Latched connections reported by a latch sensor (None: no such source)."""
+
+    def magnets(self, module: int) -> tuple[bool, ...] | None:
+        """Holding state of P0..P3 in the module's latest telemetry (None: nothing reported)."""
+
+
+@dataclass(frozen=True)
+class ExecutionSettings:
+    """Tolerances and deadlines of execution (rad, rad/s, s, mm, deg)."""
+
+    max_speed: float = 0.5
+    theta_tol: float = math.radians(0.5)
+    slack_mm: float = DEFAULT_SLACK_COUNTS * CableModel().mm_per_count  # the drivers' default
+    deadline_factor: float = 1.5
+    deadline_margin_s: float = 2.0
+    silent_timeout_s: float = 1.5
+    # before the first command: how long to wait for every involved module's first fresh
+    # telemetry (and the latch source's first message) before aborting NOT_READY; a goal sent
+    # right after bringup may come before the planner's subscriptions are matched (DDS
+    # discovery takes seconds on a loaded machine), which is not a module gone silent
+    ready_timeout_s: float = 15.0
+    require_latch_source: bool = False  # readiness includes a first message of the latch source
+    align_tol_mm: float = 5.0
+    align_tol_deg: float = 3.0
+    separation_mm: float = 15.0
+    latch_timeout_s: float = 2.0
+    magnet_switch_s: float = 0.05  # wait after a release when the module does not report it
+    magnet_settle_s: float = 0.005  # after the module reports the release: the field decays
+    poll_s: float = 0.005
+    feedback_period_s: float = 0.1
+
+
+@dataclass(frozen=True)
+class Feedback:
+    """Progress of a running goal (module ids with target / measured θ [rad])."""
+
+    step: int
+    steps_total: int
+    phase: Phase
+    pair_connect: Connection | None
+    pair_disconnect: Connection | None
+    module_ids: tuple[int, ...] = ()
+    target_theta: tuple[float, ...] = ()
+    measured_theta: tuple[float, ...] = ()
+    progress: float = 0.0
+
+
+@dataclass
+class ExecutionResult:
+    """Outcome: the code, a message naming step and modules, the real configuration."""
+
+    success: bool
+    code: ErrorCode
+    message: str
+    steps_executed: int
+    steps_total: int
+    configuration: Configuration
+    parents: Mapping[int, Connection | None] = field(default_factory=dict)
+    timings: list[tuple[int, str, float]] = field(default_factory=list)  # (step, phase, s)
