@@ -2,11 +2,14 @@
 """Benchmark of rhomorph_kinematics: vectorised FK vs a naive per-module 3x3 loop, and morph IK.
 
 Prints medians (of repeats) measured in this run; targets: FK of 1000 modules < 1 ms and
->= 20x the naive loop; 3-module IK < 5 ms.
+>= 20x the naive loop; morph IK (solve_morph) < 1 ms for the 3-module loop and < 10 ms for
+the 10-module loop, against the previous round's solver (ik_baseline) timed in the same run,
+interleaved, with the same residual checks. The load average is printed: the machine is shared.
 """
 from __future__ import annotations
 
 import math
+import os
 import random
 import statistics
 import time
@@ -17,6 +20,7 @@ import numpy as np
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
 from rhomorph_kinematics.geometry import edge_transform, sigma_from_theta
 from rhomorph_kinematics.ik import solve_morph
+from rhomorph_kinematics.ik_baseline import solve_morph_baseline
 from rhomorph_kinematics.lattice import configuration_from_lattice
 from rhomorph_kinematics.tree import KinematicTree
 
@@ -120,18 +124,44 @@ def main() -> None:
         print(f"{n:>8} {fast * 1e3:>9.3f} ms {slow * 1e3:>9.3f} ms {slow / fast:>7.1f}x"
               f"   (θ as dict: {fast_map * 1e3:.3f} ms; depth {max(tree.depth.values())})")
     print()
-    print("IK: solve_morph closing a loop (median of repeats)")
+    print("IK: solve_morph closing a loop vs the previous solver (ik_baseline), same run, interleaved")
+    print(f"{'loop':>8} {'new':>10} {'baseline':>10} {'ratio':>7}  {'|Δθ| max':>9} {'dist new/old':>13}  residual new / old")
     for n in (3, 5, 10):
         config, conn = ring(n)
         sol = solve_morph(config, conn)
-        t = median_time(lambda: solve_morph(config, conn), repeats=15)
-        results[f"ik{n}"] = t
-        print(f"{n:>3}-module loop: {t * 1e3:7.3f} ms  moved {len(sol.moved)} modules, "
-              f"residual {sol.residual_mm:.2e} mm / {sol.residual_deg:.2e}°")
+        ref = solve_morph_baseline(config, conn)
+        now = config.thetas()
+        dtheta = max(abs(sol.thetas[m] - ref.thetas[m]) for m in now)
+
+        def dist(s: object) -> float:
+            return math.sqrt(sum((s.thetas[m] - now[m]) ** 2 for m in now))  # type: ignore[attr-defined]
+
+        fast_s: list[float] = []
+        slow_s: list[float] = []
+        inner = 20 if n < 10 else 5
+        for _round in range(15 if n < 10 else 10):  # interleaved: both see the same load
+            fast_s.append(median_time(lambda: solve_morph(config, conn), repeats=inner))
+            slow_s.append(median_time(lambda: solve_morph_baseline(config, conn), repeats=2))
+        fast, slow = statistics.median(fast_s), statistics.median(slow_s)
+        results[f"ik{n}"], results[f"ik_ratio{n}"] = fast, slow / fast
+        print(f"{n:>3}-module {fast * 1e3:7.3f} ms {slow * 1e3:7.3f} ms {slow / fast:6.1f}x  "
+              f"{math.degrees(dtheta):8.4f}° {dist(sol):.5f}/{dist(ref):.5f}  "
+              f"{sol.residual_mm:.1e} / {ref.residual_mm:.1e} mm, moved {len(sol.moved)}")
+    config, conn = ring(10)
+    tree = KinematicTree.build(config)
+    warm = solve_morph(config, conn).thetas
+    given = median_time(lambda: solve_morph(config, conn, tree=tree), repeats=40)
+    warmed = median_time(lambda: solve_morph(config, conn, tree=tree, initial=warm), repeats=40)
+    print(f" 10-module with the tree given (as the planner calls it): {given * 1e3:.3f} ms; "
+          f"warm-started from the answer: {warmed * 1e3:.3f} ms")
+    print(f"load average during the run: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")
     print()
     print(f"target FK(1000) < 1 ms: {results['fk1000'] * 1e3:.3f} ms -> {'met' if results['fk1000'] < 1e-3 else 'MISSED'}")
     print(f"target FK(1000) >= 20x naive: {results['ratio1000']:.1f}x -> {'met' if results['ratio1000'] >= 20 else 'MISSED'}")
-    print(f"target IK(3) < 5 ms: {results['ik3'] * 1e3:.3f} ms -> {'met' if results['ik3'] < 5e-3 else 'MISSED'}")
+    print(f"target IK(3) < 1 ms: {results['ik3'] * 1e3:.3f} ms ({results['ik_ratio3']:.1f}x the baseline) -> "
+          f"{'met' if results['ik3'] < 1e-3 else 'MISSED'}")
+    print(f"target IK(10) < 10 ms: {results['ik10'] * 1e3:.3f} ms ({results['ik_ratio10']:.1f}x the baseline) -> "
+          f"{'met' if results['ik10'] < 1e-2 else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -1,13 +1,25 @@
 """Morph IK: θ values that close a new connection while every latched loop stays closed.
 
-Solves  min |θ − θ_current|²  s.t.  r(θ) = 0,  THETA_MIN ≤ θ ≤ THETA_MAX  by Gauss–Newton
-projection steps (min-norm least squares on the linearised constraints, finite-difference
-Jacobian), clamping at the range limits (active set). r stacks, for the new connection and
-every cut loop that shares a moving module, the midpoint offset [mm] and the deviation
-from antiparallel [rad] scaled by a [mm]. Angles in rad, lengths in mm.
+Solves  min |θ − θ_current|²  s.t.  r(θ) = 0,  THETA_MIN ≤ θ ≤ THETA_MAX. r stacks, for the
+new connection and every cut loop that shares a moving module, the midpoint offset [mm] and
+the deviation from antiparallel [rad] scaled by a [mm]. Angles in rad, lengths in mm.
+
+Two solvers, tried in this order:
+* closed form, for a loop of modules that all pivot about one shared vertex (the paper's
+  3-module experiment, vertex rings): the loop closes iff the interior angles at that vertex
+  sum to 2πk, a hyperplane in θ; the closest point of hyperplane ∩ box is
+  θ = clip(θ_current + λ·l) with λ from the piecewise-linear, monotone sum (exact);
+* otherwise a Newton–SQP solver on an exact model of r: every edge midpoint offset is a sum
+  of c·e^{i s·θ} with s ∈ {−1, 0, 1}^n (σ = θ or π − θ, frames compose by multiplying unit
+  complex numbers), every direction error is linear in θ, so r, its Jacobian and the
+  Hessian of λᵀr come from one matrix product and one exp per evaluation. Gauss–Newton
+  restoration onto r = 0, then null-space Newton steps on the Lagrangian (quadratic
+  convergence; range limits by an active set), each restored and accepted if θ gets closer.
+The previous round's finite-difference solver is `ik_baseline.solve_morph_baseline`.
 """
 from __future__ import annotations
 
+import cmath
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
@@ -133,87 +145,431 @@ def _bounded_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], e: n
     return d
 
 
-def _restore(problem: _Problem, th: npt.NDArray[np.float64], bounded: bool, iters: int = 30,
-             ) -> tuple[npt.NDArray[np.float64], bool]:
-    """Return θ pulled onto r = 0 by min-norm Gauss–Newton steps, and whether it got there."""
-    var = problem.var_idx
-    cols = np.arange(var.size)
-    th = th.copy()
+
+# -- the exact model: r(θ) as sums of complex exponentials -------------------------------------
+_Mono = tuple[complex, dict[int, int]]  # c·e^{i Σ s_j x_j}: (c, {variable position j: s_j})
+
+
+def _mul(p: _Mono, q: _Mono) -> _Mono:
+    """Return the product of two monomials."""
+    s = dict(p[1])
+    for j, v in q[1].items():
+        s[j] = s.get(j, 0) + v
+    return p[0] * q[0], s
+
+
+class _Model:
+    """r(x) for x = θ of the variable modules (the others held at θ_current), exactly.
+
+    Per constraint: P = mid_a − mid_b = Σ_k coef_k·e^{i S_k·x} (the path's frames composed as
+    unit complex numbers from the tree path's common ancestor, turned into the base frame by
+    the ancestor's rotation) and D = dir_a/(−dir_b) = e^{i(L·x + c)}. Rows as _Problem.residual.
+    """
+
+    def __init__(self, tree: KinematicTree, constraints: list[Connection], variables: list[int],
+                 theta: npt.NDArray[np.float64]) -> None:
+        """Expand the monomials of every constraint; theta: θ of every module in BFS order."""
+        self.n = len(variables)
+        pos = {m: j for j, m in enumerate(variables)}
+        k_idx = tree._k_idx
+
+        def w(m: int) -> _Mono:  # e^{iσ_m}; σ = θ (even E0) or π − θ (odd E0)
+            odd = tree.e0_edge[m] % 2 == 1
+            if m in pos:
+                return (-1.0 + 0j, {pos[m]: -1}) if odd else (1.0 + 0j, {pos[m]: 1})
+            th = float(theta[tree.index_of(m)])
+            return cmath.exp(1j * (math.pi - th if odd else th)), {}
+
+        def frame(down: list[int]) -> tuple[_Mono, list[_Mono]]:  # (u, z) of down[-1] in down[0]'s frame
+            u: _Mono = (1.0 + 0j, {})
+            z: list[_Mono] = []
+            for p, child in zip(down, down[1:]):
+                k = int(k_idx[tree.index_of(child)])
+                wp = w(p)
+                if _C0[k]:
+                    z.append((u[0] * _C0[k], u[1]))
+                z.append(_mul((u[0] * _C1[k] * A_MM, u[1]), wp))
+                u = _mul((u[0] * -_DIR[k], u[1]), wp if k % 2 else (1.0 + 0j, {}))
+            return u, z
+
+        def edge(down: list[int], module: int, phys: int) -> tuple[list[_Mono], _Mono]:  # midpoint, direction
+            u, z = frame(down)
+            k = tree.tree_edge_of(module, phys)
+            wm = w(module)
+            mid = list(z)
+            if _C0[k]:
+                mid.append((u[0] * _C0[k], u[1]))
+            mid.append(_mul((u[0] * _C1[k] * A_MM, u[1]), wm))
+            return mid, _mul((u[0] * _DIR[k], u[1]), wm if k % 2 else (1.0 + 0j, {}))
+
+        rows_s: list[list[float]] = []
+        coef: list[complex] = []
+        group: list[int] = []
+        lin = np.zeros((len(constraints), self.n))
+        off = np.zeros(len(constraints))
+        for ci, c in enumerate(constraints):
+            to_a = list(reversed(tree.path_to_root(c.module_a)))
+            to_b = list(reversed(tree.path_to_root(c.module_b)))
+            n_common = 0
+            while n_common < min(len(to_a), len(to_b)) and to_a[n_common] == to_b[n_common]:
+                n_common += 1
+            u_lca, _ = frame(to_a[:n_common])
+            mid_a, dir_a = edge(to_a[n_common - 1:], c.module_a, c.edge_a)
+            mid_b, dir_b = edge(to_b[n_common - 1:], c.module_b, c.edge_b)
+            terms: dict[tuple[tuple[int, int], ...], complex] = {}
+            for sign, mids in ((1.0, mid_a), (-1.0, mid_b)):
+                for m in mids:
+                    cm, s = _mul(u_lca, m)
+                    key = tuple(sorted((j, v) for j, v in s.items() if v))
+                    terms[key] = terms.get(key, 0j) + sign * cm
+            for key, cm in terms.items():
+                if abs(cm) < 1e-12:
+                    continue
+                row = [0.0] * self.n
+                for j, v in key:
+                    row[j] = float(v)
+                rows_s.append(row)
+                coef.append(cm)
+                group.append(ci)
+            for j, v in dir_a[1].items():
+                lin[ci, j] += v
+            for j, v in dir_b[1].items():
+                lin[ci, j] -= v
+            off[ci] = cmath.phase(dir_a[0] / -dir_b[0])
+        self.S = np.array(rows_s, dtype=float).reshape(len(coef), self.n)
+        self.coef = np.array(coef, dtype=complex)
+        self.G = np.zeros((len(constraints), len(coef)))
+        self.G[group, np.arange(len(coef))] = 1.0
+        self.L = lin
+        self.off = off
+        self.m = 3 * len(constraints)
+
+    def residual(self, x: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.complex128]]:
+        """Return r(x) (3 rows per constraint, as _Problem.residual) and the monomial values."""
+        e = self.coef * np.exp(1j * (self.S @ x))
+        p = self.G @ e
+        ang = (self.L @ x + self.off + math.pi) % (2.0 * math.pi) - math.pi
+        return np.stack([p.real, p.imag, A_MM * ang], axis=1).ravel(), e
+
+    def jacobian(self, e: npt.NDArray[np.complex128]) -> npt.NDArray[np.float64]:
+        """Return dr/dx (m, n) from the monomial values of `residual`."""
+        jp = (self.G * (1j * e)) @ self.S
+        out = np.empty((self.G.shape[0], 3, self.n))
+        out[:, 0] = jp.real
+        out[:, 1] = jp.imag
+        out[:, 2] = A_MM * self.L
+        return out.reshape(self.m, self.n)
+
+    def hessian(self, e: npt.NDArray[np.complex128], lam: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """Return Σ_i λ_i ∇²r_i (the direction rows are linear: no share)."""
+        lam3 = lam.reshape(-1, 3)
+        mu = (lam3[:, 0] - 1j * lam3[:, 1]) @ self.G  # per monomial: Re(μ e) = λx·Re e + λy·Im e
+        wts = (mu * e).real
+        return -(self.S.T * wts) @ self.S
+
+
+_RESTORE_RCOND = 1e-6  # as the baseline's lstsq: which restorations fail decides the unreachable reason
+
+
+def _newton_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.float64],
+                 r: npt.NDArray[np.float64], jac: npt.NDArray[np.float64], e: npt.NDArray[np.complex128],
+                 fixed: npt.NDArray[np.bool_], d_fixed: npt.NDArray[np.float64], newton: bool,
+                 rcond: float = 1e-10) -> npt.NDArray[np.float64]:
+    """Return the SQP step d: J d = −r (min-norm), d[fixed] = d_fixed, and in J's null space the
+    Newton step of ½|x + d − x0|² + λᵀr(x + d) (first order if the reduced Hessian is not
+    positive definite, or if not `newton`)."""
+    d = np.where(fixed, d_fixed, 0.0)
+    free = ~fixed
+    if not free.any():
+        return d
+    jf = jac[:, free]
+    rhs = -r - jac[:, fixed] @ d[fixed] if fixed.any() else -r
+    u, s, vt = np.linalg.svd(jf, full_matrices=True)
+    k = int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+    uk, sk, vk = u[:, :k], s[:k], vt[:k]
+    p = vk.T @ ((uk.T @ rhs) / sk)
+    z = vt[k:].T
+    if z.shape[1] == 0:
+        d[free] = p
+        return d
+    g = (x - x0)[free]
+    y = None
+    if newton:
+        lam = -uk @ ((vk @ g) / sk)
+        hess = model.hessian(e, lam)
+        hess[np.diag_indices_from(hess)] += 1.0
+        hff = hess[np.ix_(free, free)]
+        grad = g + hff @ p
+        if fixed.any():
+            grad = grad + hess[np.ix_(free, fixed)] @ d[fixed]
+        # the reduced Hessian of the Lagrangian; not clearly positive definite (a saddle, or a
+        # valley of almost equally close points): first-order step instead
+        q, vecs = np.linalg.eigh(z.T @ hff @ z)
+        if float(q[0]) > 1e-2:
+            y = -(vecs @ ((vecs.T @ (z.T @ grad)) / q))
+    if y is None:
+        y = -(z.T @ (g + p))
+    d[free] = p + z @ y
+    return d
+
+
+def _bounded(step: object, x: npt.NDArray[np.float64], bounded: bool) -> npt.NDArray[np.float64]:
+    """Return step(fixed, d_fixed), fixing at the bound every variable it would push out of range."""
+    fixed = np.zeros(x.size, dtype=bool)
+    d_fixed = np.zeros_like(x)
+    d = step(fixed, d_fixed)  # type: ignore[operator]
+    if bounded:
+        for _guard in range(x.size):
+            nxt = x + d
+            out = ((nxt < THETA_MIN - 1e-12) | (nxt > THETA_MAX + 1e-12)) & ~fixed
+            if not out.any():
+                break
+            fixed |= out
+            d_fixed = np.where(fixed, np.clip(nxt, THETA_MIN, THETA_MAX) - x, 0.0)
+            d = step(fixed, d_fixed)  # type: ignore[operator]
+    return d
+
+
+def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iters: int = 30,
+                  rcond: float = _RESTORE_RCOND) -> tuple[npt.NDArray[np.float64], bool]:
+    """Return x pulled onto r = 0 by min-norm Gauss–Newton steps (exact Jacobian), and whether it got there."""
+    x = x.copy()
     for _ in range(iters):
-        r = problem.residual(th)
+        r, e = model.residual(x)
         if float(np.linalg.norm(r)) < _FEASIBLE:
-            return th, True
-        jac = problem.jacobian(th, r, cols)
-        cur = th[var]
-        d = _bounded_step(jac, r, np.zeros_like(cur), cur, np.zeros(var.size, dtype=bool), bounded)
+            return x, True
+        jac = model.jacobian(e)
+        d = _bounded(lambda fixed, d_fixed: _newton_step(model, x, x, r, jac, e, fixed, d_fixed, False, rcond),
+                     x, bounded)
         big = float(np.max(np.abs(d))) if d.size else 0.0
         if big > _MAX_STEP:
             d *= _MAX_STEP / big
-        th[var] = cur + d
+        x = x + d
         if bounded:
-            th[var] = np.clip(th[var], THETA_MIN, THETA_MAX)
+            x = np.clip(x, THETA_MIN, THETA_MAX)
         if big < 1e-13:
             break
-    return th, float(np.linalg.norm(problem.residual(th))) < _FEASIBLE
+    return x, float(np.linalg.norm(model.residual(x)[0])) < _FEASIBLE
 
 
-def _solve(problem: _Problem, theta0: npt.NDArray[np.float64], bounded: bool, max_iter: int,
-           ) -> tuple[npt.NDArray[np.float64], float]:
-    """Return (θ in BFS order, |r|): feasibility by Gauss–Newton, then tangent steps toward θ0.
-
-    Each tangent step (the part of θ0 − θ in the null space of the constraint Jacobian,
-    range-limited) is followed by a restoration onto r = 0 and accepted only if it brings θ
-    closer to θ0 (step halving otherwise): the first-order optimality of the closest point.
-    """
-    var = problem.var_idx
-    cols = np.arange(var.size)
-    th, ok = _restore(problem, theta0, bounded)
-    if not ok:
-        return th, float(np.linalg.norm(problem.residual(th)))
-    dist = float(np.linalg.norm(th[var] - theta0[var]))
+def _descend(model: _Model, x0: npt.NDArray[np.float64], x: npt.NDArray[np.float64], bounded: bool,
+             max_iter: int) -> npt.NDArray[np.float64]:
+    """Return the local closest point to x0 on r = 0 reached from a feasible x by restored steps."""
+    dist = float(np.linalg.norm(x - x0))
+    creeping = 0
     for _ in range(max_iter):
-        r = problem.residual(th)
-        jac = problem.jacobian(th, r, cols)
-        cur = th[var]
-        e = theta0[var] - cur
-        fixed = np.zeros(var.size, dtype=bool)
-        if bounded:
-            fixed = ((cur <= THETA_MIN + 1e-12) & (e < 0)) | ((cur >= THETA_MAX - 1e-12) & (e > 0))
-        t = _bounded_step(jac, np.zeros_like(r), e, cur, fixed, bounded)
-        t[fixed] = 0.0
-        if float(np.max(np.abs(t))) < 1e-7:  # rad (6e-6°): closer than the FD Jacobian can tell
-            break
-        alpha, accepted = 1.0, False
-        for _halving in range(12):
-            cand = th.copy()
-            cand[var] = cur + alpha * t
-            if bounded:
-                cand[var] = np.clip(cand[var], THETA_MIN, THETA_MAX)
-            cand, ok = _restore(problem, cand, bounded, iters=10)
-            new_dist = float(np.linalg.norm(cand[var] - theta0[var]))
-            if ok and new_dist < dist - 1e-12:
-                th, dist, accepted = cand, new_dist, True
+        r, e = model.residual(x)
+        jac = model.jacobian(e)
+        accepted, big, before = False, 0.0, dist
+        # the Newton step first; where it does not help (near a singular point of the closure
+        # set, e.g. a lattice loop at 90°, where branches cross) the first-order tangent step
+        for newton in (True, False):
+            d = _bounded(lambda fixed, d_fixed: _newton_step(model, x, x0, r, jac, e, fixed, d_fixed, newton),
+                         x, bounded)
+            big = float(np.max(np.abs(d))) if d.size else 0.0
+            if big < 1e-11:
                 break
-            alpha *= 0.5
-        if not accepted:
+            if big > _MAX_STEP:
+                d *= _MAX_STEP / big
+                big = _MAX_STEP
+            alpha = 1.0
+            for _halving in range(12 if big > 1e-5 else 1):  # a last-digits step: take it or stop
+                cand = x + alpha * d
+                if bounded:
+                    cand = np.clip(cand, THETA_MIN, THETA_MAX)
+                cand, ok = _fast_restore(model, cand, bounded, iters=10)
+                new_dist = float(np.linalg.norm(cand - x0))
+                # far out: θ must get closer; at the last digits a step that does not lose is taken
+                if ok and (new_dist < dist - 1e-12 or (alpha * big < 1e-6 and new_dist < dist + 1e-12)):
+                    x, dist, accepted = cand, new_dist, True
+                    break
+                alpha *= 0.5
+            if accepted:
+                break
+        if not accepted or alpha * big < 1e-11:
             break
-    return th, float(np.linalg.norm(problem.residual(th)))
+        # along a flat valley each step gains almost nothing (< 1e-8 rad, 6e-7°): stop
+        creeping = creeping + 1 if before - dist < 1e-8 else 0
+        if creeping >= 3:
+            break
+    return x
 
 
-def solve_morph(
-    config: Configuration, connect: Connection, thetas: Mapping[int, float] | None = None, *,
-    tol_mm: float = 0.1, tol_deg: float = 0.05, max_iter: int = 60,
-    tree: KinematicTree | None = None, movable: Iterable[int] | None = None,
-    allow_overlap: bool = False, overlap_tol_mm: float = 0.5,
-) -> MorphSolution:
-    """Return θ [rad] (in range, closest to the current ones) that bring connect's two edges together.
+_SINGULAR = 1e-4  # relative smallest singular value of J: the closure set has crossing branches here
 
-    Every latched loop through a moving module stays closed. thetas: current θ (default:
-    the configuration's). movable: only these modules may change θ (default: every module
-    on the loops involved). A solution whose outlines overlap (deeper than overlap_tol_mm)
-    is refused unless allow_overlap. Raises UnreachableError with the reason (`.reason`), or the
-    configuration's typed errors for bad input (unknown module/edge, edge already latched).
+
+def _cone_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.float64],
+               ) -> npt.NDArray[np.float64] | None:
+    """At a near-singular point of r = 0 (J drops one rank), return the step v to the closest
+    point to x0 of the tangent cone {v ∈ ker J_regular : vᵀ Q v = 0}, Q the Hessian of the
+    degenerate residual direction; None if J is regular here.
+
+    A lattice loop at 90° is such a point: along the rows every module's contribution to the
+    loop's length is cos δ ≈ 1 − δ²/2, so "bottom row as long as the top row" is a quadratic
+    cone, not a plane, and the closest point on one branch is a dead end for a plain
+    Newton/tangent descent. Branch switching: step onto the cone, restore, descend again.
     """
+    r, e = model.residual(x)
+    jac = model.jacobian(e)
+    u, s, vt = np.linalg.svd(jac, full_matrices=True)
+    if s.size < 2 or s[0] <= 0:
+        return None
+    k = int(np.count_nonzero(s > _SINGULAR * s[0]))
+    if k >= s.size or k >= x.size:
+        return None
+    z = vt[k:].T
+    q, vecs = np.linalg.eigh(z.T @ model.hessian(e, u[:, k]) @ z)
+    if q[0] >= -1e-9 * abs(q[-1]) or q[-1] <= 1e-9 * abs(q[0]):
+        return None  # a definite form: no crossing branches
+    h = vecs.T @ (z.T @ (x0 - x))
+
+    def f(mu: float) -> float:
+        return float(np.sum(q * (h / (1.0 + mu * q)) ** 2))
+
+    lo, hi = -1.0 / q[-1], -1.0 / q[0]  # 1 + μq > 0 between; f decreases from +∞ to −∞ (if h allows)
+    eps = 1e-12 * (hi - lo)
+    if f(lo + eps) < 0.0 or f(hi - eps) > 0.0:
+        # h has no share on the extreme eigenvector: the closest cone point leaves h's span
+        end = 0 if f(hi - eps) > 0.0 else len(q) - 1
+        mu = hi if end == 0 else lo
+        keep = np.arange(len(q)) != end
+        y = np.zeros_like(h)
+        y[keep] = h[keep] / (1.0 + mu * q[keep])
+        y[end] = math.sqrt(max(0.0, -float(np.sum(q[keep] * y[keep] ** 2)) / q[end]))
+    else:
+        a, b = lo + eps, hi - eps
+        for _ in range(100):
+            mid = 0.5 * (a + b)
+            if f(mid) > 0.0:
+                a = mid
+            else:
+                b = mid
+        y = h / (1.0 + 0.5 * (a + b) * q)
+    return z @ (vecs @ y)
+
+
+def _fast_solve(model: _Model, x0: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
+                bounded: bool, max_iter: int) -> npt.NDArray[np.float64]:
+    """Return the variables' θ closest to x0 on r = 0 (range-limited if bounded), from `start`."""
+    x, ok = _fast_restore(model, start, bounded)
+    if not ok:
+        return x
+    x = _descend(model, x0, x, bounded, max_iter)
+    dist = float(np.linalg.norm(x - x0))
+    for _escape in range(3):
+        v = _cone_step(model, x, x0)
+        if v is None:
+            break
+        big = float(np.max(np.abs(v))) if v.size else 0.0
+        if big < 1e-9:
+            break
+        if big > _MAX_STEP:
+            v *= _MAX_STEP / big
+        cand = x + v
+        if bounded:
+            cand = np.clip(cand, THETA_MIN, THETA_MAX)
+        cand, ok = _fast_restore(model, cand, bounded)
+        if not ok:
+            break
+        cand = _descend(model, x0, cand, bounded, max_iter)
+        new_dist = float(np.linalg.norm(cand - x0))
+        if new_dist >= dist - 1e-12:
+            break
+        x, dist = cand, new_dist
+    return x
+
+
+# -- the closed form: loops about one shared vertex -----------------------------------------------
+def _fan(tree: KinematicTree, connect: Connection) -> list[int] | None:
+    """Return, per module on connect's tree path (a → b), the physical vertex they all share, if
+    every path connection and both of connect's edges meet there with connect's edges mating at
+    it (V the start of one edge and the end of the other); None otherwise."""
+    path = tree.path(connect.module_a, connect.module_b)
+    if len(path) < 2:
+        return None
+    ea, eb = connect.edge_a, connect.edge_b
+    for j0, j_end in ((ea, (eb + 1) % 4), ((ea + 1) % 4, eb)):
+        j, verts = j0, [j0]
+        for m, n in zip(path, path[1:]):
+            c = tree.parent[n] if tree.parent_id[n] == m else tree.parent[m]
+            assert c is not None
+            e, e2 = c.edge_of(m), c.edge_of(n)
+            if j == e:
+                j = (e2 + 1) % 4
+            elif j == (e + 1) % 4:
+                j = e2
+            else:
+                break
+            verts.append(j)
+        else:
+            if j == j_end:
+                return verts
+    return None
+
+
+def _fan_closed_form(path: list[int], verts: list[int], variables: set[int], current: Mapping[int, float],
+                     ) -> tuple[dict[int, float] | None, dict[int, float] | None, dict[int, float]]:
+    """Return (closest in-range θ of the variables with Σ interior angles at the vertex = 2πk, or
+    None if the hyperplane misses the box; the unbounded projection onto it, None at a tie
+    between two k; the in-range θ nearest to the hyperplane). k: the nearest turn count ≥ 1
+    (what the wrapped direction error points to)."""
+    coef: dict[int, float] = {}
+    total = 0.0  # Σ α at θ_current; α = θ at even vertices (Q0, Q2), π − θ at odd ones
+    fixed_part = 0.0
+    for m, j in zip(path, verts):
+        alpha = current[m] if j % 2 == 0 else math.pi - current[m]
+        total += alpha
+        if m in variables:
+            coef[m] = 1.0 if j % 2 == 0 else -1.0
+            fixed_part += 0.0 if j % 2 == 0 else math.pi
+        else:
+            fixed_part += alpha
+    tie = abs(total / (2.0 * math.pi) % 1.0 - 0.5) < 1e-9
+    turns = max(1, round(total / (2.0 * math.pi)))
+    target = 2.0 * math.pi * turns - fixed_part  # Σ l_m θ_m over the variables
+    now = sum(l * current[m] for m, l in coef.items())
+    lam_free = (target - now) / len(coef)
+    projection = {m: current[m] + l * lam_free for m, l in coef.items()}
+
+    def g(lam: float) -> float:
+        return sum(l * min(max(current[m] + l * lam, THETA_MIN), THETA_MAX) for m, l in coef.items())
+
+    brk = sorted({(b - current[m]) * l for m, l in coef.items() for b in (THETA_MIN, THETA_MAX)})
+    if not g(brk[0]) - 1e-12 <= target <= g(brk[-1]) + 1e-12:
+        end = brk[0] if target < g(brk[0]) else brk[-1]
+        nearest = {m: min(max(current[m] + l * end, THETA_MIN), THETA_MAX) for m, l in coef.items()}
+        return None, None if tie else projection, nearest
+    lo, g_lo = brk[0], g(brk[0])
+    lam = brk[-1]
+    for b in brk[1:]:
+        g_b = g(b)
+        if g_b >= target:
+            lam = lo if g_b == g_lo else lo + (target - g_lo) * (b - lo) / (g_b - g_lo)
+            break
+        lo, g_lo = b, g_b
+    closed = {m: min(max(current[m] + l * lam, THETA_MIN), THETA_MAX) for m, l in coef.items()}
+    return closed, projection, closed
+
+
+def _fan_error(connect: Connection, variables: list[int], projection: Mapping[int, float] | None,
+               err_mm: float, err_deg: float) -> UnreachableError:
+    """The error of a vertex loop whose angle sum cannot reach 2πk in range (as _explain words it):
+    RANGE_LIMITS naming the modules the unbounded closure puts outside [45°, 135°]; CANNOT_MEET
+    if there is none (projection None: the angle sum is halfway between two turn counts, the
+    edges point exactly the same way and no Newton step knows which way to turn)."""
+    if projection is not None:
+        out = [(m, math.degrees(projection[m])) for m in variables
+               if not THETA_MIN - 1e-9 <= projection[m] <= THETA_MAX + 1e-9]
+        if out:
+            return _range_error(connect, out)
+    return _cannot_meet(connect, sorted(variables), err_mm, err_deg)
+
+
+# -- solve_morph -----------------------------------------------------------------------------------
+def _prepare(config: Configuration, connect: Connection, thetas: Mapping[int, float] | None,
+             tree: KinematicTree | None, movable: Iterable[int] | None,
+             ) -> tuple[KinematicTree, dict[int, float], list[Connection], list[int]]:
+    """Check the input; return (tree, θ_current, constraints, variables in BFS order)."""
     config.validate()
     for module, edge in connect.ends():
         config.require_module(module)
@@ -248,15 +604,15 @@ def solve_morph(
     if not var_list:
         raise UnreachableError(f"{connect}: {NO_MOBILITY}: no movable module lies on the loop it closes",
                                reason=NO_MOBILITY)
-    problem = _Problem(tree, constraints, var_list)
-    theta0 = np.array([current[m] for m in tree.order])
-    th, _ = _solve(problem, theta0, bounded=True, max_iter=max_iter)
-    err_mm, err_deg = problem.errors(th)
-    if err_mm >= tol_mm or err_deg >= tol_deg:
-        raise _explain(problem, theta0, connect, constraints, err_mm, err_deg, max_iter)
+    return tree, current, constraints, var_list
+
+
+def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float], th: npt.NDArray[np.float64],
+            err_mm: float, err_deg: float, allow_overlap: bool, overlap_tol_mm: float) -> MorphSolution:
+    """Clamp, refuse a closure that overlaps (unless allowed), and wrap up the solution."""
     result = dict(current)
-    for m, v in zip(tree.order, th):
-        result[m] = float(min(max(v, THETA_MIN), THETA_MAX))
+    for m, v in zip(tree.order, th.tolist()):
+        result[m] = min(max(v, THETA_MIN), THETA_MAX)
     if not allow_overlap:
         # a loop can also close winding twice around a vertex (e.g. 6 x 120°): not a real pose;
         # pairs that keep their relative pose (overlapping or not already) are not the morph's doing
@@ -282,31 +638,102 @@ def solve_morph(
     return MorphSolution(result, moved, err_mm, err_deg)
 
 
-def _explain(problem: _Problem, theta0: npt.NDArray[np.float64], connect: Connection,
-             constraints: list[Connection], err_mm: float, err_deg: float, max_iter: int) -> UnreachableError:
-    """Build the UnreachableError saying why the bounded solve failed."""
+def _range_error(connect: Connection, out: list[tuple[int, float]]) -> UnreachableError:
+    """The RANGE_LIMITS error naming the modules that would leave [45°, 135°] (θ in deg)."""
+    detail = ", ".join(f"module {m} would need θ = {deg:.1f}°" for m, deg in out)
+    return UnreachableError(
+        f"{connect}: {RANGE_LIMITS}: {detail} (range [{math.degrees(THETA_MIN):.0f}°, {math.degrees(THETA_MAX):.0f}°])",
+        reason=RANGE_LIMITS)
+
+
+def _explain(problem: _Problem, connect: Connection, constraints: list[Connection], err_mm: float,
+             err_deg: float, solve: object) -> UnreachableError:
+    """Build the UnreachableError saying why the bounded solve failed; solve(problem, bounded) -> θ."""
     tree = problem.tree
-    th_u, _ = _solve(problem, theta0, bounded=False, max_iter=max_iter)
+    th_u = solve(problem, False)  # type: ignore[operator]
     u_mm, u_deg = problem.errors(th_u)
     loops = constraints[1:]
     if u_mm < 1e-3 and u_deg < 1e-3:
         out = [(tree.order[i], math.degrees(th_u[i])) for i in problem.var_idx
                if not THETA_MIN - 1e-9 <= th_u[i] <= THETA_MAX + 1e-9]
         if out:
-            detail = ", ".join(f"module {m} would need θ = {deg:.1f}°" for m, deg in out)
-            return UnreachableError(
-                f"{connect}: {RANGE_LIMITS}: {detail} (range [{math.degrees(THETA_MIN):.0f}°, {math.degrees(THETA_MAX):.0f}°])",
-                reason=RANGE_LIMITS)
+            return _range_error(connect, out)
     if loops:
         # can the new connection close if the loops were free to open?
         alone = _Problem(tree, [connect], [tree.order[i] for i in problem.var_idx])
-        th_a, _ = _solve(alone, theta0, bounded=True, max_iter=max_iter)
+        th_a = solve(alone, True)  # type: ignore[operator]
         a_mm, a_deg = alone.errors(th_a)
         if a_mm < 1e-3 and a_deg < 1e-3:
             return UnreachableError(
                 f"{connect}: {CONFLICTING_LOOP}: closing it would open the latched loop(s) "
                 f"{', '.join(str(c) for c in loops)} (best residual {err_mm:.2f} mm, {err_deg:.2f}°)",
                 reason=CONFLICTING_LOOP)
+    return _cannot_meet(connect, sorted(tree.order[i] for i in problem.var_idx), err_mm, err_deg)
+
+
+def _cannot_meet(connect: Connection, modules: list[int], err_mm: float, err_deg: float) -> UnreachableError:
+    """The CANNOT_MEET error: no θ in range brings the edges together (closest residual)."""
     return UnreachableError(
-        f"{connect}: {CANNOT_MEET} by folding modules {sorted(tree.order[i] for i in problem.var_idx)} "
+        f"{connect}: {CANNOT_MEET} by folding modules {modules} "
         f"within the range limits (closest: {err_mm:.2f} mm, {err_deg:.2f}°)", reason=CANNOT_MEET)
+
+
+def solve_morph(
+    config: Configuration, connect: Connection, thetas: Mapping[int, float] | None = None, *,
+    tol_mm: float = 0.1, tol_deg: float = 0.05, max_iter: int = 60,
+    tree: KinematicTree | None = None, movable: Iterable[int] | None = None,
+    allow_overlap: bool = False, overlap_tol_mm: float = 0.5,
+    initial: Mapping[int, float] | None = None,
+) -> MorphSolution:
+    """Return θ [rad] (in range, closest to the current ones) that bring connect's two edges together.
+
+    Every latched loop through a moving module stays closed. thetas: current θ (default:
+    the configuration's). movable: only these modules may change θ (default: every module
+    on the loops involved). initial: a warm start for the numeric solver (e.g. the solution of
+    a neighbouring morph; modules not named start at their current θ): the objective stays
+    "closest to the current θ", a start near the answer only saves iterations (where the
+    closure set has several local closest points, it picks the one near the start). A
+    solution whose outlines overlap (deeper than overlap_tol_mm) is refused unless
+    allow_overlap. Raises UnreachableError with the reason (`.reason`), or the
+    configuration's typed errors for bad input (unknown module/edge, edge already latched).
+    """
+    tree, current, constraints, var_list = _prepare(config, connect, thetas, tree, movable)
+    problem = _Problem(tree, constraints, var_list)
+    theta0 = np.array([current[m] for m in tree.order])
+    if len(constraints) == 1:
+        verts = _fan(tree, connect)
+        if verts is not None:
+            path = tree.path(connect.module_a, connect.module_b)
+            closed, projection, nearest = _fan_closed_form(path, verts, set(var_list), current)
+            if closed is None:
+                th = theta0.copy()
+                for m, v in nearest.items():
+                    th[tree.index_of(m)] = v
+                err_mm, err_deg = problem.errors(th)
+                raise _fan_error(connect, var_list, projection, err_mm, err_deg)
+            th = theta0.copy()
+            for m, v in closed.items():
+                th[tree.index_of(m)] = v
+            err_mm, err_deg = problem.errors(th)
+            if err_mm < tol_mm and err_deg < tol_deg:
+                return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm)
+
+    models: dict[tuple[Connection, ...], _Model] = {}
+
+    def numeric(p: _Problem, bounded: bool, start: Mapping[int, float] | None = None) -> npt.NDArray[np.float64]:
+        key = tuple(p.constraints)
+        model = models.get(key)
+        if model is None:
+            model = models[key] = _Model(tree, p.constraints, var_list, theta0)
+        x0 = theta0[p.var_idx]
+        x_start = x0 if start is None else np.array(
+            [check_theta(m, start[m]) if m in start else current[m] for m in var_list])
+        th = theta0.copy()
+        th[p.var_idx] = _fast_solve(model, x0, x_start, bounded, max_iter)
+        return th
+
+    th = numeric(problem, True, initial)
+    err_mm, err_deg = problem.errors(th)
+    if err_mm >= tol_mm or err_deg >= tol_deg:
+        raise _explain(problem, connect, constraints, err_mm, err_deg, numeric)
+    return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm)
