@@ -3,4 +3,4 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 . scripts/env.sh
-exec python -m rhomorph_bringup.demo "$@"
+exec python -m rhomorph_experiments.demo "$@"

@@ -15,7 +15,7 @@ from test_e2e_reconfigure import B_FINAL
 @pytest.mark.slow
 def test_the_demo_runs_mu_to_f_and_leaves_its_artifacts(tmp_path: Path) -> None:
     out = tmp_path / "demo"
-    proc = subprocess.run([sys.executable, "-m", "rhomorph_bringup.demo", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "rhomorph_experiments.demo", "--out", str(out)],
                           capture_output=True, text=True, timeout=240,
                           env=dict(os.environ, PYTHONUNBUFFERED="1"))
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -17,6 +17,8 @@ import yaml
 from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 
+from rhomorph_bringup import graph
+from rhomorph_bringup.supervisor import ros_args
 from ros_testing import WORKSPACE, ProcessGroup, RosTestNode, executable, wait_for
 
 CONFIG_DIR = WORKSPACE / "src" / "rhomorph_bringup" / "config"
@@ -38,11 +40,12 @@ def write_fleet(path: Path, cells: Mapping[int, tuple[int, int]],
     return path
 
 
-def _args(params: Mapping[str, Any]) -> list[str]:
-    out = ["--ros-args"]
-    for k, v in params.items():
-        out += ["-p", f"{k}:={v}"]
-    return out
+def start_node(processes: ProcessGroup, node: graph.GraphNode, fleet: Path, name: str = "",
+               ports: Path | None = None, state: Path | None = None,
+               overrides: Mapping[str, Any] | None = None) -> None:
+    """One node of the fake-hardware graph (rhomorph_bringup.graph), as process `name`."""
+    params = graph.parameters(node, fleet, True, ports or "", state or "", overrides)
+    processes.start(name or node.name, [executable(node.package, node.executable)] + ros_args(params))
 
 
 def start_hardware(processes: ProcessGroup, fleet: Path, tmp: Path,
@@ -51,22 +54,17 @@ def start_hardware(processes: ProcessGroup, fleet: Path, tmp: Path,
 
     The processes are named fake_hardware<tag> and fleet<tag>."""
     ports = tmp / f"ports{tag}.json"
-    processes.start(f"fake_hardware{tag}", [executable("rhomorph_driver", "fake_hardware")] + _args(
-        {"fleet_file": fleet, "ports_file": ports, "servo_speed_counts_s": SERVO_SPEED,
-         **(sim_params or {})}))
+    start_node(processes, graph.FAKE_HARDWARE, fleet, f"fake_hardware{tag}", ports,
+               overrides={"servo_speed_counts_s": SERVO_SPEED, **(sim_params or {})})
     wait_for(ports.exists, 30.0, what="the fake hardware's ports file")
-    processes.start(f"fleet{tag}", [executable("rhomorph_driver", "fleet")] + _args(
-        {"fleet_file": fleet, "ports_file": ports}))
+    start_node(processes, graph.FLEET, fleet, f"fleet{tag}", ports)
 
 
 def start_planner(processes: ProcessGroup, fleet: Path, state: Path | None = None,
                   name: str = "planner", **params: Any) -> None:
-    """The planner under test."""
-    p: dict[str, Any] = {"fleet_file": fleet, "max_speed": PLANNER_SPEED}
-    if state is not None:
-        p["state_file"] = state
-    p.update(params)
-    processes.start(name, [executable("rhomorph_planner", "planner")] + _args(p))
+    """The planner under test (latches confirmed as on fake hardware unless `latch_source` says)."""
+    start_node(processes, graph.PLANNER, fleet, name, state=state,
+               overrides={"max_speed": PLANNER_SPEED, **params})
 
 
 class Probe:

@@ -13,9 +13,8 @@
   <exec_depend>rhomorph_kinematics</exec_depend>
   <exec_depend>rhomorph_driver</exec_depend>
   <exec_depend>rhomorph_planner</exec_depend>
-  <!-- The demo also runs `record` from rhomorph_experiments. It is not declared here:
-       rhomorph_experiments depends on this package (its scenarios use the supervisor),
-       and colcon cannot order a cycle. demo.py imports it lazily. -->
+  <!-- Dependencies run one way: rhomorph_experiments (the demo, the scenarios) builds on
+       this package; nothing here uses rhomorph_experiments. -->
   <exec_depend>python3-yaml</exec_depend>
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>launch</exec_depend>

@@ -25,7 +25,6 @@ setup(
     entry_points={
         "console_scripts": [
             "bringup = rhomorph_bringup.supervisor:main",
-            "demo = rhomorph_bringup.demo:main",
             "plan = rhomorph_bringup.plan_cli:entry",
         ],
     },

@@ -24,6 +24,7 @@ setup(
             "publish_telemetry = rhomorph_experiments.publish_telemetry:main",
             "analyze = rhomorph_experiments.analyze:main",
             "scenario = rhomorph_experiments.scenario:main",
+            "demo = rhomorph_experiments.demo:main",
         ],
     },
 )

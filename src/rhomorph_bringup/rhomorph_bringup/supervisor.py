@@ -1,46 +1,29 @@
 """Process supervisor of the fleet graph on fake hardware (no rclpy).
 
-Starts fake_hardware, the fleet drivers, the kinematics node and the planner as separate
-processes from one fleet file, each in its own process group with its own log; if one
-dies the others are stopped; stop() sends SIGINT in reverse start order, then SIGKILL
-after a deadline. Executables are found where `ros2 run` looks (<prefix>/lib/<pkg>/<name>).
+Starts the graph of rhomorph_bringup.graph (fake_hardware, the fleet drivers, the kinematics
+node and the planner) as separate processes from one fleet file, each in its own process
+group with its own log (rhomorph_bringup.processes); if one dies the others are stopped;
+stop() sends SIGINT in reverse start order, then SIGKILL after a deadline.
 """
 from __future__ import annotations
 
-import functools
 import json
 import os
 import signal
-import subprocess
 import sys
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
+from . import graph
+from .processes import ProcessError, ProcessGroup, find_executable, stop_process_group
 
-def _die_with_parent(parent_pid: int) -> None:  # pragma: no cover - runs in the child before exec
-    """Ask Linux to SIGTERM this child when the supervisor dies, even by SIGKILL.
-
-    Each child runs in its own session (so a Ctrl-C reaches the supervisor, which stops them
-    in order); without this, a supervisor killed outright would orphan them, and an orphaned
-    planner or fake hardware keeps answering on the same ROS domain.
-    """
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL(None, use_errno=True)
-        pr_set_pdeathsig = 1
-        libc.prctl(pr_set_pdeathsig, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        return  # not Linux: the orderly stop() still applies
-    if os.getppid() != parent_pid:  # the supervisor died between fork and prctl
-        os._exit(1)
-
-
-class SupervisorError(RuntimeError):
-    """A process could not be started, died, or the graph did not come up in time."""
+# A process could not be started, died, or the graph did not come up in time.
+SupervisorError = ProcessError
+__all__ = ["GraphSpec", "Supervisor", "SupervisorError", "claim_private_domain", "find_executable",
+           "ros_args", "stop_process_group"]
 
 
 _domain_lock: IO[str] | None = None
@@ -71,20 +54,6 @@ def claim_private_domain() -> int:
     raise SupervisorError("no free ROS_DOMAIN_ID in 1..101 on this machine")
 
 
-def find_executable(package: str, name: str) -> str:
-    """Path of an installed executable <prefix>/lib/<package>/<name>."""
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
-    try:
-        prefix = get_package_prefix(package)
-    except PackageNotFoundError as err:
-        raise SupervisorError(f"package {package} is not installed (source install/setup.bash)") from err
-    path = Path(prefix) / "lib" / package / name
-    if not path.exists():
-        raise SupervisorError(f"{path} does not exist: run `make build`")
-    return str(path)
-
-
 def ros_args(params: Mapping[str, Any]) -> list[str]:
     """['--ros-args', '-p', 'k:=v', ...] for a parameter mapping (lists as YAML)."""
     out = ["--ros-args"]
@@ -113,20 +82,13 @@ class GraphSpec:
     planner: bool = True
 
 
-@dataclass
-class _Proc:
-    name: str
-    popen: subprocess.Popen[bytes]
-    log: IO[bytes] | None
-
-
 class Supervisor:
-    """Start the graph of `spec`, watch it, stop it (always: use as a context manager)."""
+    """Start the graph of `spec` on fake hardware, watch it, stop it (always: use as a context manager)."""
 
     def __init__(self, spec: GraphSpec, echo: bool = False) -> None:
         self.spec = spec
         self.echo = echo
-        self.procs: list[_Proc] = []
+        self.group = ProcessGroup(spec.workdir, echo=echo, die_with_parent=True)
         self.ports_file = spec.workdir / "ports.json"
 
     def __enter__(self) -> Supervisor:
@@ -136,98 +98,58 @@ class Supervisor:
     def __exit__(self, *exc: object) -> None:
         self.stop()
 
-    # ------------------------------------------------------------ start / stop
-    def start_process(self, name: str, argv: Sequence[str]) -> subprocess.Popen[bytes]:
-        """Start one process in its own group; output to <workdir>/<name>.log (or inherited)."""
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
-        log = None if self.echo else open(self.spec.workdir / f"{name}.log", "wb")  # noqa: SIM115
-        popen = subprocess.Popen(list(argv), stdout=log, stderr=subprocess.STDOUT if log else None,
-                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                 preexec_fn=functools.partial(_die_with_parent, os.getpid()))
-        self.procs.append(_Proc(name, popen, log))
-        return popen
+    @property
+    def names(self) -> list[str]:
+        """The running processes, in start order."""
+        return self.group.names
+
+    def _overrides(self, node: graph.GraphNode) -> dict[str, Any]:
+        s = self.spec
+        return {graph.FAKE_HARDWARE: s.sim_params, graph.FLEET: s.fleet_params,
+                graph.PLANNER: s.planner_params}.get(node, {})
+
+    def start_node(self, node: graph.GraphNode) -> Any:
+        """Start one node of the graph with its parameters."""
+        s = self.spec
+        params = graph.parameters(node, str(s.fleet_file), True, str(self.ports_file),
+                                  str(s.state_file) if s.state_file is not None else "", self._overrides(node))
+        return self.group.start(node.name, [find_executable(node.package, node.executable)] + ros_args(params))
 
     def start(self) -> None:
-        """Start fake_hardware, wait for its ports file, then drivers, kinematics and planner."""
+        """Start the graph in its order; the drivers once the fake hardware wrote its ports file."""
         s = self.spec
         s.workdir.mkdir(parents=True, exist_ok=True)
         self.ports_file.unlink(missing_ok=True)
-        fleet = str(s.fleet_file)
-        self.start_process("fake_hardware", [find_executable("rhomorph_driver", "fake_hardware")]
-                           + ros_args({"fleet_file": fleet, "ports_file": str(self.ports_file),
-                                       **s.sim_params}))
-        self._wait(lambda: self.ports_file.exists(), 20.0, "the fake hardware's ports file")
-        self.start_process("fleet", [find_executable("rhomorph_driver", "fleet")]
-                           + ros_args({"fleet_file": fleet, "ports_file": str(self.ports_file),
-                                       **s.fleet_params}))
-        if s.kinematics:
-            self.start_process("kinematics", [find_executable("rhomorph_kinematics", "kinematics")]
-                               + ros_args({"fleet_file": fleet}))
-        if s.planner:
-            self.start_planner()
+        for node in graph.nodes(use_fake_hardware=True, kinematics=s.kinematics, planner=s.planner):
+            self.start_node(node)
+            if node is graph.FAKE_HARDWARE:
+                self.group.wait(self.ports_file.exists, 20.0, "the fake hardware's ports file")
 
-    def start_planner(self) -> subprocess.Popen[bytes]:
+    def start_planner(self) -> Any:
         """(Re)start the planner process."""
-        s = self.spec
-        params: dict[str, Any] = {"fleet_file": str(s.fleet_file)}
-        if s.state_file is not None:
-            params["state_file"] = str(s.state_file)
-        params.update(s.planner_params)
-        return self.start_process("planner", [find_executable("rhomorph_planner", "planner")]
-                                  + ros_args(params))
+        return self.start_node(graph.PLANNER)
 
     def stop_process(self, name: str, timeout: float = 10.0) -> None:
         """SIGINT to one process group, SIGKILL after `timeout` s."""
-        for p in [p for p in self.procs if p.name == name]:
-            stop_process_group(p.popen, timeout)
-            if p.log is not None:
-                p.log.close()
-            self.procs.remove(p)
+        if name in self.group.names:
+            self.group.stop(name, timeout=timeout)
 
     def stop(self, timeout: float = 10.0) -> None:
         """Stop every process, newest first."""
-        for p in reversed(list(self.procs)):
-            self.stop_process(p.name, timeout)
+        self.group.stop_all(timeout=timeout)
 
     # ------------------------------------------------------------ watching
     def dead(self) -> list[tuple[str, int]]:
         """(name, exit code) of every process that has exited."""
-        return [(p.name, p.popen.returncode) for p in self.procs if p.popen.poll() is not None]
+        return self.group.dead()
 
     def check_alive(self) -> None:
         """Raise SupervisorError naming any process that exited."""
-        gone = self.dead()
-        if gone:
-            raise SupervisorError("process exited: " + ", ".join(f"{n} (code {c})" for n, c in gone)
-                                  + f"; logs in {self.spec.workdir}")
-
-    def _wait(self, pred: Any, timeout: float, what: str) -> None:
-        deadline = time.monotonic() + timeout
-        while not pred():
-            self.check_alive()
-            if time.monotonic() > deadline:
-                raise SupervisorError(f"timed out after {timeout:.0f} s waiting for {what}")
-            time.sleep(0.05)
+        self.group.check_alive()
 
     def log_tail(self, name: str, chars: int = 3000) -> str:
         """The end of one process's log."""
-        path = self.spec.workdir / f"{name}.log"
-        return path.read_text(errors="replace")[-chars:] if path.exists() else ""
-
-
-def stop_process_group(popen: subprocess.Popen[Any], timeout: float, sig: int = signal.SIGINT) -> None:
-    """Send `sig` to the process's group and wait; SIGKILL the group after `timeout` s."""
-    if popen.poll() is not None:
-        return
-    try:
-        os.killpg(popen.pid, sig)
-        popen.wait(timeout=timeout)
-    except (ProcessLookupError, subprocess.TimeoutExpired):
-        try:
-            os.killpg(popen.pid, signal.SIGKILL)
-        except ProcessLookupError:
-            pass
-        popen.wait(timeout=5.0)
+        return self.group.log_text(name)[-chars:]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -264,7 +186,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_term)
     try:
         sup.start()
-        print(f"bringup: {', '.join(p.name for p in sup.procs)} running "
+        print(f"bringup: {', '.join(sup.names)} running "
               f"(logs in {spec.workdir}); Ctrl-C stops everything", flush=True)
         while True:
             sup.check_alive()

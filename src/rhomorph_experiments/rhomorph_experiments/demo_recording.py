@@ -9,13 +9,12 @@ or, for a hook that wants a handle with `stop()`: `rec = Recording(bag, announce
 """
 from __future__ import annotations
 
-import os
 import shutil
-import signal
-import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
+
+from rhomorph_bringup.processes import ProcessGroup, find_executable
 
 from .errors import ScenarioError
 
@@ -40,7 +39,7 @@ class Recording:
         self.wait_topics = wait_topics
         self.timeout_s = timeout_s
         self.log_path = log or self.bag.with_name(self.bag.name + ".record.log")
-        self._proc: subprocess.Popen[bytes] | None = None
+        self._group: ProcessGroup | None = None
 
     def _log(self) -> str:
         return self.log_path.read_text(errors="replace") if self.log_path.exists() else ""
@@ -56,24 +55,24 @@ class Recording:
 
     def __enter__(self) -> Recording:
         """Start the recorder; ScenarioError if it dies or misses a topic before the deadline."""
-        from .scenario import _exe
-
         if self.bag.exists() and self.overwrite:
             foreign = [p.name for p in self.bag.iterdir() if p.name != "metadata.yaml" and p.suffix != ".mcap"]
             if foreign:
                 raise ScenarioError(f"{self.bag} holds {foreign}: not a bag, not removed")
             shutil.rmtree(self.bag)
-        self.log_path.parent.mkdir(parents=True, exist_ok=True)
-        with self.log_path.open("wb") as log:
-            self._proc = subprocess.Popen([_exe("rhomorph_experiments", "record"), "--regex", self.regex,
-                                           "-o", str(self.bag)], stdout=log, stderr=subprocess.STDOUT,
-                                          stdin=subprocess.DEVNULL, start_new_session=True)
+        self._group = ProcessGroup(self.log_path.parent)
+        name = self.log_path.name.removesuffix(".log")
+        if name == self.log_path.name:
+            raise ScenarioError(f"the recorder's log {self.log_path} must end in .log")
+        self._name = name
+        proc = self._group.start(name, [find_executable("rhomorph_experiments", "record"), "--regex", self.regex,
+                                        "-o", str(self.bag)])
         deadline = time.monotonic() + self.timeout_s
         # "recording to" is logged once the signal handlers and the writer are in place
         while not (f"recording to {self.bag}" in self._log()
                    and all(f"recording {t} " in self._log() for t in self.wait_topics)):
-            if self._proc.poll() is not None:
-                raise ScenarioError(f"record exited with {self._proc.returncode}: {self._log()[-1000:]}")
+            if proc.poll() is not None:
+                raise ScenarioError(f"record exited with {proc.returncode}: {self._log()[-1000:]}")
             if time.monotonic() > deadline:
                 self.__exit__()
                 raise ScenarioError(f"record did not subscribe to {self.wait_topics} within {self.timeout_s} s")
@@ -84,16 +83,14 @@ class Recording:
 
     def __exit__(self, *exc: object) -> None:
         """SIGINT the recorder and wait for the bag to be closed (SIGKILL after the deadline)."""
-        proc, self._proc = self._proc, None
-        if proc is None or proc.poll() is not None:
+        group, self._group = self._group, None
+        if group is None:
             return
-        os.killpg(proc.pid, signal.SIGINT)
-        try:
-            proc.wait(timeout=self.timeout_s)
-        except subprocess.TimeoutExpired:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
+        running = not group.dead()
+        code = group.stop(self._name, timeout=self.timeout_s)
+        if not running:
+            return
         if self.announce:
             closed = [ln for ln in self._log().splitlines() if "bag closed" in ln]
-            detail = closed[-1].split("bag closed", 1)[1] if closed else f" (record exited with {proc.returncode})"
+            detail = closed[-1].split("bag closed", 1)[1] if closed else f" (record exited with {code})"
             self.announce(f"bag closed{detail}")

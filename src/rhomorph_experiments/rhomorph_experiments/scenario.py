@@ -16,9 +16,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -26,73 +23,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 import yaml
+from rhomorph_bringup.processes import ProcessError, ProcessGroup, find_executable
+from rhomorph_bringup.supervisor import GraphSpec, Supervisor
 
 from .errors import ExperimentsError, ScenarioError
 from .scenarios import CHAIN_FLEET, CHAIN_SWINGS, DOCKING_FLEET, Step, chain_steps, docking_steps
 
 RECORD_REGEX = r"^/rhomorph/|^/diagnostics$"
-
-
-def _exe(package: str, name: str) -> str:
-    from ament_index_python.packages import PackageNotFoundError, get_package_prefix
-
-    try:
-        path = Path(get_package_prefix(package)) / "lib" / package / name
-    except PackageNotFoundError as err:
-        raise ScenarioError(f"package {package} is not installed (run `make build`)") from err
-    if not path.exists():
-        raise ScenarioError(f"{path} is missing (run `make build`)")
-    return str(path)
-
-
-class Processes:
-    """Child processes of a run, each logging to <dir>/<name>.log; always stopped."""
-
-    def __init__(self, log_dir: Path) -> None:
-        """Log into `log_dir`."""
-        self.log_dir = log_dir
-        self.procs: list[tuple[str, subprocess.Popen[bytes]]] = []
-
-    def start(self, name: str, argv: list[str]) -> subprocess.Popen[bytes]:
-        """Start one process in its own process group."""
-        log = (self.log_dir / f"{name}.log").open("wb")
-        proc = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
-        log.close()
-        self.procs.append((name, proc))
-        return proc
-
-    def log(self, name: str) -> str:
-        """What process `name` printed so far."""
-        return (self.log_dir / f"{name}.log").read_text(errors="replace")
-
-    def stop(self, name: str, timeout_s: float = 15.0) -> int:
-        """SIGINT, then SIGKILL after `timeout_s`; returns the exit code."""
-        for pname, proc in self.procs:
-            if pname == name:
-                if proc.poll() is None:
-                    try:
-                        os.killpg(proc.pid, signal.SIGINT)
-                        proc.wait(timeout=timeout_s)
-                    except subprocess.TimeoutExpired:
-                        os.killpg(proc.pid, signal.SIGKILL)
-                        proc.wait(timeout=5)
-                    except ProcessLookupError:
-                        pass
-                return int(proc.returncode)
-        raise ScenarioError(f"no process {name}")
-
-    def stop_all(self) -> None:
-        """Stop every process still running, newest first."""
-        for name, proc in reversed(self.procs):
-            if proc.poll() is None:
-                self.stop(name)
-
-    def check_alive(self) -> None:
-        """ScenarioError naming a process that died."""
-        for name, proc in self.procs:
-            if proc.poll() is not None:
-                raise ScenarioError(f"{name} exited with {proc.returncode}; its log ends:\n{self.log(name)[-1500:]}")
 
 
 class FleetClient:
@@ -131,7 +68,7 @@ class FleetClient:
         with self._lock:
             self.latches = {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}  # type: ignore[attr-defined]
 
-    def wait(self, pred, timeout_s: float, what: str, procs: Processes) -> None:  # type: ignore[no-untyped-def]
+    def wait(self, pred, timeout_s: float, what: str, procs: ProcessGroup) -> None:  # type: ignore[no-untyped-def]
         """Poll `pred` until true; ScenarioError after `timeout_s` or if a process died."""
         deadline = time.monotonic() + timeout_s
         while not pred():
@@ -199,7 +136,7 @@ class FleetClient:
         self._bg.close()
 
 
-def run_steps(client: FleetClient, steps: list[Step], procs: Processes, log) -> None:  # type: ignore[no-untyped-def]
+def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log) -> None:  # type: ignore[no-untyped-def]
     """Execute the steps with a deadline on every wait."""
     for st in steps:
         if st.label:
@@ -235,23 +172,21 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
     (run_dir / "logs").mkdir(parents=True, exist_ok=False)
     fleet_file = run_dir / "fleet.yaml"
     fleet_file.write_text(yaml.safe_dump(fleet, sort_keys=False), encoding="utf-8")
-    ports = run_dir / "ports.json"
     bag = run_dir / "bag"
     modules = [m["id"] for m in fleet["modules"]]
-    procs = Processes(run_dir / "logs")
+    # the graph without kinematics and planner: the steps command the drivers directly
+    sup = Supervisor(GraphSpec(fleet_file=fleet_file, workdir=run_dir / "logs", kinematics=False, planner=False,
+                               sim_params={"camera_noise_mm": noise_mm, "seed": seed}))
+    procs = sup.group
     client: FleetClient | None = None
     try:
-        procs.start("fake_hardware", [_exe("rhomorph_driver", "fake_hardware"), "--ros-args",
-                                      "-p", f"fleet_file:={fleet_file}", "-p", f"ports_file:={ports}",
-                                      "-p", f"camera_noise_mm:={noise_mm}", "-p", f"seed:={seed}"])
-        procs.start("fleet", [_exe("rhomorph_driver", "fleet"), "--ros-args", "-p", f"fleet_file:={fleet_file}",
-                              "-p", f"ports_file:={ports}"])
-        procs.start("record", [_exe("rhomorph_experiments", "record"), "--regex", RECORD_REGEX, "-o", str(bag)])
+        sup.start()
+        procs.start("record", [find_executable("rhomorph_experiments", "record"), "--regex", RECORD_REGEX, "-o", str(bag)])
         client = FleetClient(modules)
         need = [f"/rhomorph/module_{m}/{t}" for m in modules
                 for t in ("telemetry", "servo_command", "magnet_command")]
         need += ["/rhomorph/ground_truth", "/rhomorph/ground_truth_latches"]
-        client.wait(lambda: all(f"recording {t} " in procs.log("record") for t in need), 60.0,
+        client.wait(lambda: all(f"recording {t} " in procs.log_text("record") for t in need), 60.0,
                     "the recorder to subscribe to telemetry and ground truth", procs)
         client.wait(lambda: len(client.telemetry) == len(modules) and client.latches is not None, 30.0,
                     "telemetry from every module", procs)
@@ -259,9 +194,9 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
         # the commands this run published, for a count-for-count check against the bag
         (run_dir / "published.json").write_text(json.dumps(client.published, indent=1, sort_keys=True))
         time.sleep(0.5)   # let the last commands reach the recorder
-        rc = procs.stop("record", timeout_s=30.0)
+        rc = procs.stop("record", timeout=30.0)
         if rc != 0:
-            raise ScenarioError(f"record exited with {rc}:\n{procs.log('record')[-1500:]}")
+            raise ScenarioError(f"record exited with {rc}:\n{procs.log_text('record')[-1500:]}")
     finally:
         if client is not None:
             client.close()
@@ -271,46 +206,27 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
 
 
 def run_reconfig(out: Path, log) -> Path:  # type: ignore[no-untyped-def]
-    """μ -> F through the planner (bringup's supervisor and config files), recorded; returns the bag."""
-    from ament_index_python.packages import get_package_share_directory
-    from rhomorph_bringup.supervisor import GraphSpec, Supervisor, SupervisorError
-    from rhomorph_planner.client import ClientError, ReconfigureClient, format_result
-    from rhomorph_planner.conversions import pairs_to_goal
-    from rhomorph_planner.goalfile import load_goal
+    """μ -> F through the planner: the demo (`demo.run_demo`), recorded; returns the bag."""
+    from rhomorph_planner.client import ClientError, format_result
 
-    from .demo_recording import Recording
+    from .demo import config_dir, run_demo
 
     run_dir = out / "reconfig"
-    (run_dir / "logs").mkdir(parents=True, exist_ok=False)
-    cfg = Path(get_package_share_directory("rhomorph_bringup")) / "config"
-    goal = load_goal(cfg / "mu_to_f_pairs.yaml")
-    # the demo's settings: servo 6750 counts/s (≈ 30°/s), planner morphs at 0.5 rad/s
-    spec = GraphSpec(fleet_file=cfg / "mu_seven.yaml", workdir=run_dir / "logs",
-                     state_file=run_dir / "planner_state.yaml",
-                     sim_params={"servo_speed_counts_s": 6750.0}, planner_params={"max_speed": 0.5})
-    bag = run_dir / "bag"
+    cfg = config_dir()
+    need = ("/rhomorph/configuration", "/rhomorph/ground_truth", "/rhomorph/kinematic_tree",
+            "/rhomorph/reconfigure/_action/feedback", "/rhomorph/reconfigure/_action/status")
     try:
-        with Supervisor(spec) as sup:
-            client = ReconfigureClient("rhomorph_scenario_reconfig")
-            try:
-                client.wait_for_server(60.0)
-                need = ("/rhomorph/configuration", "/rhomorph/ground_truth", "/rhomorph/kinematic_tree",
-                        "/rhomorph/reconfigure/_action/feedback", "/rhomorph/reconfigure/_action/status")
-                with Recording(bag, wait_topics=need, timeout_s=60.0, log=run_dir / "logs" / "record.log",
-                               announce=log):
-                    sup.check_alive()
-                    time.sleep(1.0)   # the latched configuration and a few camera samples first
-                    outcome = client.send(pairs_to_goal(goal.pairs), 170.0)
-                    time.sleep(1.5)   # the planner re-publishes the final configuration
-                log(format_result(outcome.result))
-                if not outcome.result.success:
-                    raise ScenarioError(f"μ -> F failed: {outcome.result.error_msg}")
-            finally:
-                client.close()
-    except (SupervisorError, ClientError) as err:
+        # 1 s before the goal: the latched configuration and a few camera samples; 1.5 s after:
+        # the planner re-publishes the final configuration
+        run = run_demo(run_dir, cfg / "mu_seven.yaml", cfg / "mu_to_f_pairs.yaml", "rhomorph_scenario_reconfig",
+                       record_topics=need, settle_s=(1.0, 1.5), announce=log)
+    except (ProcessError, ClientError) as err:
         raise ScenarioError(f"reconfig run: {err} (logs in {run_dir / 'logs'})") from err
-    log(f"reconfig: bag at {bag}")
-    return bag
+    log(format_result(run.outcome.result))
+    if not run.outcome.result.success:
+        raise ScenarioError(f"μ -> F failed: {run.outcome.result.error_msg}")
+    log(f"reconfig: bag at {run.bag}")
+    return run.bag
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -369,7 +285,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         (out / "README.md").write_text("\n".join(index) + "\n", encoding="utf-8")
         log(f"figures and report: {out}/README.md")
         return 0
-    except ExperimentsError as err:
+    except (ExperimentsError, ProcessError) as err:
         print(f"scenario: {err}", file=sys.stderr)
         return 1
 

@@ -1,0 +1,167 @@
+"""`make demo`: the paper's experiment (b), "μ" -> "F" (7 modules), end to end on fake hardware.
+
+Brings the graph up as processes (rhomorph_bringup's supervisor: fake_hardware, fleet
+drivers, kinematics, planner), records it (`record`), sends the pairs of
+config/mu_to_f_pairs.yaml to /rhomorph/reconfigure with live progress, then leaves under
+artifacts/demo/: the figure of the sequence of configurations (the dry run's model, like the
+paper's simulation figure, plus the measured final state), the final configuration file, the
+planner's persisted state, the bag and every process log. Exit 0 on success. `run_demo` is
+the demo itself; the `scenario` executable's reconfig run is the same function.
+
+Fake servo speed: 6750 counts/s ≈ 30°/s of θ at 90° (a brisk but realistic winch servo);
+the planner's morph speed 0.5 rad/s ≈ 28.6°/s stays just under it, so the synchronised
+speeds are the ones the modules really run.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+SIM_SERVO_SPEED_COUNTS_S = 6750.0
+PLANNER_SPEED_RAD_S = 0.5
+GOAL_TIMEOUT_S = 170.0
+
+
+def config_dir() -> Path:
+    """rhomorph_bringup's config directory (fleet and pair files)."""
+    from ament_index_python.packages import get_package_share_directory
+
+    return Path(get_package_share_directory("rhomorph_bringup")) / "config"
+
+
+@dataclass
+class DemoRun:
+    """What a run of the demo left: the proven plan, the goal's outcome, where things are."""
+
+    plan: Any
+    outcome: Any
+    state_file: Path
+    log_dir: Path
+    bag: Path
+
+
+def run_demo(out: Path, fleet: Path, pairs_file: Path, client_name: str = "rhomorph_demo",
+             record_topics: tuple[str, ...] = ("/rhomorph/configuration",),
+             on_feedback: Callable[[Any], None] | None = None, settle_s: tuple[float, float] = (0.0, 0.0),
+             announce: Callable[[str], None] = print) -> DemoRun:
+    """The demo, once: prove the pairs on the model, bring up the graph on fake hardware with the
+    demo's speeds, wait for the fleet, record into <out>/bag, send the goal; the graph is
+    stopped before this returns. `settle_s`: seconds recorded before the goal and after it.
+
+    PlannerError: not feasible on the model; ProcessError / ClientError: the graph or the goal.
+    """
+    from rhomorph_bringup.supervisor import GraphSpec, Supervisor
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_planner.algorithm import Pair, Planner
+    from rhomorph_planner.client import ReconfigureClient
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.persistence import load_configuration
+
+    from .demo_recording import Recording
+
+    out.mkdir(parents=True, exist_ok=True)
+    state = out / "planner_state.yaml"
+    state.unlink(missing_ok=True)
+    config, parents = load_configuration(fleet)
+    goal_file = load_goal(pairs_file)
+    pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
+    plan = Planner().plan(config, pairs, parents)  # the same dry run the planner does
+    announce(f"{fleet.name} + {pairs_file.name}: {len(plan.steps)} morphpivoting steps proven "
+             f"on the model; bringing up the graph on fake hardware (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}) ...")
+    spec = GraphSpec(fleet_file=fleet, workdir=out / "logs", state_file=state,
+                     sim_params={"servo_speed_counts_s": SIM_SERVO_SPEED_COUNTS_S},
+                     planner_params={"max_speed": PLANNER_SPEED_RAD_S})
+    bag = out / "bag"
+    with Supervisor(spec) as sup:
+        client = ReconfigureClient(client_name)
+        try:
+            client.wait_for_server(60.0)
+            client.wait_for_telemetry(sorted(config.modules), 60.0)  # the fleet is up
+            sup.check_alive()
+            with Recording(bag, wait_topics=record_topics, timeout_s=60.0, overwrite=True,
+                           log=spec.workdir / "record.log", announce=announce):
+                sup.check_alive()
+                time.sleep(settle_s[0])
+                outcome = client.send(pairs_to_goal(goal_file.pairs), GOAL_TIMEOUT_S, on_feedback)
+                time.sleep(settle_s[1])
+        finally:
+            client.close()
+    return DemoRun(plan, outcome, state, spec.workdir, bag)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Run the demo; returns the exit code."""
+    from rhomorph_bringup.supervisor import claim_private_domain
+
+    claim_private_domain()  # before rclpy: other sessions on this machine stay apart
+    from rhomorph_bringup.figures import Panel, draw_sequence, plan_panels
+    from rhomorph_bringup.processes import ProcessError
+    from rhomorph_planner.client import ClientError, format_feedback, format_result
+    from rhomorph_planner.errors import PlannerError
+    from rhomorph_planner.persistence import load_configuration, save_configuration
+
+    ap = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", type=Path, default=Path("artifacts/demo"), help="artifact directory")
+    ap.add_argument("--fleet", type=Path, default=None, help="fleet file (default: mu_seven.yaml)")
+    ap.add_argument("--pairs", type=Path, default=None, help="pairs (default: mu_to_f_pairs.yaml)")
+    args = ap.parse_args(argv)
+    cfg_dir = config_dir()
+    fleet = (args.fleet or cfg_dir / "mu_seven.yaml").resolve()
+    pairs_file = (args.pairs or cfg_dir / "mu_to_f_pairs.yaml").resolve()
+    out = args.out.resolve()
+    t_start = time.monotonic()
+    last: list[tuple[int, int, float]] = [(-1, -1, 0.0)]  # step, phase, progress printed
+
+    def show(fb: Any) -> None:
+        # every phase of every step, and the progress every 2.5 % in between
+        step, phase, progress = last[0]
+        if (step, phase) != (fb.step, fb.phase) or fb.progress >= progress + 0.025:
+            print("  " + format_feedback(fb), flush=True)
+            last[0] = (fb.step, fb.phase, fb.progress)
+
+    try:
+        run = run_demo(out, fleet, pairs_file, on_feedback=show,
+                       announce=lambda s: print(f"demo: {s}", flush=True))
+    except PlannerError as err:
+        print(f"demo: the goal is not feasible on the model: {err}", file=sys.stderr)
+        return 1
+    except (ProcessError, ClientError) as err:
+        print(f"demo: {err} (logs in {out / 'logs'})", file=sys.stderr)
+        return 1
+    result = run.outcome.result
+    print(format_result(result), flush=True)
+    print(f"demo: execution wall time {run.outcome.wall_s:.1f} s", flush=True)
+    state = run.state_file
+    if not state.exists():
+        print("demo: the planner did not persist its configuration", file=sys.stderr)
+        return 1
+    final, final_parents = load_configuration(state)
+    final_file = out / "final_configuration.yaml"
+    save_configuration(final_file, final, final_parents)
+    panels = plan_panels(run.plan)
+    panels.append(Panel("measured final (planner state)", final, final_parents))
+    figure = draw_sequence(panels, out / "mu_to_f_sequence.png",
+                           title="μ → F by morphpivoting (Algorithm 1) on fake hardware", columns=3)
+    print(f"demo: figure            {figure}")
+    print(f"demo: final config      {final_file}")
+    print(f"demo: logs              {run.log_dir}")
+    print(f"demo: total {time.monotonic() - t_start:.1f} s", flush=True)
+    expected = run.plan.final
+    ok = (result.success and final.connections == expected.connections
+          and all(final.modules[m].cell == expected.modules[m].cell for m in expected.modules))
+    if not ok:
+        print("demo: FAILED: the final configuration differs from the plan", file=sys.stderr)
+        return 1
+    print("demo: SUCCESS: the fleet is an F", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
