@@ -25,14 +25,15 @@ from rhomorph_kinematics.lattice import configuration_from_lattice
 from rhomorph_kinematics.tree import KinematicTree
 
 
-def median_time(fn: Callable[[], object], repeats: int, inner: int = 1) -> float:
-    """Median wall time of fn() [s] over `repeats` runs of `inner` calls each."""
+def median_time(fn: Callable[[], object], repeats: int, inner: int = 1,
+                clock: Callable[[], float] = time.perf_counter) -> float:
+    """Median time of fn() [s] over `repeats` runs of `inner` calls each (wall clock by default)."""
     samples = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = clock()
         for _ in range(inner):
             fn()
-        samples.append((time.perf_counter() - t0) / inner)
+        samples.append((clock() - t0) / inner)
     return statistics.median(samples)
 
 
@@ -124,8 +125,11 @@ def main() -> None:
         print(f"{n:>8} {fast * 1e3:>9.3f} ms {slow * 1e3:>9.3f} ms {slow / fast:>7.1f}x"
               f"   (θ as dict: {fast_map * 1e3:.3f} ms; depth {max(tree.depth.values())})")
     print()
-    print("IK: solve_morph closing a loop vs the previous solver (ik_baseline), same run, interleaved")
-    print(f"{'loop':>8} {'new':>10} {'baseline':>10} {'ratio':>7}  {'|Δθ| max':>9} {'dist new/old':>13}  residual new / old")
+    print("IK: solve_morph closing a loop vs the previous solver (ik_baseline), same run, interleaved;")
+    print("medians of wall time and of this process's CPU time (the machine is shared: CPU time is what")
+    print("the solver costs, wall time adds the waits for a core)")
+    print(f"{'loop':>8} {'new wall':>10} {'old wall':>10} {'ratio':>6} {'new CPU':>9} {'old CPU':>9} {'ratio':>6}"
+          f"  {'|Δθ| max':>8} {'dist new/old':>13}  residual new / old")
     for n in (3, 5, 10):
         config, conn = ring(n)
         sol = solve_morph(config, conn)
@@ -136,16 +140,18 @@ def main() -> None:
         def dist(s: object) -> float:
             return math.sqrt(sum((s.thetas[m] - now[m]) ** 2 for m in now))  # type: ignore[attr-defined]
 
-        fast_s: list[float] = []
-        slow_s: list[float] = []
+        samples: dict[str, list[float]] = {"fw": [], "sw": [], "fc": [], "sc": []}
         inner = 20 if n < 10 else 5
         for _round in range(15 if n < 10 else 10):  # interleaved: both see the same load
-            fast_s.append(median_time(lambda: solve_morph(config, conn), repeats=inner))
-            slow_s.append(median_time(lambda: solve_morph_baseline(config, conn), repeats=2))
-        fast, slow = statistics.median(fast_s), statistics.median(slow_s)
-        results[f"ik{n}"], results[f"ik_ratio{n}"] = fast, slow / fast
-        print(f"{n:>3}-module {fast * 1e3:7.3f} ms {slow * 1e3:7.3f} ms {slow / fast:6.1f}x  "
-              f"{math.degrees(dtheta):8.4f}° {dist(sol):.5f}/{dist(ref):.5f}  "
+            for clock, f_key, s_key in ((time.perf_counter, "fw", "sw"), (time.process_time, "fc", "sc")):
+                samples[f_key].append(median_time(lambda: solve_morph(config, conn), repeats=inner, clock=clock))
+                samples[s_key].append(median_time(lambda: solve_morph_baseline(config, conn), repeats=2, clock=clock))
+        med = {k: statistics.median(v) for k, v in samples.items()}
+        results[f"ik{n}"], results[f"ik_ratio{n}"] = med["fw"], med["sw"] / med["fw"]
+        results[f"ik_cpu{n}"], results[f"ik_cpu_ratio{n}"] = med["fc"], med["sc"] / med["fc"]
+        print(f"{n:>3}-module {med['fw'] * 1e3:7.3f} ms {med['sw'] * 1e3:7.2f} ms {med['sw'] / med['fw']:5.1f}x"
+              f" {med['fc'] * 1e3:6.3f} ms {med['sc'] * 1e3:6.2f} ms {med['sc'] / med['fc']:5.1f}x"
+              f"  {math.degrees(dtheta):7.4f}° {dist(sol):.5f}/{dist(ref):.5f}  "
               f"{sol.residual_mm:.1e} / {ref.residual_mm:.1e} mm, moved {len(sol.moved)}")
     config, conn = ring(10)
     tree = KinematicTree.build(config)
@@ -158,10 +164,11 @@ def main() -> None:
     print()
     print(f"target FK(1000) < 1 ms: {results['fk1000'] * 1e3:.3f} ms -> {'met' if results['fk1000'] < 1e-3 else 'MISSED'}")
     print(f"target FK(1000) >= 20x naive: {results['ratio1000']:.1f}x -> {'met' if results['ratio1000'] >= 20 else 'MISSED'}")
-    print(f"target IK(3) < 1 ms: {results['ik3'] * 1e3:.3f} ms ({results['ik_ratio3']:.1f}x the baseline) -> "
-          f"{'met' if results['ik3'] < 1e-3 else 'MISSED'}")
-    print(f"target IK(10) < 10 ms: {results['ik10'] * 1e3:.3f} ms ({results['ik_ratio10']:.1f}x the baseline) -> "
-          f"{'met' if results['ik10'] < 1e-2 else 'MISSED'}")
+    for n, target in ((3, 1e-3), (10, 1e-2)):
+        wall, cpu = results[f"ik{n}"], results[f"ik_cpu{n}"]
+        print(f"target IK({n}) < {target * 1e3:.0f} ms: wall {wall * 1e3:.3f} ms "
+              f"({results[f'ik_ratio{n}']:.1f}x the baseline) -> {'met' if wall < target else 'MISSED'}; "
+              f"CPU {cpu * 1e3:.3f} ms ({results[f'ik_cpu_ratio{n}']:.1f}x) -> {'met' if cpu < target else 'MISSED'}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import cmath
 import math
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,7 +30,7 @@ import numpy.typing as npt
 from .configuration import Configuration, Connection, check_theta
 from .constants import A_MM, THETA_MAX, THETA_MIN
 from .errors import EdgeAlreadyLatchedError, UnreachableError
-from .tree import _C0, _C1, _DIR, KinematicTree
+from .tree import _C0, _C1, _DIR, KinematicTree, Poses
 
 RANGE_LIMITS = "range limits"
 CONFLICTING_LOOP = "conflicting loop"
@@ -92,6 +92,17 @@ class _Problem:
     def errors(self, theta_all: npt.NDArray[np.float64]) -> tuple[float, float]:
         """Return the worst midpoint distance [mm] and antiparallel error [deg]."""
         mid_a, dir_a, mid_b, dir_b = self.edges(theta_all)
+        return float(np.max(np.abs(mid_a - mid_b))), float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b))))))
+
+    def errors_at(self, poses: Poses) -> tuple[float, float]:
+        """errors() from an FK already computed (the poses the overlap check uses)."""
+        w = np.exp(1j * poses.sigma_array)
+        u, z = poses.u, poses.z
+        ia, ib = self.ia, self.ib
+        mid_a = z[ia] + u[ia] * (self.c0a + self.c1a * A_MM * w[ia])
+        mid_b = z[ib] + u[ib] * (self.c0b + self.c1b * A_MM * w[ib])
+        dir_a = u[ia] * self.da * np.where(self.oa, w[ia], 1.0)
+        dir_b = u[ib] * self.db * np.where(self.ob, w[ib], 1.0)
         return float(np.max(np.abs(mid_a - mid_b))), float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b))))))
 
     def jacobian(self, theta_all: npt.NDArray[np.float64], r0: npt.NDArray[np.float64], cols: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
@@ -248,8 +259,11 @@ class _Model:
         """Return r(x) (3 rows per constraint, as _Problem.residual) and the monomial values."""
         e = self.coef * np.exp(1j * (self.S @ x))
         p = self.G @ e
-        ang = (self.L @ x + self.off + math.pi) % (2.0 * math.pi) - math.pi
-        return np.stack([p.real, p.imag, A_MM * ang], axis=1).ravel(), e
+        out = np.empty((p.size, 3))
+        out[:, 0] = p.real
+        out[:, 1] = p.imag
+        out[:, 2] = A_MM * ((self.L @ x + self.off + math.pi) % (2.0 * math.pi) - math.pi)
+        return out.ravel(), e
 
     def jacobian(self, e: npt.NDArray[np.complex128]) -> npt.NDArray[np.float64]:
         """Return dr/dx (m, n) from the monomial values of `residual`."""
@@ -278,6 +292,8 @@ def _newton_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.f
     """Return the SQP step d: J d = −r (min-norm), d[fixed] = d_fixed, and in J's null space the
     Newton step of ½|x + d − x0|² + λᵀr(x + d) (first order if the reduced Hessian is not
     positive definite, or if not `newton`)."""
+    if not fixed.any():
+        return _newton_free(model, x, x0, r, jac, e, newton, rcond)
     d = np.where(fixed, d_fixed, 0.0)
     free = ~fixed
     if not free.any():
@@ -313,6 +329,28 @@ def _newton_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.f
     return d
 
 
+def _newton_free(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.float64],
+                 r: npt.NDArray[np.float64], jac: npt.NDArray[np.float64], e: npt.NDArray[np.complex128],
+                 newton: bool, rcond: float) -> npt.NDArray[np.float64]:
+    """_newton_step with no variable held (the common case, without the index juggling)."""
+    u, s, vt = np.linalg.svd(jac, full_matrices=True)
+    k = int(np.count_nonzero(s > rcond * s[0])) if s.size and s[0] > 0 else 0
+    uk, sk, vk = u[:, :k], s[:k], vt[:k]
+    p = vk.T @ ((uk.T @ -r) / sk)
+    if k >= x.size:
+        return p
+    z = vt[k:].T
+    g = x - x0
+    if newton:
+        hess = model.hessian(e, -uk @ ((vk @ g) / sk))
+        hess.flat[:: x.size + 1] += 1.0
+        zt = z.T
+        q, vecs = np.linalg.eigh(zt @ hess @ z)
+        if float(q[0]) > 1e-2:
+            return p - z @ (vecs @ ((vecs.T @ (zt @ (g + hess @ p))) / q))
+    return p - z @ (z.T @ g)
+
+
 def _bounded(step: object, x: npt.NDArray[np.float64], bounded: bool) -> npt.NDArray[np.float64]:
     """Return step(fixed, d_fixed), fixing at the bound every variable it would push out of range."""
     fixed = np.zeros(x.size, dtype=bool)
@@ -332,24 +370,70 @@ def _bounded(step: object, x: npt.NDArray[np.float64], bounded: bool) -> npt.NDA
 
 def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iters: int = 30,
                   rcond: float = _RESTORE_RCOND) -> tuple[npt.NDArray[np.float64], bool]:
-    """Return x pulled onto r = 0 by min-norm Gauss–Newton steps (exact Jacobian), and whether it got there."""
-    x = x.copy()
-    for _ in range(iters):
+    """Return x pulled onto r = 0 by min-norm Gauss–Newton steps (exact Jacobian), and whether it got there.
+
+    Gives up early once |r| has stalled for four steps (a least-squares point off r = 0: the
+    edges cannot meet from here), which is where unreachable morphs spent their time.
+    """
+    norms: list[float] = []
+    prev: npt.NDArray[np.float64] | None = None
+    for it in range(iters):
         r, e = model.residual(x)
-        if float(np.linalg.norm(r)) < _FEASIBLE:
+        norm = float(np.linalg.norm(r))
+        if norm < _FEASIBLE:
             return x, True
-        jac = model.jacobian(e)
-        d = _bounded(lambda fixed, d_fixed: _newton_step(model, x, x, r, jac, e, fixed, d_fixed, False, rcond),
-                     x, bounded)
+        norms.append(norm)
+        if it >= 4 and norm > 0.999 * norms[it - 4]:
+            return x, False
+        d = _gn_step(model.jacobian(e), r, x, bounded, rcond)
         big = float(np.max(np.abs(d))) if d.size else 0.0
+        if prev is not None and big > 0.0:
+            # halving steps in one direction: converging onto a singular point of r = 0 (a
+            # double root), where Gauss–Newton is linear; the double step lands on it
+            ratio = big / float(np.max(np.abs(prev)))
+            if 0.4 < ratio < 0.6 and float(d @ prev) > 0.99 * float(np.linalg.norm(d) * np.linalg.norm(prev)):
+                d = 2.0 * d
+                big *= 2.0
+        prev = d
         if big > _MAX_STEP:
-            d *= _MAX_STEP / big
+            d = d * (_MAX_STEP / big)
         x = x + d
         if bounded:
             x = np.clip(x, THETA_MIN, THETA_MAX)
         if big < 1e-13:
             break
     return x, float(np.linalg.norm(model.residual(x)[0])) < _FEASIBLE
+
+
+def _min_norm(jac: npt.NDArray[np.float64], rhs: npt.NDArray[np.float64], rcond: float) -> npt.NDArray[np.float64]:
+    """Return the min-norm least-squares d of jac·d = rhs (singular values below rcond·s_max dropped)."""
+    u, s, vt = np.linalg.svd(jac, full_matrices=False)
+    if not s.size or s[0] <= 0.0:
+        return np.zeros(jac.shape[1])
+    k = int(np.count_nonzero(s > rcond * s[0]))
+    return vt[:k].T @ ((u[:, :k].T @ rhs) / s[:k])
+
+
+def _gn_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], x: npt.NDArray[np.float64],
+             bounded: bool, rcond: float) -> npt.NDArray[np.float64]:
+    """Return the min-norm Gauss–Newton step of J d = −r, variables it would push out of range
+    held at their bound (as the baseline's _bounded_step with e = 0)."""
+    d = _min_norm(jac, -r, rcond)
+    if not bounded:
+        return d
+    fixed = np.zeros(x.size, dtype=bool)
+    for _guard in range(x.size):
+        nxt = x + d
+        out = ((nxt < THETA_MIN - 1e-12) | (nxt > THETA_MAX + 1e-12)) & ~fixed
+        if not out.any():
+            break
+        fixed |= out
+        d_fixed = np.clip(nxt, THETA_MIN, THETA_MAX) - x
+        d = np.where(fixed, d_fixed, 0.0)
+        free = ~fixed
+        if free.any():
+            d[free] = _min_norm(jac[:, free], -r - jac[:, fixed] @ d[fixed], rcond)
+    return d
 
 
 def _descend(model: _Model, x0: npt.NDArray[np.float64], x: npt.NDArray[np.float64], bounded: bool,
@@ -386,8 +470,8 @@ def _descend(model: _Model, x0: npt.NDArray[np.float64], x: npt.NDArray[np.float
                 alpha *= 0.5
             if accepted:
                 break
-        if not accepted or alpha * big < 1e-11:
-            break
+        if not accepted or alpha * big < 1e-7:
+            break  # a full Newton step under 1e-7 rad (6e-6°): the next one would be at rounding
         # along a flat valley each step gains almost nothing (< 1e-8 rad, 6e-7°): stop
         creeping = creeping + 1 if before - dist < 1e-8 else 0
         if creeping >= 3:
@@ -398,11 +482,13 @@ def _descend(model: _Model, x0: npt.NDArray[np.float64], x: npt.NDArray[np.float
 _SINGULAR = 1e-4  # relative smallest singular value of J: the closure set has crossing branches here
 
 
-def _cone_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.float64],
-               ) -> npt.NDArray[np.float64] | None:
+def _cone_steps(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.float64],
+                alternatives: bool = False) -> list[npt.NDArray[np.float64]]:
     """At a near-singular point of r = 0 (J drops one rank), return the step v to the closest
     point to x0 of the tangent cone {v ∈ ker J_regular : vᵀ Q v = 0}, Q the Hessian of the
-    degenerate residual direction; None if J is regular here.
+    degenerate residual direction ([] if J is regular here); with `alternatives`, steps onto the
+    cone's other branches instead (mirror images, and every direction of a degenerate eigenspace
+    that a single module's θ points along).
 
     A lattice loop at 90° is such a point: along the rows every module's contribution to the
     loop's length is cos δ ≈ 1 − δ²/2, so "bottom row as long as the top row" is a quadratic
@@ -413,14 +499,14 @@ def _cone_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.flo
     jac = model.jacobian(e)
     u, s, vt = np.linalg.svd(jac, full_matrices=True)
     if s.size < 2 or s[0] <= 0:
-        return None
+        return []
     k = int(np.count_nonzero(s > _SINGULAR * s[0]))
     if k >= s.size or k >= x.size:
-        return None
+        return []
     z = vt[k:].T
     q, vecs = np.linalg.eigh(z.T @ model.hessian(e, u[:, k]) @ z)
     if q[0] >= -1e-9 * abs(q[-1]) or q[-1] <= 1e-9 * abs(q[0]):
-        return None  # a definite form: no crossing branches
+        return []  # a definite form: no crossing branches
     h = vecs.T @ (z.T @ (x0 - x))
 
     def f(mu: float) -> float:
@@ -428,14 +514,23 @@ def _cone_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.flo
 
     lo, hi = -1.0 / q[-1], -1.0 / q[0]  # 1 + μq > 0 between; f decreases from +∞ to −∞ (if h allows)
     eps = 1e-12 * (hi - lo)
+    ys: list[npt.NDArray[np.float64]] = []
     if f(lo + eps) < 0.0 or f(hi - eps) > 0.0:
-        # h has no share on the extreme eigenvector: the closest cone point leaves h's span
+        # h has no share on the extreme eigenspace: the closest cone point leaves h's span
         end = 0 if f(hi - eps) > 0.0 else len(q) - 1
         mu = hi if end == 0 else lo
-        keep = np.arange(len(q)) != end
-        y = np.zeros_like(h)
-        y[keep] = h[keep] / (1.0 + mu * q[keep])
-        y[end] = math.sqrt(max(0.0, -float(np.sum(q[keep] * y[keep] ** 2)) / q[end]))
+        space = np.abs(q - q[end]) <= 1e-6 * abs(q[end])
+        y = np.where(space, 0.0, h / np.where(space, 1.0, 1.0 + mu * q))
+        t = math.sqrt(max(0.0, -float(np.sum(q * y * y)) / q[end]))
+        if not alternatives:
+            y[end] = t
+            ys.append(y)
+        else:
+            for i in range(x.size):  # the eigenspace direction module i's own θ leans to
+                c = np.where(space, vecs.T @ z[i], 0.0)
+                norm = float(np.linalg.norm(c))
+                if norm > 1e-6:
+                    ys.extend((y + t * c / norm, y - t * c / norm))
     else:
         a, b = lo + eps, hi - eps
         for _ in range(100):
@@ -445,38 +540,68 @@ def _cone_step(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.flo
             else:
                 b = mid
         y = h / (1.0 + 0.5 * (a + b) * q)
-    return z @ (vecs @ y)
+        ys.extend([y] if not alternatives else [np.where(q < 0, -y, y), np.where(q > 0, -y, y)])
+    return [z @ (vecs @ y) for y in ys]
+
+
+def _branch(model: _Model, x0: npt.NDArray[np.float64], x: npt.NDArray[np.float64],
+            v: npt.NDArray[np.float64], bounded: bool, max_iter: int) -> npt.NDArray[np.float64] | None:
+    """Return the local closest point reached by stepping v from x onto a branch (None: lost)."""
+    big = float(np.max(np.abs(v))) if v.size else 0.0
+    if big < 1e-9:
+        return None
+    if big > _MAX_STEP:
+        v = v * (_MAX_STEP / big)
+    cand = x + v
+    if bounded:
+        cand = np.clip(cand, THETA_MIN, THETA_MAX)
+    cand, ok = _fast_restore(model, cand, bounded)
+    return _descend(model, x0, cand, bounded, max_iter) if ok else None
 
 
 def _fast_solve(model: _Model, x0: npt.NDArray[np.float64], start: npt.NDArray[np.float64],
-                bounded: bool, max_iter: int) -> npt.NDArray[np.float64]:
-    """Return the variables' θ closest to x0 on r = 0 (range-limited if bounded), from `start`."""
+                bounded: bool, max_iter: int, branch_points: list[npt.NDArray[np.float64]] | None = None,
+                ) -> npt.NDArray[np.float64]:
+    """Return the variables' θ closest to x0 on r = 0 (range-limited if bounded), from `start`.
+
+    branch_points, if given, collects the singular points where the descent switched branch
+    (`_alternatives` explores the other branches from there)."""
     x, ok = _fast_restore(model, start, bounded)
     if not ok:
         return x
+    if branch_points is not None and _cone_steps(model, x, x0):
+        branch_points.append(x)  # restored onto a singular point (from a lattice pose, typically)
     x = _descend(model, x0, x, bounded, max_iter)
     dist = float(np.linalg.norm(x - x0))
     for _escape in range(3):
-        v = _cone_step(model, x, x0)
-        if v is None:
+        steps = _cone_steps(model, x, x0)
+        if not steps:
             break
-        big = float(np.max(np.abs(v))) if v.size else 0.0
-        if big < 1e-9:
+        if branch_points is not None:
+            branch_points.append(x)
+        cand = _branch(model, x0, x, steps[0], bounded, max_iter)
+        if cand is None:
             break
-        if big > _MAX_STEP:
-            v *= _MAX_STEP / big
-        cand = x + v
-        if bounded:
-            cand = np.clip(cand, THETA_MIN, THETA_MAX)
-        cand, ok = _fast_restore(model, cand, bounded)
-        if not ok:
-            break
-        cand = _descend(model, x0, cand, bounded, max_iter)
         new_dist = float(np.linalg.norm(cand - x0))
         if new_dist >= dist - 1e-12:
             break
         x, dist = cand, new_dist
     return x
+
+
+def _alternatives(model: _Model, x0: npt.NDArray[np.float64], branch_points: list[npt.NDArray[np.float64]],
+                  bounded: bool, max_iter: int) -> Iterator[npt.NDArray[np.float64]]:
+    """Yield the local closest points on the other branches at the branch points, the branch
+    whose cone point is closest first, lazily (for when the closest closure overlaps: a nearly
+    as close one on another branch may not; the first that passes is usually the first tried)."""
+    steps = [(float(np.linalg.norm(x + v - x0)), i, x, v) for x in branch_points
+             for i, v in enumerate(_cone_steps(model, x, x0, alternatives=True))]
+    found: list[npt.NDArray[np.float64]] = []
+    for _pred, _i, x, v in sorted(steps, key=lambda t: (t[0], t[1])):
+        cand = _branch(model, x0, x, v, bounded, max_iter)
+        if cand is not None and not any(np.allclose(cand, f, atol=1e-6) for f in found):
+            found.append(cand)
+            yield cand
 
 
 # -- the closed form: loops about one shared vertex -----------------------------------------------
@@ -570,7 +695,10 @@ def _prepare(config: Configuration, connect: Connection, thetas: Mapping[int, fl
              tree: KinematicTree | None, movable: Iterable[int] | None,
              ) -> tuple[KinematicTree, dict[int, float], list[Connection], list[int]]:
     """Check the input; return (tree, θ_current, constraints, variables in BFS order)."""
-    config.validate()
+    if tree is None:
+        tree = KinematicTree.build(config)  # validates first, as below
+    else:
+        config.validate()
     for module, edge in connect.ends():
         config.require_module(module)
         other = config.connection_at(module, edge)
@@ -581,7 +709,6 @@ def _prepare(config: Configuration, connect: Connection, thetas: Mapping[int, fl
         for mid, th in thetas.items():
             config.require_module(mid)
             current[mid] = check_theta(mid, th)
-    tree = tree if tree is not None else KinematicTree.build(config)
     variables = _influencing_modules(tree, connect)
     constraints = [connect]
     pending = list(tree.cut_connections)
@@ -608,8 +735,11 @@ def _prepare(config: Configuration, connect: Connection, thetas: Mapping[int, fl
 
 
 def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float], th: npt.NDArray[np.float64],
-            err_mm: float, err_deg: float, allow_overlap: bool, overlap_tol_mm: float) -> MorphSolution:
-    """Clamp, refuse a closure that overlaps (unless allowed), and wrap up the solution."""
+            err_mm: float, err_deg: float, allow_overlap: bool, overlap_tol_mm: float,
+            poses: Poses | None = None) -> MorphSolution:
+    """Clamp, refuse a closure that overlaps (unless allowed), and wrap up the solution.
+
+    poses: the FK at the clamped θ if the caller has it already."""
     result = dict(current)
     for m, v in zip(tree.order, th.tolist()):
         result[m] = min(max(v, THETA_MIN), THETA_MAX)
@@ -618,8 +748,9 @@ def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float],
         # pairs that keep their relative pose (overlapping or not already) are not the morph's doing
         from .collision import overlapping_pairs
 
-        p_new = tree.forward(result)
-        hits = overlapping_pairs(p_new, overlap_tol_mm)
+        p_new = poses if poses is not None else tree.forward(result)
+        hits = (_overlapping_few(p_new, overlap_tol_mm) if len(tree.order) <= _FEW
+                else overlapping_pairs(p_new, overlap_tol_mm))
         if hits:
             p_now = tree.forward(current)
 
@@ -636,6 +767,37 @@ def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float],
                 f"{depth:.1f} mm into each other", reason=OVERLAP)
     moved = tuple(m for m in tree.order if abs(result[m] - current[m]) > 1e-9)
     return MorphSolution(result, moved, err_mm, err_deg)
+
+
+_FEW = 5  # up to this many modules the overlap test runs in plain floats (numpy's call overhead dominates)
+
+
+def _overlapping_few(poses: Poses, tol_mm: float) -> list[tuple[int, int, float]]:
+    """collision.overlapping_pairs for a few modules: the same separating-axis depth, plain floats."""
+    verts = poses.vertex_array.tolist()
+    ids = poses.ids
+    axes = []
+    for poly in verts:
+        ax = []
+        for k in range(4):
+            (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % 4]
+            nx, ny = y1 - y2, x2 - x1
+            norm = math.hypot(nx, ny)
+            ax.append((nx / norm, ny / norm))
+        axes.append(ax)
+    out = []
+    for i in range(len(verts)):
+        for j in range(i + 1, len(verts)):
+            p, q = verts[i], verts[j]
+            depth = math.inf
+            for nx, ny in axes[i] + axes[j]:
+                pp = [x * nx + y * ny for x, y in p]
+                qq = [x * nx + y * ny for x, y in q]
+                depth = min(depth, min(max(pp), max(qq)) - max(min(pp), min(qq)))
+            if depth > tol_mm:
+                a, b = sorted((ids[i], ids[j]))
+                out.append((a, b, depth))
+    return sorted(out)
 
 
 def _range_error(connect: Connection, out: list[tuple[int, float]]) -> UnreachableError:
@@ -714,26 +876,50 @@ def solve_morph(
             th = theta0.copy()
             for m, v in closed.items():
                 th[tree.index_of(m)] = v
-            err_mm, err_deg = problem.errors(th)
+            poses = tree.forward(th)
+            err_mm, err_deg = problem.errors_at(poses)
             if err_mm < tol_mm and err_deg < tol_deg:
-                return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm)
+                return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm, poses)
 
     models: dict[tuple[Connection, ...], _Model] = {}
+    branch_points: list[npt.NDArray[np.float64]] = []
 
-    def numeric(p: _Problem, bounded: bool, start: Mapping[int, float] | None = None) -> npt.NDArray[np.float64]:
+    def model_of(p: _Problem) -> _Model:
         key = tuple(p.constraints)
         model = models.get(key)
         if model is None:
             model = models[key] = _Model(tree, p.constraints, var_list, theta0)
+        return model
+
+    def numeric(p: _Problem, bounded: bool, start: Mapping[int, float] | None = None,
+                points: list[npt.NDArray[np.float64]] | None = None) -> npt.NDArray[np.float64]:
         x0 = theta0[p.var_idx]
         x_start = x0 if start is None else np.array(
             [check_theta(m, start[m]) if m in start else current[m] for m in var_list])
         th = theta0.copy()
-        th[p.var_idx] = _fast_solve(model, x0, x_start, bounded, max_iter)
+        th[p.var_idx] = _fast_solve(model_of(p), x0, x_start, bounded, max_iter, points)
         return th
 
-    th = numeric(problem, True, initial)
-    err_mm, err_deg = problem.errors(th)
+    th = np.clip(numeric(problem, True, initial, branch_points), THETA_MIN, THETA_MAX)
+    poses = tree.forward(th)
+    err_mm, err_deg = problem.errors_at(poses)
     if err_mm >= tol_mm or err_deg >= tol_deg:
         raise _explain(problem, connect, constraints, err_mm, err_deg, numeric)
-    return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm)
+    try:
+        return _finish(tree, connect, current, th, err_mm, err_deg, allow_overlap, overlap_tol_mm, poses)
+    except UnreachableError as err:
+        if err.reason != OVERLAP or not branch_points:
+            raise
+        x0 = theta0[problem.var_idx]
+        for x in _alternatives(model_of(problem), x0, branch_points, True, max_iter):
+            th = theta0.copy()
+            th[problem.var_idx] = np.clip(x, THETA_MIN, THETA_MAX)
+            poses = tree.forward(th)
+            err_mm, err_deg = problem.errors_at(poses)
+            if err_mm < tol_mm and err_deg < tol_deg:
+                try:
+                    return _finish(tree, connect, current, th, err_mm, err_deg, False, overlap_tol_mm, poses)
+                except UnreachableError as other:
+                    if other.reason != OVERLAP:
+                        raise
+        raise

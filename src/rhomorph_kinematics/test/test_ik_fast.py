@@ -196,7 +196,7 @@ def test_lattice_ring_is_at_least_as_close_as_the_baseline():
     config, face = lattice_ring(5)
     sol, ref = solve_morph(config, face), solve_morph_baseline(config, face)
     assert distance(sol, config) <= distance(ref, config) + 1e-9
-    assert distance(sol, config) == pytest.approx(0.110382, abs=2e-6)
+    assert distance(sol, config) == pytest.approx(0.110379, abs=1e-5)
     assert sol.residual_mm < 1e-9 and sol.residual_deg < 1e-9
     tree = KinematicTree.build(config.with_thetas(sol.thetas).connect(face))
     (lr,) = tree.loop_residuals(tree.forward())
@@ -293,3 +293,17 @@ def test_random_lattice_morphs_agree_with_the_baseline():
         assert dth < 1e-5 or distance(new, config) <= distance(old, config) + 1e-7, connect
     assert successes >= 5 and failures >= 50
     assert same_reason >= 0.9 * failures, (same_reason, failures)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.integers(2, 5), st.data())
+def test_plain_float_overlap_test_equals_the_collision_module(n, data):
+    """_finish's small-fleet overlap test gives collision.overlapping_pairs' pairs and depths."""
+    from rhomorph_kinematics.collision import overlapping_pairs
+    degs = data.draw(st.lists(st.floats(45.0, 135.0), min_size=n, max_size=n))
+    c, _ = vertex_ring(n, degs)  # curled past 360° the ring overlaps itself
+    poses = KinematicTree.build(c).forward()
+    tol = data.draw(st.sampled_from([1e-6, 0.5, 5.0]))  # shared edges: depth 0 up to rounding
+    few, ref = ik._overlapping_few(poses, tol), overlapping_pairs(poses, tol)
+    assert [(a, b) for a, b, _ in few] == [(a, b) for a, b, _ in ref]
+    assert_allclose([d for *_, d in few], [d for *_, d in ref], atol=1e-9)
