@@ -67,8 +67,9 @@ def pair_to_msg(pair: Pair) -> rm.ConnectDisconnectPair:
 
 
 def pairs_to_goal(pairs: Sequence[tuple[Sequence[int], Sequence[int]]], max_speed: float = 0.0,
-                  dry_run: bool = False) -> Reconfigure.Goal:
-    """Raw ([a, ea, b, eb], [a, ea, b, eb]) pairs -> goal (no validation: the server does it)."""
+                  dry_run: bool = False, sequential: bool = False) -> Reconfigure.Goal:
+    """Raw ([a, ea, b, eb], [a, ea, b, eb]) pairs -> goal (no validation: the server does it);
+    `sequential`: one step at a time (no parallel rounds)."""
     goal = Reconfigure.Goal()
     for con, dis in pairs:
         goal.pairs.append(rm.ConnectDisconnectPair(
@@ -78,6 +79,7 @@ def pairs_to_goal(pairs: Sequence[tuple[Sequence[int], Sequence[int]]], max_spee
                                      module_b=int(dis[2]), edge_b=int(dis[3]))))
     goal.max_speed = float(max_speed)
     goal.dry_run = bool(dry_run)
+    goal.sequential = bool(sequential)
     return goal
 
 
@@ -115,4 +117,9 @@ def feedback_to_msg(fb: Feedback) -> Reconfigure.Feedback:
     out.module_ids = list(fb.module_ids)
     out.target_theta = [float(t) for t in fb.target_theta]
     out.measured_theta = [float(t) for t in fb.measured_theta]
+    # a round's feedback (round_executor.RoundFeedback): the round, its steps, each group's phase
+    out.round = int(getattr(fb, "round", 0))
+    out.rounds_total = int(getattr(fb, "rounds_total", 0))
+    out.round_steps = [int(i) for i in getattr(fb, "round_steps", ())]
+    out.group_phases = [int(p) for p in getattr(fb, "group_phases", ())]
     return out

@@ -35,8 +35,9 @@ from rhomorph_msgs.action import Reconfigure
 from . import conversions
 from .algorithm import Planner, PlannerSettings
 from .errors import ErrorCode, PlannerError, PlanningError
-from .executor import Executor
 from .fleet_io import ExecutionSettings, Feedback, Magnet, ThetaReading
+from .round_executor import RoundExecutor
+from .rounds import describe_rounds, plan_rounds
 from .persistence import load_configuration, save_configuration
 
 
@@ -321,9 +322,11 @@ class PlannerNode(Node):
         return CancelResponse.ACCEPT
 
     def _result(self, code: ErrorCode, msg: str, executed: int, total: int,
-                config: Configuration) -> Reconfigure.Result:
+                config: Configuration, rounds_executed: int = 0,
+                rounds_total: int = 0) -> Reconfigure.Result:
         return Reconfigure.Result(success=code == ErrorCode.NONE, error_code=int(code),
                                   error_msg=msg, steps_executed=executed, steps_total=total,
+                                  rounds_executed=rounds_executed, rounds_total=rounds_total,
                                   final_configuration=conversions.configuration_to_msg(
                                       config, self.get_clock().now().to_msg()))
 
@@ -363,18 +366,23 @@ class PlannerNode(Node):
                                     f"{self._p['max_speed_limit']} rad/s", None,
                                     ErrorCode.INVALID_GOAL)
             pairs = conversions.pairs_from_goal(goal, config.modules)
-            plan = self._planner.plan(config, pairs, parents)
+            plan = plan_rounds(self._planner, config, pairs, parents, sequential=goal.sequential)
         except PlanningError as err:
             self.get_logger().warning(f"goal rejected by the dry run ({err.code.name}): "
                                       f"{err.message}")
             goal_handle.abort()
             return self._result(err.code, err.message, 0, total, config)
         plan_ms = 1e3 * (time.perf_counter() - t0)
-        self.get_logger().info(f"dry run: {total} steps feasible ({plan_ms:.1f} ms)")
+        n_rounds = len(plan.rounds)
+        self.get_logger().info(f"dry run: {total} steps feasible in {n_rounds} rounds "
+                               f"({plan_ms:.1f} ms); rounds: {describe_rounds(plan)}")
+        for note in plan.fallbacks:
+            self.get_logger().info(f"rounds split: {note}")
         if goal.dry_run:
             goal_handle.succeed()
             return self._result(ErrorCode.NONE, f"dry run: {total} steps feasible on the model "
-                                f"({plan_ms:.1f} ms); nothing moved", 0, total, config)
+                                f"in {n_rounds} rounds ({plan_ms:.1f} ms); nothing moved", 0,
+                                total, config, rounds_total=n_rounds)
 
         def on_feedback(f: Feedback) -> None:
             try:
@@ -386,16 +394,20 @@ class PlannerNode(Node):
             # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
             return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
-        result = Executor(self, self._exec_settings, self._planner, self._wind_dir).run(
+        result = RoundExecutor(self, self._exec_settings, self._planner, self._wind_dir).run_rounds(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
             cancel_requested=stop_requested, on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
+        if result.round_timings:
+            self.get_logger().info("round times: " + ", ".join(
+                f"{r + 1}: {dt:.3f}s" for r, dt in result.round_timings))
         if result.timings:
             self.get_logger().info("phase times: " + ", ".join(
                 f"{i + 1}:{what} {dt:.3f}s" for i, what, dt in result.timings))
         if not self.context.ok():
             return self._result(result.code, result.message, result.steps_executed,
-                                result.steps_total, result.configuration)
+                                result.steps_total, result.configuration,
+                                result.rounds_executed, result.rounds_total)
         if result.success:
             goal_handle.succeed()
             self.get_logger().info(result.message)
@@ -406,7 +418,8 @@ class PlannerNode(Node):
             goal_handle.abort()
             self.get_logger().error(f"{result.code.name}: {result.message}")
         return self._result(result.code, result.message, result.steps_executed,
-                            result.steps_total, result.configuration)
+                            result.steps_total, result.configuration,
+                            result.rounds_executed, result.rounds_total)
 
 
 def main(args: list[str] | None = None) -> None:

@@ -1,0 +1,131 @@
+"""Parallel rounds benchmark: the same reconfiguration sequentially and in parallel rounds.
+
+For the comb fleets of 25, 50 and 100 modules (src/rhomorph_bringup/config/comb_<n>.yaml,
+spread over 3, 5 and 9 fake gateways) and their goals (comb_<n>_pairs.yaml: every tooth's
+forward pivot, then half of them back: two rounds), in one run:
+- planning in-process: the sequential dry run (Planner.plan) and the rounds (plan_rounds,
+  which includes it), median of 3;
+- execution: RUNS fresh graphs per mode (fake_hardware, fleet drivers, planner in a private
+  ROS domain), goal `sequential: true` and then the default (parallel), at the fake servo's
+  speed limit; wall time from sending the goal to its result (dry run included), median;
+- physical minimum of each mode, from the simulator's own servo model (bench_planner's
+  physical_minimum: cable travel + slack at the speed limit with its ramps, one radio slot
+  per magnet switch), for the parallel one per round the longest step of the round.
+Prints the figures and the ratios parallel / sequential (goal <= 0.5 for n >= 25) and wall /
+minimum. RHOMORPH_BENCH_RUNS (default 1) runs per mode; RHOMORPH_BENCH_SIZES (default
+"25,50,100") the fleets.
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from types import SimpleNamespace
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_planner import (PLANNER_PARAMS, SERVO_SPEED, _counts_per_mm,  # noqa: E402
+                           physical_minimum)
+
+RUNS = int(os.environ.get("RHOMORPH_BENCH_RUNS", "1"))
+SIZES = [int(n) for n in os.environ.get("RHOMORPH_BENCH_SIZES", "25,50,100").split(",")]
+CFG = Path(__file__).resolve().parent.parent / "src" / "rhomorph_bringup" / "config"
+
+
+def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float) -> tuple[float, str]:
+    """One fresh graph, one goal: (wall time [s], planner's last phase-times line)."""
+    from rhomorph_bringup.supervisor import GraphSpec, Supervisor
+
+    from rhomorph_planner.client import ReconfigureClient
+
+    with tempfile.TemporaryDirectory(prefix="rhomorph_bench_par_") as tmp:
+        spec = GraphSpec(fleet_file=fleet, workdir=Path(tmp), kinematics=False,
+                         sim_params={"servo_speed_counts_s": SERVO_SPEED,
+                                     "ground_truth_rate_hz": 5.0})
+        spec.planner_params.update(PLANNER_PARAMS)
+        with Supervisor(spec) as sup:
+            client = ReconfigureClient("rhomorph_bench_parallel")
+            try:
+                client.wait_for_server(120.0)
+                client.wait_for_telemetry(module_ids, 120.0)
+                o = client.send(goal, timeout)
+            finally:
+                client.close()
+            log = sup.log_tail("planner", 40000)
+            if not o.result.success:
+                for name in ("planner", "fleet", "fake_hardware"):
+                    print(f"----- {name} -----\n{sup.log_tail(name, 2500)}")
+                raise SystemExit(f"{fleet.name}: FAILED: {o.result.error_msg}")
+    rounds = next((ln.split("rounds: ")[1] for ln in log.splitlines() if "rounds: " in ln), "")
+    return o.wall_s, f"{o.result.steps_executed} steps, {o.result.rounds_executed} rounds {rounds}"
+
+
+def main() -> int:
+    """Run the benchmark and print its figures."""
+    import math
+
+    from rhomorph_bringup.supervisor import claim_private_domain
+
+    domain = claim_private_domain()
+    from rhomorph_kinematics.configuration import Connection
+
+    from rhomorph_planner.algorithm import Pair, Planner
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.persistence import load_configuration
+    from rhomorph_planner.rounds import plan_rounds
+
+    limit_rad_s = SERVO_SPEED / (2.0 * 140.0 * math.sin(math.pi / 4.0) * _counts_per_mm(5.0))
+    print(f"bench_parallel: ROS_DOMAIN_ID={domain}, fake servo {SERVO_SPEED:.0f} counts/s "
+          f"(θ speed at 90° = {limit_rad_s:.3f} rad/s), {RUNS} run(s) per mode", flush=True)
+    rows = []
+    for n in SIZES:
+        fleet = CFG / f"comb_{n}.yaml"
+        config, parents = load_configuration(fleet)
+        goal_file = load_goal(CFG / f"comb_{n}_pairs.yaml")
+        pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
+        seq_ms, par_ms = [], []
+        rp = None
+        for _ in range(3):
+            t0 = time.perf_counter()
+            Planner().plan(config, pairs, parents)
+            seq_ms.append(1e3 * (time.perf_counter() - t0))
+            t0 = time.perf_counter()
+            rp = plan_rounds(Planner(), config, pairs, parents)
+            par_ms.append(1e3 * (time.perf_counter() - t0))
+        assert rp is not None
+        sizes = [len(r.groups) for r in rp.rounds]
+        min_seq = physical_minimum(rp.sequential)
+        min_par = physical_minimum(SimpleNamespace(steps=rp.rounds))  # each round: its longest step
+        walls: dict[bool, list[float]] = {True: [], False: []}
+        notes: dict[bool, str] = {}
+        timeout = 60.0 + 10.0 * len(pairs)
+        for _ in range(RUNS):
+            for sequential in (True, False):
+                goal = pairs_to_goal(goal_file.pairs, limit_rad_s, sequential=sequential)
+                wall, note = _execute(fleet, sorted(config.modules), goal, timeout)
+                walls[sequential].append(wall)
+                notes[sequential] = note
+                print(f"comb_{n} {'sequential' if sequential else 'parallel  '}: {wall:7.2f} s "
+                      f"({note})", flush=True)
+        rows.append((n, len(pairs), sizes, statistics.median(seq_ms), statistics.median(par_ms),
+                     min_seq, min_par, statistics.median(walls[True]), statistics.median(walls[False])))
+    print()
+    print(f"{'fleet':<6} {'steps':>5} {'rounds':>12} {'dry run':>9} {'rounds':>9} "
+          f"{'seq min':>8} {'seq wall':>9} {'ratio':>6} {'par min':>8} {'par wall':>9} {'ratio':>6} "
+          f"{'par/seq':>8}")
+    for n, steps, sizes, s_ms, p_ms, mn_s, mn_p, w_s, w_p in rows:
+        print(f"{n:<6} {steps:>5} {'+'.join(map(str, sizes)):>12} {s_ms:7.0f}ms {p_ms:7.0f}ms "
+              f"{mn_s:7.2f}s {w_s:8.2f}s {w_s / mn_s:6.2f} {mn_p:7.2f}s {w_p:8.2f}s {w_p / mn_p:6.2f} "
+              f"{w_p / w_s:8.3f}")
+    print("\ngoal: parallel wall <= 0.5 x sequential wall for n >= 25 (walls: median of "
+          f"{RUNS} run(s), goal sent -> result, dry run included; min: the physical minimum, "
+          "for the rounds the longest step of each round)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
