@@ -109,8 +109,8 @@ def swept_overlap(a: Footprint, b: Footprint, clearance_mm: float) -> bool:
     pb = _near(b.outlines, a.box, clearance_mm)
     if not len(pa) or not len(pb):
         return False
-    ii, jj = np.meshgrid(np.arange(len(pa)), np.arange(len(pb)), indexing="ij")
-    ii, jj = ii.ravel(), jj.ravel()
+    gi, gj = np.meshgrid(np.arange(len(pa)), np.arange(len(pb)), indexing="ij")
+    ii, jj = gi.ravel(), gj.ravel()
     for lo in range(0, len(ii), 20000):
         sl = slice(lo, lo + 20000)
         if (collision.penetrations_mm(pa[ii[sl]], pb[jj[sl]]) > -clearance_mm).any():
@@ -304,10 +304,10 @@ def _prove_combined(planner: Planner, index: int, config: Configuration,
     # Every latched loop closes through the modules of one group at most: then each loop
     # moves with its own group only, whatever the groups' relative timing.
     for c in tree.cut_connections:
-        groups = {owner[m] for m in tree.path(c.module_a, c.module_b) if m in owner}
-        if len(groups) > 1:
+        movers = {owner[m] for m in tree.path(c.module_a, c.module_b) if m in owner}
+        if len(movers) > 1:
             raise RoundFailure(f"the latched loop {describe(c)} is moved by steps "
-                               + ", ".join(str(g + 1) for g in sorted(groups)))
+                               + ", ".join(str(g + 1) for g in sorted(movers)))
     # Each group's morph on its own (the others standing at their start): collisions with
     # everything that does not move, every loop closed, no unplanned contact.
     sweeps: list[list[npt.NDArray[np.float64]]] = []
@@ -358,7 +358,7 @@ def _prove_combined(planner: Planner, index: int, config: Configuration,
     try:
         tree_r = planner.rebuild(released, new_parents)
     except kerr.KinematicsError:
-        tree_r = planner.rebuild(released, None)
+        tree_r = planner.rebuild(released, {})
     # Morph back: each group restores its start θ (the others at their targets).
     back_thetas = dict(goal)
     for (idx, pair), t, out, moved in zip(items, targets, sweeps, moving_sets):
