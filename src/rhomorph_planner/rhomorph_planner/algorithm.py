@@ -47,6 +47,12 @@ class PlannerSettings:
     separation_mm: float = 15.0   # > 2 × capture: released edges clear of each other
     collision_samples: int = 24
     lattice_tol_rad: float = math.radians(1.0)
+    # Either end of a release may be the one that de-energises its own magnet: the connector
+    # is hermaphroditic (each side a magnet and a plate), so the mate's servo can pull free
+    # against the child's magnet exactly as the child's against the mate's; M_d is that of the
+    # releasing module at its θ. The child releases when it can (the paper's choice), else the
+    # mate (rhomorph_planner/README.md, "How large is the reachable world?").
+    release_either_end: bool = True
 
 
 @dataclass(frozen=True)
@@ -218,12 +224,18 @@ class Planner:
         tree_c = self._build(connected, tree_parents(tree))
         child = self.determine_child(tree_c, pair.disconnect)
         releasing = child if child is not None else pair.disconnect.module_b
+        mate = pair.disconnect.other(releasing)
+        if (self.settings.release_either_end and not mechanics.release_allowed(goal_thetas[releasing])
+                and mechanics.release_allowed(goal_thetas[mate])):
+            releasing = mate
         releasing_edge = pair.disconnect.edge_of(releasing)
         try:
             mechanics.check_release(releasing, goal_thetas[releasing])
         except kerr.TorqueInsufficientError as err:
+            also = (f" (nor by M{mate} at θ = {math.degrees(goal_thetas[mate]):.1f}°)"
+                    if self.settings.release_either_end else "")
             raise PlanningError(f"{where}: release of {describe(pair.disconnect)} by M{releasing} at "
-                                f"θ = {math.degrees(goal_thetas[releasing]):.1f}°: {err}",
+                                f"θ = {math.degrees(goal_thetas[releasing]):.1f}°{also}: {err}",
                                 index, ErrorCode.TORQUE_INSUFFICIENT) from err
 
         # DetermineChild / AssignNewParent / UpdateInform / RebuildConns.

@@ -25,6 +25,12 @@ for candidates that could pass:
      removal separates the two modules of the new connection (then the connect is the only
      path and the far side pivots). So the disconnect candidates are the bridges on the tree
      path between the connect's modules — which also keeps the structure connected.
+   - *landing*: after the morph back every θ is 90° again, the root's side of the released
+     bridge has not moved and the far side hangs from the new connection, face to face: its
+     cells are the old ones turned and shifted so that the connect's edge lands on its mate's
+     side (`predict`). A far side landing on an occupied cell would end the morph back inside
+     another module (the dry run's COLLISION), so such a candidate is dropped. The prediction
+     also gives the greedy search the cells a move leads to before it is proven.
 2. **A cache of the morph IK keyed by the local neighbourhood**: the IK's answer depends only
    on the modules whose θ it may change (the tree path and the latched loops through it),
    their cells, orientations and θ, and the edges it must close. The key is that set
@@ -212,12 +218,52 @@ def _local_key(config: Configuration, tree: KinematicTree, variables: set[int],
     return (mods, links, loops, con), cells  # type: ignore[return-value]
 
 
+def _subtree(tree: KinematicTree, top: int) -> set[int]:
+    """`top` and every module below it in the tree."""
+    out, stack = set(), [top]
+    while stack:
+        m = stack.pop()
+        out.add(m)
+        stack.extend(tree.children.get(m, ()))
+    return out
+
+
+_STEP = ((0, -1), (1, 0), (0, 1), (-1, 0))
+
+
+def _land(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int,
+          ) -> dict[int, tuple[tuple[int, int], int]]:
+    """Cells and orientations of the far side `far` once the connect (a, ea)–(b, eb) is made
+    face to face at θ = 90° (the near side stays): a quarter turn + shift of the far side."""
+    if a in far:
+        a, ea, b, eb = b, eb, a, ea
+    sa = lattice.side_of(ea, config.modules[a].orientation)
+    sb = lattice.side_of(eb, config.modules[b].orientation)
+    r = (sa + 2 - sb) % 4
+    ca, cb = config.modules[a].cell, config.modules[b].cell
+    assert ca is not None and cb is not None
+    nb = (ca[0] + _STEP[sa][0], ca[1] + _STEP[sa][1])
+    out = {}
+    for m in far:
+        spec = config.modules[m]
+        assert spec.cell is not None
+        dx, dy = spec.cell[0] - cb[0], spec.cell[1] - cb[1]
+        for _ in range(r):
+            dx, dy = -dy, dx
+        out[m] = ((nb[0] + dx, nb[1] + dy), (spec.orientation + r) % 4)
+    return out
+
+
 @dataclass
 class MoveGenerator:
     """Legal moves of a configuration, each proven by the dry run (see the module docstring)."""
 
     settings: PlannerSettings | None = None
     max_cache_entries: int = 200_000
+    # None: complete (every free edge pair). A number: only pairs whose edge midpoints are at
+    # most this far apart on the lattice [units of 2a] — the local moves a scalable search uses
+    # on large fleets (incomplete: a long chain can close a wider gap).
+    max_gap: float | None = None
     stats: MoveStats = field(default_factory=MoveStats)
 
     def __post_init__(self) -> None:
@@ -242,23 +288,69 @@ class MoveGenerator:
             graph.add_edge(c.module_a, c.module_b)
         bridge_set = {frozenset(b) for b in nx.bridges(graph)} - multi
         out: list[Pair] = []
-        for i, (a, ea) in enumerate(free):
-            for b, eb in free[i + 1:]:
-                if a == b:
+        self._predictions: dict[Pair, dict[int, tuple[tuple[int, int], int]]] = {}
+        subtrees: dict[int, set[int]] = {}
+        occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
+        for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
+            self.stats.edge_pairs += 1
+            path = tree.path(a, b)
+            if on_lattice and not self._could_meet(config, tree, path, a, ea, b, eb):
+                continue
+            self.stats.after_lattice_filter += 1
+            connect = Connection(a, ea, b, eb)
+            for u, v in zip(path, path[1:]):
+                if frozenset((u, v)) not in bridge_set:
                     continue
-                self.stats.edge_pairs += 1
-                path = tree.path(a, b)
-                if on_lattice and not self._could_meet(config, tree, path, a, ea, b, eb):
-                    continue
-                self.stats.after_lattice_filter += 1
-                connect = Connection(a, ea, b, eb)
-                for u, v in zip(path, path[1:]):
-                    if frozenset((u, v)) not in bridge_set:
+                link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
+                assert link is not None
+                pair = Pair(connect, link)
+                if on_lattice:
+                    child = v if tree.parent_id.get(v) == u else u
+                    if child not in subtrees:
+                        subtrees[child] = _subtree(tree, child)
+                    landed = _land(config, subtrees[child], a, ea, b, eb)
+                    if any(occupied.get(cell) not in (None, *subtrees[child])
+                           for cell, _ in landed.values()):
                         continue
-                    link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
-                    assert link is not None
-                    out.append(Pair(connect, link))
+                    self._predictions[pair] = landed
+                out.append(pair)
         return out
+
+    def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
+        """Cells after `pair` as `predict` lands it (for a pair of the last `candidates`)."""
+        cells = {m: s.cell for m, s in config.modules.items()}
+        for m, (cell, _) in self._predictions[pair].items():
+            cells[m] = cell
+        return cells  # type: ignore[return-value]
+
+    def _edge_pairs(self, config: Configuration, free: list[tuple[int, int]],
+                    on_lattice: bool) -> Iterator[tuple[tuple[int, int], tuple[int, int]]]:
+        """Free edge pairs of different modules (within max_gap when set, on the lattice)."""
+        if self.max_gap is None or not on_lattice:
+            for i, (a, ea) in enumerate(free):
+                for b, eb in free[i + 1:]:
+                    if a != b:
+                        yield (a, ea), (b, eb)
+            return
+        mids = {}
+        grid: dict[tuple[int, int], list[int]] = {}
+        for n, (m, e) in enumerate(free):
+            spec = config.modules[m]
+            mid = _side_mid(spec.cell, lattice.side_of(e, spec.orientation))  # type: ignore[arg-type]
+            mids[n] = mid
+            grid.setdefault((math.floor(mid[0]), math.floor(mid[1])), []).append(n)
+        reach = int(math.ceil(self.max_gap))
+        for n, (a, ea) in enumerate(free):
+            mx, my = mids[n]
+            gx, gy = math.floor(mx), math.floor(my)
+            for dx in range(-reach, reach + 1):
+                for dy in range(-reach, reach + 1):
+                    for k in grid.get((gx + dx, gy + dy), ()):
+                        b, eb = free[k]
+                        if k <= n or a == b:
+                            continue
+                        if math.hypot(mids[k][0] - mx, mids[k][1] - my) <= self.max_gap + _EPS:
+                            yield (a, ea), (b, eb)
 
     @staticmethod
     def _could_meet(config: Configuration, tree: KinematicTree, path: list[int],

@@ -9,7 +9,8 @@ same only if cells, orientations, latches and parents all agree. Every step cost
   that runs dry has visited every reachable configuration ("no sequence exists"). When the
   deadline ends it, every depth completed is a proven lower bound.
 - `greedy` (larger fleets): best-first on the number of target cells left empty, ties by
-  depth; returns the first plan found within the deadline, with its length and the lower
+  depth, over the local moves only (connect edges at most GREEDY_MAX_GAP apart: every
+  3-module pivot, subtree pivot and 4- or 5-module loop; not a long chain closing a wide gap); returns the first plan found within the deadline, with its length and the lower
   bound (1 unless the start already is the target: a move can carry a whole subtree, so
   no count of misplaced cells bounds the number of moves).
 
@@ -28,13 +29,15 @@ from dataclasses import dataclass, field
 from rhomorph_kinematics.configuration import Configuration, Connection
 
 from .algorithm import Pair, Plan, Planner, PlannerSettings, tree_parents
-from .errors import ErrorCode, PlannerError
+from .errors import ErrorCode, PlannerError, PlanningError
 from .moves import MoveGenerator, lattice_state
 from .target import TargetError, TargetShape
 
 FOUND, NO_SEQUENCE, TIMEOUT, NO_LEGAL_MOVE, CANCELED = (
     "found", "no_sequence", "timeout", "no_legal_move", "canceled")
 BFS_MAX_MODULES = 10
+GREEDY_PLACEMENTS = 12  # placements of a translate/rigid target the greedy heuristic compares
+GREEDY_MAX_GAP = 1.5  # greedy's local moves: edge midpoints at most 1.5 × 2a apart
 _CODES = {FOUND: ErrorCode.NONE, NO_SEQUENCE: ErrorCode.NO_SEQUENCE,
           TIMEOUT: ErrorCode.PLANNING_TIMEOUT, NO_LEGAL_MOVE: ErrorCode.NO_LEGAL_MOVE,
           CANCELED: ErrorCode.CANCELED}
@@ -117,7 +120,8 @@ class Search:
         self.cancel = cancel
         self.progress = progress
         self.progress_period_s = progress_period_s
-        self.generator = generator or MoveGenerator(settings)
+        self.generator = generator or MoveGenerator(
+            settings, max_gap=None if self.method == "bfs" else GREEDY_MAX_GAP)
         self.clock = clock
         self._t0 = 0.0
         self._last_progress = -1e9
@@ -234,31 +238,58 @@ class Search:
         return self._exhausted(len(nodes), first_moves)
 
     def _greedy(self) -> SearchResult:
+        """Lazy best-first: candidates are queued by the heuristic of the cells `predict` says
+        they land on, and proven by the dry run only when they come out of the queue."""
+        gen = self.generator
         start = state_key(self.config, self.parents)
         nodes: dict[StateKey, tuple] = {start: (self.config, self.parents, None, None)}
+        anchor = self.config.modules[self.config.root].cell
+        assert anchor is not None
+        every = self.target.placements(anchor)
+        start_cells = cells_of(self.config)
+        every.sort(key=lambda p: TargetShape.distance_to(start_cells, [p]))
+        placements = every[:GREEDY_PLACEMENTS]
         tie = itertools.count()
-        heap = [(self.target.distance(cells_of(self.config)), 0, next(tie), start)]
+        heap: list[tuple] = []
         first_moves = -1
+
+        def expand(key: StateKey, g: int) -> int:
+            config, parents, _, _ = nodes[key]
+            tree = gen.planner._build(config, parents)
+            gen.stats.states_expanded += 1
+            pairs = gen.candidates(config, tree)
+            for pair in pairs:
+                h = TargetShape.distance_to(gen.predicted_cells(config, pair), placements)
+                heapq.heappush(heap, (h, g + 1, next(tie), key, pair))
+            return len(pairs)
+
         try:
+            self._check(len(nodes))
+            if expand(start, 0) == 0:
+                return self._exhausted(1, 0)
+            proven_first = 0
             while heap:
-                _, g, _, key = heapq.heappop(heap)
-                config, parents, _, _ = nodes[key]
-                self.best_depth = max(self.best_depth, g)
+                _, g, _, parent_key, pair = heapq.heappop(heap)
                 self._check(len(nodes))
-                count = 0
-                for pair, step in self._moves(config, parents, len(nodes)):
-                    count += 1
-                    k = state_key(step.after, step.parents)
-                    if k in nodes:
-                        continue
-                    nodes[k] = (step.after, step.parents, key, pair)
-                    cells = cells_of(step.after)
-                    if self.target.matches(cells):
-                        pairs = self._path(nodes, k)
-                        return self._found(pairs, 1, len(nodes), len(pairs) == 1)
-                    heapq.heappush(heap, (self.target.distance(cells), g + 1, next(tie), k))
-                if first_moves < 0:
-                    first_moves = count
+                config, parents, _, _ = nodes[parent_key]
+                gen.stats.candidates += 1
+                try:
+                    step = gen.planner.morphpivoting(0, config, parents, pair)
+                except PlanningError:
+                    continue
+                gen.stats.accepted += 1
+                if parent_key == start:
+                    proven_first += 1
+                k = state_key(step.after, step.parents)
+                if k in nodes:
+                    continue
+                nodes[k] = (step.after, step.parents, parent_key, pair)
+                self.best_depth = max(self.best_depth, g)
+                if self.target.matches(cells_of(step.after)):
+                    pairs = self._path(nodes, k)
+                    return self._found(pairs, 1, len(nodes), len(pairs) == 1)
+                expand(k, g)
+            first_moves = proven_first
         except _Stop as stop:
             return self._stopped(stop.outcome, len(nodes), 1)
         return self._exhausted(len(nodes), first_moves)

@@ -168,27 +168,50 @@ class TargetShape:
                 return True
         return False
 
-    def distance(self, cells: Mapping[int, Cell]) -> int:
-        """Heuristic (not a bound): target cells left empty under the best of a few placements."""
+    def distance(self, cells: Mapping[int, Cell], anchor: Cell | None = None) -> int:
+        """Heuristic (not a bound): target cells left empty under the best placement.
+
+        anchor: a cell that never moves (the root's): only placements with a target cell on
+        it are tried (every placement that could be reached keeps the root where it is)."""
         occupied = frozenset(cells.values())
         if self.placement == EXACT:
             return len(self.cells - occupied) + sum(cells.get(m) != c for m, c in self.pins.items())
         shape, off = _normalise(occupied)
-        cx = sum(x for x, _ in shape) / len(shape)
-        cy = sum(y for _, y in shape) / len(shape)
-        best = len(self.cells)
+        best = len(self.cells) + len(self.pins)
         for vshape, vpins in self._variants:
-            vx = sum(x for x, _ in vshape) / len(vshape)
-            vy = sum(y for _, y in vshape) / len(vshape)
-            for dx in (-1, 0, 1):
-                for dy in (-1, 0, 1):
-                    ox, oy = round(cx - vx) + dx, round(cy - vy) + dy
-                    moved = {(x + ox, y + oy) for x, y in vshape}
-                    d = len(moved - shape) + sum(
-                        (cells[m][0] - off[0], cells[m][1] - off[1]) != (c[0] + ox, c[1] + oy)
-                        for m, c in vpins if m in cells)
-                    best = min(best, d)
+            if anchor is not None:
+                ax, ay = anchor[0] - off[0], anchor[1] - off[1]
+                offsets = {(ax - x, ay - y) for x, y in vshape}
+            else:
+                offsets = {(sx - vx, sy - vy) for sx, sy in list(shape)[:1] for vx, vy in vshape}
+            for ox, oy in offsets:
+                d = sum((x + ox, y + oy) not in shape for x, y in vshape)
+                if d >= best:
+                    continue
+                d += sum((cells[m][0] - off[0], cells[m][1] - off[1]) != (c[0] + ox, c[1] + oy)
+                         for m, c in vpins if m in cells)
+                best = min(best, d)
         return best
+
+    def placements(self, anchor: Cell) -> list[tuple[frozenset[Cell], tuple, Cell]]:
+        """Every placement (shape, pins, offset; absolute lattice cells) with a cell on `anchor`
+        (the root's cell, which no move changes); the exact target's own cells if EXACT."""
+        if self.placement == EXACT:
+            return [(self.cells, tuple(self.pins.items()), (0, 0))]
+        return [(vshape, vpins, (anchor[0] - x, anchor[1] - y))
+                for vshape, vpins in self._variants for x, y in vshape]
+
+    @staticmethod
+    def distance_to(cells: Mapping[int, Cell], placements: Iterable[tuple[frozenset[Cell], tuple, Cell]]
+                    ) -> int:
+        """Heuristic (not a bound): fewest target cells left empty (+ pins off) over placements."""
+        occupied = set(cells.values())
+        best = None
+        for shape, pins, (ox, oy) in placements:
+            d = sum((x + ox, y + oy) not in occupied for x, y in shape)
+            d += sum(cells.get(m) != (c[0] + ox, c[1] + oy) for m, c in pins)
+            best = d if best is None else min(best, d)
+        return 0 if best is None else best
 
     # ------------------------------------------------------------------ forms
     def to_dict(self) -> dict[str, Any]:

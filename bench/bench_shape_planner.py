@@ -1,0 +1,225 @@
+#!/usr/bin/env python3
+"""bench_shape_planner: the target-shape search against a plain breadth-first search over the
+dry run, measured in the same run.
+
+Cases: seeded random fleets (polyominoes grown cell by cell, every adjacent face latched,
+root = the first cell) and targets made by a random walk of legal moves from them (so they are
+reachable), plus the hand-made cases of docs/demos.md ((a), μ -> F). Placement `translate`
+for most, `exact` for some.
+
+- n = 3..10: the planner (`plan_to_target`, BFS over the filtered, cached move generator)
+  and the reference: BFS where every free edge pair × every latched connection goes through
+  `Planner.morphpivoting` (no filter, no cache). Per n: share of plans of optimal length,
+  planning time median / max, speed-up (reference time / planner time: median of the
+  per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
+  and left out of the ratios.
+- n = 20, 50, 100 (RHOMORPH_BENCH_LARGE, default "20,50,100"): the planner's greedy search
+  with a deadline; success rate, time, plan length against its lower bound and against the
+  random walk's length (an upper bound of the optimum).
+
+    python bench/bench_shape_planner.py            # RHOMORPH_BENCH_CASES per n (default 4)
+    RHOMORPH_BENCH_REF_S=300 RHOMORPH_BENCH_SEED=7 python bench/bench_shape_planner.py
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import random
+import statistics
+import sys
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
+    sys.path.insert(0, str(ROOT / "src" / pkg))
+
+from rhomorph_kinematics import lattice  # noqa: E402
+from rhomorph_kinematics.configuration import Configuration, Connection  # noqa: E402
+
+from rhomorph_planner.algorithm import Pair, Planner, tree_parents  # noqa: E402
+from rhomorph_planner.errors import PlanningError  # noqa: E402
+from rhomorph_planner.moves import MoveGenerator  # noqa: E402
+from rhomorph_planner.persistence import load_configuration  # noqa: E402
+from rhomorph_planner.search import FOUND, cells_of, plan_to_target, state_key  # noqa: E402
+from rhomorph_planner.target import EXACT, TRANSLATE, TargetShape, load_target  # noqa: E402
+
+CONFIG = ROOT / "src" / "rhomorph_bringup" / "config"
+
+
+def grow_fleet(n: int, rng: random.Random) -> Configuration:
+    """A random polyomino of n cells without 2×2 blocks (they lock), every face latched."""
+    cells = [(0, 0)]
+    taken = {(0, 0)}
+    while len(cells) < n:
+        x, y = rng.choice(cells)
+        nb = rng.choice(((1, 0), (-1, 0), (0, 1), (0, -1)))
+        c = (x + nb[0], y + nb[1])
+        if c in taken:
+            continue
+        square = any({(c[0] + dx, c[1] + dy), (c[0] + dx, c[1]), (c[0], c[1] + dy)} <= taken
+                     for dx in (-1, 1) for dy in (-1, 1))
+        if square:
+            continue
+        taken.add(c)
+        cells.append(c)
+    return lattice.configuration_from_lattice({i + 1: c for i, c in enumerate(cells)}, root=1)
+
+
+def random_walk(config: Configuration, steps: int, rng: random.Random,
+                gen: MoveGenerator) -> tuple[Configuration, int] | None:
+    """The configuration after up to `steps` random legal moves (never back to a seen state)."""
+    parents = tree_parents(Planner().initialize_ktree(config))
+    seen = {state_key(config, parents)}
+    done = 0
+    for _ in range(steps):
+        options = [s for _, s in gen.moves(config, parents)
+                   if state_key(s.after, s.parents) not in seen]
+        if not options:
+            break
+        step = rng.choice(options)
+        config, parents = step.after, step.parents
+        seen.add(state_key(config, parents))
+        done += 1
+    return (config, done) if done else None
+
+
+def plain_bfs(config: Configuration, target: TargetShape, budget_s: float
+              ) -> tuple[int | None, int, float]:
+    """Reference: BFS, every candidate pair through the dry run. (length or None, states, s)."""
+    t0 = time.perf_counter()
+    planner = Planner()
+    parents = tree_parents(planner.initialize_ktree(config))
+    seen = {state_key(config, parents)}
+    frontier = [(config, parents)]
+    depth = 0
+    while frontier:
+        depth += 1
+        nxt = []
+        for c, p in frontier:
+            latched = {end for x in c.connections for end in x.ends()}
+            free = [(m, e) for m in c.modules for e in range(4) if (m, e) not in latched]
+            for (a, ea), (b, eb) in itertools.combinations(free, 2):
+                if a == b:
+                    continue
+                for d in sorted(c.connections):
+                    if time.perf_counter() - t0 > budget_s:
+                        return None, len(seen), time.perf_counter() - t0
+                    try:
+                        step = planner.morphpivoting(0, c, p, Pair(Connection(a, ea, b, eb), d))
+                    except PlanningError:
+                        continue
+                    k = state_key(step.after, step.parents)
+                    if k in seen:
+                        continue
+                    seen.add(k)
+                    if target.matches(cells_of(step.after)):
+                        return depth, len(seen), time.perf_counter() - t0
+                    nxt.append((step.after, step.parents))
+        frontier = nxt
+    return None, len(seen), time.perf_counter() - t0
+
+
+def small_cases(n: int, count: int, rng: random.Random) -> list[tuple[str, Configuration, TargetShape]]:
+    out = []
+    if n == 3:
+        config, _ = load_configuration(CONFIG / "three_module.yaml")
+        out.append(("(a) by hand", config, load_target(CONFIG / "three_module_target.yaml")))
+    if n == 7:
+        config, _ = load_configuration(CONFIG / "mu_seven.yaml")
+        out.append(("μ -> F by hand", config, load_target(CONFIG / "mu_to_f_target.yaml")))
+    gen = MoveGenerator()
+    tries = 0
+    while len(out) < count and tries < 50 * count:
+        tries += 1
+        config = grow_fleet(n, rng)
+        walk = random_walk(config, rng.randint(1, 3), rng, gen)
+        if walk is None:
+            continue
+        end, k = walk
+        placement = EXACT if len(out) % 3 == 2 else TRANSLATE
+        target = TargetShape(frozenset(cells_of(end).values()), placement)
+        if target.matches(cells_of(config)):
+            continue
+        out.append((f"walk {k}", config, target))
+    return out
+
+
+def main() -> int:
+    seed = int(os.environ.get("RHOMORPH_BENCH_SEED", "1"))
+    per_n = int(os.environ.get("RHOMORPH_BENCH_CASES", "4"))
+    ref_budget = float(os.environ.get("RHOMORPH_BENCH_REF_S", "240"))
+    sizes = [int(v) for v in os.environ.get("RHOMORPH_BENCH_SIZES", "3,4,5,6,7,8,9,10").split(",") if v]
+    large = [int(v) for v in os.environ.get("RHOMORPH_BENCH_LARGE", "20,50,100").split(",") if v]
+    deadline = float(os.environ.get("RHOMORPH_BENCH_DEADLINE_S", "60"))
+    rng = random.Random(seed)
+    print(f"bench_shape_planner: seed {seed}, {per_n} cases per n, reference budget {ref_budget:g} s")
+    print("| n | cases | optimal | planner median / max [s] | plain BFS median [s] | speed-up median "
+          "(sum ratio) | reference over budget |")
+    print("|---|---|---|---|---|---|---|")
+    for n in sizes:
+        cases = small_cases(n, per_n, rng)
+        times, ratios, optimal, compared, over, ref_times, sum_p, sum_r = [], [], 0, 0, 0, [], 0.0, 0.0
+        for label, config, target in cases:
+            res = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
+            ref_len, ref_states, ref_t = plain_bfs(config, target, ref_budget)
+            times.append(res.planning_time_s)
+            found = res.outcome == FOUND
+            print(f"#   n={n} {label}: planner {res.outcome} {len(res.pairs) if found else '-'} steps "
+                  f"{res.planning_time_s:.2f} s {res.states_searched} states; reference "
+                  f"{ref_len if ref_len is not None else 'over budget'} {ref_t:.2f} s {ref_states} states",
+                  flush=True)
+            if ref_len is None:
+                over += 1
+                continue
+            compared += 1
+            optimal += int(found and len(res.pairs) == ref_len)
+            ratios.append(ref_t / max(res.planning_time_s, 1e-6))
+            ref_times.append(ref_t)
+            sum_p += res.planning_time_s
+            sum_r += ref_t
+        med = statistics.median(times) if times else float("nan")
+        print(f"| {n} | {len(cases)} | {optimal}/{compared} | {med:.2f} / {max(times, default=0):.2f} | "
+              f"{statistics.median(ref_times) if ref_times else float('nan'):.2f} | "
+              f"{statistics.median(ratios) if ratios else float('nan'):.1f}× "
+              f"({sum_r / sum_p if sum_p else float('nan'):.1f}×) | {over} |", flush=True)
+    if large:
+        print()
+        print(f"| n | cases | found | time median / max [s] (deadline {deadline:g}) | length / lower bound "
+              "/ walk length (medians) |")
+        print("|---|---|---|---|---|")
+    for n in large:
+        cases = []
+        gen = MoveGenerator(max_gap=1.5)
+        tries = 0
+        while len(cases) < max(1, per_n // 2) and tries < 40:
+            tries += 1
+            config = grow_fleet(n, rng)
+            walk = random_walk(config, 3, rng, gen)
+            if walk is None:
+                continue
+            end, k = walk
+            target = TargetShape(frozenset(cells_of(end).values()), TRANSLATE)
+            if not target.matches(cells_of(config)):
+                cases.append((config, target, k))
+        found, times, lengths, bounds, walks = 0, [], [], [], []
+        for config, target, k in cases:
+            res = plan_to_target(config, target, deadline_s=deadline, method="greedy")
+            times.append(res.planning_time_s)
+            print(f"#   n={n}: {res.outcome} {len(res.pairs)} steps (walk {k}) "
+                  f"{res.planning_time_s:.2f} s {res.states_searched} states", flush=True)
+            if res.outcome == FOUND:
+                found += 1
+                lengths.append(len(res.pairs))
+                bounds.append(res.lower_bound)
+                walks.append(k)
+        print(f"| {n} | {len(cases)} | {found}/{len(cases)} | "
+              f"{statistics.median(times) if times else float('nan'):.1f} / {max(times, default=0):.1f} | "
+              f"{statistics.median(lengths) if lengths else '-'} / "
+              f"{statistics.median(bounds) if bounds else '-'} / "
+              f"{statistics.median(walks) if walks else '-'} |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
