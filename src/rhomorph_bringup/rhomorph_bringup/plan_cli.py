@@ -1,7 +1,7 @@
 """`plan`: offline target-shape planning (no ROS): fleet + target shape -> pairs file + figure.
 
     plan --fleet FLEET.yaml --target SHAPE.yaml [-o PAIRS.yaml] [--figure PLAN.png]
-         [--deadline S] [--method auto|bfs|greedy]
+         [--deadline S] [--method auto|bfs|greedy] [--release-either-end]
 
 Prints the steps, whether the plan is proven shortest, the states searched and the time.
 The pairs file is the `reconfigure` goal format as it is (review, edit, replay it). The fleet
@@ -17,6 +17,7 @@ from pathlib import Path
 
 import yaml
 
+from rhomorph_planner.algorithm import PlannerSettings
 from rhomorph_planner.errors import PlannerError
 from rhomorph_planner.persistence import load_configuration
 from rhomorph_planner.search import FOUND, SearchResult, plan_to_target
@@ -46,6 +47,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--figure", help="write a PNG of the sequence here")
     ap.add_argument("--deadline", type=float, default=60.0, help="planning deadline [s]")
     ap.add_argument("--method", choices=("auto", "bfs", "greedy"), default="auto")
+    ap.add_argument("--release-either-end", action="store_true",
+                    help="let either end of a release de-energise its magnet (the planner "
+                         "node's parameter of the same name must match when replaying)")
     args = ap.parse_args(argv)
     try:
         config, parents = load_configuration(args.fleet)
@@ -55,7 +59,8 @@ def main(argv: list[str] | None = None) -> int:
         for row in target.rows():
             print(f"    {row}")
         result = plan_to_target(config, target, parents=parents or None,
-                                deadline_s=args.deadline, method=args.method)
+                                deadline_s=args.deadline, method=args.method,
+                                settings=PlannerSettings(release_either_end=args.release_either_end))
     except PlannerError as err:
         print(f"plan: {err}", file=sys.stderr)
         return 2

@@ -51,8 +51,10 @@ class PlannerSettings:
     # is hermaphroditic (each side a magnet and a plate), so the mate's servo can pull free
     # against the child's magnet exactly as the child's against the mate's; M_d is that of the
     # releasing module at its θ. The child releases when it can (the paper's choice), else the
-    # mate (rhomorph_planner/README.md, "How large is the reachable world?").
-    release_either_end: bool = True
+    # mate (rhomorph_planner/README.md, "How large is the reachable world?"). Off by default
+    # (the paper's single-sided release by the child); the planner node's parameter
+    # `release_either_end` and `plan --release-either-end` switch it on.
+    release_either_end: bool = False
 
 
 @dataclass(frozen=True)

@@ -165,7 +165,7 @@ class Search:
                             self.generator.stats.as_dict())
 
     def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool) -> SearchResult:
-        plan = self.generator.verify(self.config, pairs, self.parents)
+        plan = self.generator.verify(self.config, pairs, self.parents)  # plain Planner.plan
         assert isinstance(plan, Plan)
         if not self.target.matches(cells_of(plan.final)):
             raise PlannerError("internal: the re-proven plan does not end in the target",

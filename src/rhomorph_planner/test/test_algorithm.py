@@ -7,7 +7,7 @@ import pytest
 from rhomorph_kinematics import lattice
 from rhomorph_kinematics.configuration import Connection
 
-from rhomorph_planner.algorithm import Pair, Planner
+from rhomorph_planner.algorithm import Pair, Planner, PlannerSettings
 from rhomorph_planner.errors import ErrorCode, PlanningError
 
 from planner_fleets import PAIR_A, demo, three, with_theta_deg
@@ -118,8 +118,24 @@ def test_release_below_the_torque_threshold_is_refused() -> None:
     # where M_d(45°) ≈ 48 kg·cm < M_f ≈ 54 kg·cm
     config = lattice.configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {2: 1}, root=1)
     config = with_theta_deg(config, m3=60.0)
-    err = _reject(config, [Pair(Connection(2, 1, 3, 1), Connection(1, 2, 3, 0))])
-    assert err.code == ErrorCode.TORQUE_INSUFFICIENT and "M3" in err.message
+    pair = Pair(Connection(2, 1, 3, 1), Connection(1, 2, 3, 0))
+    with pytest.raises(PlanningError) as info:
+        Planner(PlannerSettings(release_either_end=False)).plan(config, [pair])
+    assert info.value.code == ErrorCode.TORQUE_INSUFFICIENT and "by M3" in info.value.message
+
+
+def test_the_mate_releases_when_the_child_is_below_the_torque_threshold() -> None:
+    """Widening: the hermaphroditic connector lets either end de-energise its magnet; the
+    child M3 at 45° cannot pull free, its mate M1 can (M_d at its own θ > M_f)."""
+    from rhomorph_kinematics import mechanics
+
+    config = lattice.configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {2: 1}, root=1)
+    config = with_theta_deg(config, m3=60.0)
+    pair = Pair(Connection(2, 1, 3, 1), Connection(1, 2, 3, 0))
+    step = Planner(PlannerSettings(release_either_end=True)).plan(config, [pair]).steps[0]
+    assert step.child == 3 and step.releasing_module == 1 and step.releasing_edge == 2
+    assert not mechanics.release_allowed(step.morph_targets.get(3, config.modules[3].theta))
+    assert mechanics.release_allowed(step.morph_targets.get(1, config.modules[1].theta))
 
 
 def test_later_infeasible_step_rejects_the_whole_goal() -> None:

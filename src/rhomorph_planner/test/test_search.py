@@ -147,3 +147,21 @@ def test_ik_cache_changes_no_answer() -> None:
     cached, plain = MoveGenerator(), MoveGenerator(max_cache_entries=0)
     assert reachable(config, generator=cached) == reachable(config, generator=plain)
     assert cached.stats.ik_cached > 0 and cached.stats.ik_solved < plain.stats.ik_solved
+
+
+def test_release_by_either_end_turns_no_legal_move_into_a_plan() -> None:
+    """The widening: M3 would release at 45° (M_d < M_f); its mate M2 at 112.5° can."""
+    from rhomorph_planner.algorithm import PlannerSettings
+
+    config = _fleet({1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 1)})
+    goal = {1: (0, 0), 2: (0, 1), 3: (1, 2), 4: (1, 0), 5: (1, 1)}
+    target = TargetShape(frozenset(goal.values()), 0)
+    paper = plan_to_target(config, target)
+    assert paper.outcome == NO_LEGAL_MOVE
+    wide = PlannerSettings(release_either_end=True)
+    res = plan_to_target(config, target, settings=wide)
+    assert res.outcome == FOUND and res.proven_shortest and len(res.pairs) == 1
+    step = res.plan.steps[0]
+    assert step.child == 3 and step.releasing_module == 2
+    assert reachable(config)[0] == 1
+    assert reachable(config, generator=MoveGenerator(wide))[0] == 2
