@@ -51,11 +51,12 @@ def test_cancel_mid_morph_holds_every_theta_and_releases_nothing(
     assert result.error_code == Reconfigure.Result.ERROR_CANCELED, result.error_msg
     assert result.steps_executed == 0
     assert connections(result.final_configuration) == A_START
-    # the safe stop: one hold per moving module, at its measured θ (between 90° and 120°)
-    holds = probe.servo[n_servo:]
-    assert sorted(m for m, _ in holds) == [1, 2, 3]
-    for _, target in holds:
-        assert 92.0 < math.degrees(target) < 118.0
+    # the safe stop: one MODE_HOLD per moving module ("stop where you are", no target)
+    assert sorted(m for m, _ in probe.holds) == [1, 2, 3]
+    assert len(probe.servo) == n_servo or all(92.0 < math.degrees(t) < 121.0
+                                               for _, t in probe.servo[n_servo:])
+    for m in (1, 2, 3):  # they stopped on the way (between 90° and 120°)
+        assert 92.0 < math.degrees(probe.theta[m]) < 118.0
     held = dict(probe.theta)
     settle(1.0)
     for m in (1, 2, 3):

@@ -78,7 +78,8 @@ class Probe:
         self.ros = ros
         node = ros.node
         self._lock = threading.Lock()
-        self.servo: list[tuple[int, float]] = []
+        self.servo: list[tuple[int, float]] = []  # MODE_TARGET commands (module, θ target)
+        self.holds: list[tuple[int, float]] = []  # MODE_HOLD commands (module, time.monotonic())
         self.magnet: list[tuple[int, tuple[int, ...]]] = []
         self.latches: frozenset[tuple[int, int, int, int]] | None = None
         self.latch_history: list[frozenset[tuple[int, int, int, int]]] = []  # every change, in order
@@ -91,8 +92,9 @@ class Probe:
         for m in modules:
             ns = f"/rhomorph/module_{m}"
             node.create_subscription(ServoCommand, f"{ns}/servo_command",
-                                     lambda msg, m=m: self._add(self.servo, (m, msg.target_theta)),
-                                     cmd_qos)
+                                     lambda msg, m=m: self._add(self.holds, (m, time.monotonic()))
+                                     if msg.mode == ServoCommand.MODE_HOLD
+                                     else self._add(self.servo, (m, msg.target_theta)), cmd_qos)
             node.create_subscription(MagnetCommand, f"{ns}/magnet_command",
                                      lambda msg, m=m: self._add(self.magnet, (m, tuple(msg.edges))),
                                      cmd_qos)
@@ -142,9 +144,9 @@ class Probe:
         return {c for a, b in zip(h, h[1:]) for c in a - b}
 
     def commands(self) -> int:
-        """Servo + magnet commands seen so far."""
+        """Servo (targets and holds) + magnet commands seen so far."""
         with self._lock:
-            return len(self.servo) + len(self.magnet)
+            return len(self.servo) + len(self.holds) + len(self.magnet)
 
     def releases(self) -> list[tuple[int, int]]:
         """(module, edge) of every RELEASE seen."""

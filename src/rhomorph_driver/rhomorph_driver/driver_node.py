@@ -68,6 +68,7 @@ class ModuleDriver(Node):
         self._tel: p.Telemetry | None = None
         self._theta = math.nan
         self._pending_target: tuple[float, float] | None = None
+        self._loop_epoch = -1  # the link's epoch when the θ loop's target was set
         self._speed = 0  # servo speed [counts/s] of the current target (0 = module default)
         self._last_seq: int | None = None
         self._tel_count = 0
@@ -123,6 +124,12 @@ class ModuleDriver(Node):
 
     def _on_servo(self, msg: ServoCommand, info: object) -> None:
         t_in = received_monotonic(info)
+        if msg.mode == ServoCommand.MODE_HOLD:
+            self.hold(t_in)
+            return
+        if msg.mode != ServoCommand.MODE_TARGET:
+            self._refuse(f"servo command mode {msg.mode} is not MODE_TARGET (0) or MODE_HOLD (1)")
+            return
         try:
             self.controller_validate(msg.target_theta, msg.max_speed)
         except CommandRejectedError as err:
@@ -136,6 +143,16 @@ class ModuleDriver(Node):
                 return
             self._start_target(msg.target_theta, msg.max_speed, t_in)
 
+    def hold(self, t_in: float | None = None) -> None:
+        """MODE_HOLD, "stop where you are": the θ loop stops (no correction follows) and the
+        module gets SERVO_HOLD, which holds the servo where the module measures it. No target
+        is computed here, so a hold delivered late (after an outage) never moves to a stale θ;
+        it waits for a lost link, unlike a target (see GatewayLink.is_safe)."""
+        with self._lock:
+            self.controller.stop()
+            self._pending_target = None
+        self._link.send(self.module_id, p.ServoHold(), self._on_done, t_request=t_in)
+
     @staticmethod
     def controller_validate(target: float, max_speed: float) -> None:
         """Raise CommandRejectedError for a bad θ target [rad] / speed [rad/s]."""
@@ -145,6 +162,7 @@ class ModuleDriver(Node):
         """Called with the lock held and telemetry known."""
         assert self._tel is not None
         servo = self.controller.start(target, self._theta, self._tel.servo_position, time.monotonic())
+        self._loop_epoch = self._link.epoch
         self._speed = self.controller.speed_counts(max_speed, self._theta)
         self._link.send(self.module_id, p.ServoTarget(servo, self._speed), self._on_done, t_request=t_in)
 
@@ -185,6 +203,12 @@ class ModuleDriver(Node):
                 target, speed = self._pending_target
                 self._pending_target = None
                 self._start_target(target, speed, time.monotonic())
+            elif self.controller.active and self._loop_epoch != self._link.epoch:
+                # the link was lost (or the gateway reset) since this target was set: its
+                # commands were dropped, not replayed; no correction from a stale target either
+                self.controller.stop()
+                self.get_logger().warning(f"module {self.module_id}: θ loop stopped: the link was "
+                                          "lost since its target was set")
             else:
                 send = self.controller.update(theta, tel.servo_position, tel.servo_target, t_rx)
             target = self.controller.target

@@ -5,6 +5,12 @@ waits for the gateway's HELLO banner (sending PING if the open did not reset it)
 most `window` commands unacknowledged so the Nano's 64-byte RX buffer is never outrun,
 retries each command until acknowledged or its deadline passes, drops duplicate telemetry,
 and reconnects with exponential backoff when the port disappears (re-resolving candidates).
+
+Commands are never replayed across a link loss or a gateway reset (docs/protocol.md §5): what
+was queued or in flight then fails ("link lost ..."), and a command sent while the link is
+down fails at once, because by the time the link is back its target may be stale (a safe
+stop that replayed 'holds' from before an outage tore latches). Only the safe commands, which
+carry no target, wait for the link: SERVO_HOLD and MAGNET commands that only HOLD.
 """
 from __future__ import annotations
 
@@ -84,6 +90,7 @@ class GatewayLink:
         self.rate_confirmed = False  # the gateway acknowledged our TELEMETRY_RATE since its HELLO
         self.port: str = ""
         self.connected = threading.Event()
+        self.epoch = 0  # connections so far (+1 at every HELLO): a θ loop started before is stale
         self.stats = LinkStatistics()
         self.module_status: dict[int, p.ModuleStatus] = {}
         self.gateway_status: p.GatewayStatus | None = None
@@ -91,6 +98,14 @@ class GatewayLink:
         self._lat_cache: tuple[float, tuple[int, float, float, float]] | None = None
         self._hist_cache: tuple[float, dict[int, int]] | None = None
         self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
+
+    @staticmethod
+    def is_safe(body: p.Body) -> bool:
+        """A command that cannot move anything to a stale place: SERVO_HOLD, or MAGNET without a
+        RELEASE (coil off: the normally-on magnet holds). Only these wait for a lost link."""
+        if isinstance(body, p.ServoHold):
+            return True
+        return isinstance(body, p.MagnetCmd) and p.MagnetAction.RELEASE not in body.actions
 
     # ------------------------------------------------------------ public API
     def start(self) -> None:
@@ -136,19 +151,31 @@ class GatewayLink:
         request -> frame written latency in stats.latencies_s.
 
         `on_done(ok, reason)` is called from the I/O thread once acked, refused or timed out.
-        With `supersede`, a not-yet-written command of the same kind for the module is dropped.
+        With `supersede`, a not-yet-written command of the same kind for the module is dropped
+        (a SERVO_HOLD also drops a SERVO_TARGET not yet written). While the link is down, a
+        command that is not `is_safe` fails at once (on_done in the caller's thread).
         """
         with self._lock:
             cmd = self._new_pending(module, body, on_done, t_request)
             seq = cmd.seq
-            if supersede:
-                for old in [c for c in self._queue if c.module == module and c.kind == cmd.kind]:
+            if not self.connected.is_set() and not self.is_safe(body):
+                down = cmd
+            else:
+                down = None
+            kinds = {cmd.kind, "ServoTarget"} if isinstance(body, p.ServoHold) else {cmd.kind}
+            if supersede and down is None:
+                for old in [c for c in self._queue if c.module == module and c.kind in kinds]:
                     self._queue.remove(old)
                     # the newer frame carries the older request too: its latency counts from the older one
                     if old.t_request == old.t_request and not old.t_request >= cmd.t_request:
                         cmd.t_request = old.t_request
                     self._finish(old, False, "superseded by a newer command")
-            self._queue.append(cmd)
+            if down is None:
+                self._queue.append(cmd)
+        if down is not None:
+            self._finish(down, False, f"link down ({self.last_error or 'not connected'}): "
+                                      "not queued, it would be stale when the link is back")
+            return seq
         self._pump()
         return seq
 
@@ -330,20 +357,30 @@ class GatewayLink:
         self.rate_confirmed = False
         self._corrupt_base += self._decoder.stats.dropped
         self._decoder = p.Decoder()
+        now = time.monotonic()
         with self._lock:
             self._window = max(1, min(hello.window, p.command_window()))
-            # everything in flight is lost with the gateway's RAM: resend, oldest first
-            resend = sorted(self._inflight.values(), key=lambda c: c.sent_at)
+            # everything in flight is lost with the gateway's RAM. Not replayed (it may be
+            # stale by now): it fails, and its sender decides. Safe commands go again.
+            lost = sorted(self._inflight.values(), key=lambda c: c.sent_at)
             self._inflight.clear()
-            for c in reversed(resend):
-                if c.kind != "TelemetryRate":  # a fresh one goes first, below
+            dropped = [c for c in lost if c.kind != "TelemetryRate" and not self.is_safe(c.body)]
+            for c in reversed(lost):
+                if c.kind != "TelemetryRate" and self.is_safe(c.body):
                     self._queue.appendleft(c)
             for old in [c for c in self._queue if c.kind == "TelemetryRate"]:
                 self._queue.remove(old)
+            for c in self._queue:
+                if self.is_safe(c.body):
+                    c.deadline = max(c.deadline, now + self.config.command_timeout_s)
             # the poll rate is a command like any other (docs/protocol.md): acknowledged, retried
             # until acked or timed out, and the first thing the gateway hears after its HELLO
             self._queue.appendleft(self._new_pending(
                 p.BROADCAST_MODULE, p.TelemetryRate(self.config.telemetry_period_ms), self._on_rate_done))
+        for c in dropped:
+            self.stats.commands_dropped_on_reset += 1
+            self._finish(c, False, "gateway reset while in flight: not replayed")
+        self.epoch += 1
         self.connected.set()
         self._pump()
 
@@ -371,6 +408,17 @@ class GatewayLink:
         self.connected.clear()
         self.last_error = why
         self._close_port()
+        # what was queued or in flight for this link is not replayed after the reconnect
+        with self._lock:
+            pend = sorted(self._inflight.values(), key=lambda c: c.sent_at) + list(self._queue)
+            self._inflight.clear()
+            self._queue.clear()
+            keep = [c for c in pend if self.is_safe(c.body)]
+            self._queue.extend(keep)
+        for c in pend:
+            if not self.is_safe(c.body) and c.kind != "TelemetryRate":
+                self.stats.commands_dropped_on_reset += 1
+                self._finish(c, False, f"link lost ({why}): not replayed after the reconnect")
 
     def _run(self) -> None:
         backoff = self.config.backoff_initial_s
@@ -454,8 +502,10 @@ class GatewayLink:
                     self._finish(c, False, f"not acknowledged within {self.config.command_timeout_s:.1f} s")
 
     def _expire(self, now: float) -> None:
+        up = self.connected.is_set()
         with self._lock:
-            dead = [c for c in self._queue if now >= c.deadline]
+            # a safe command waits for a lost link (its deadline restarts at the reconnect)
+            dead = [c for c in self._queue if now >= c.deadline and (up or not self.is_safe(c.body))]
             for c in dead:
                 self._queue.remove(c)
         for c in dead:

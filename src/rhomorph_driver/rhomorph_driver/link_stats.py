@@ -25,6 +25,7 @@ class LinkStatistics:
     connects: int = 0
     disconnects: int = 0
     gateway_resets: int = 0
+    commands_dropped_on_reset: int = 0  # queued / in flight at a link loss or gateway reset: not replayed
     latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
     direct_latencies_s: deque[float] = field(default_factory=lambda: deque(maxlen=20000))
     deferred_writes: int = 0

@@ -37,6 +37,7 @@ class MsgType(enum.IntEnum):
     SERVO_TARGET = 0x10
     MAGNET = 0x11
     TELEMETRY_RATE = 0x12
+    SERVO_HOLD = 0x13
     TELEMETRY = 0x20
     ACK = 0x30
     NACK = 0x31
@@ -76,7 +77,8 @@ FLAG_LOW_BATTERY = 4
 FLAG_BROWNOUT = 8
 FLAG_RADIO = 16
 
-PC_TO_GATEWAY = frozenset({MsgType.PING, MsgType.SERVO_TARGET, MsgType.MAGNET, MsgType.TELEMETRY_RATE})
+PC_TO_GATEWAY = frozenset({MsgType.PING, MsgType.SERVO_TARGET, MsgType.MAGNET, MsgType.TELEMETRY_RATE,
+                           MsgType.SERVO_HOLD})
 
 
 # ---------------------------------------------------------------- checksums and stuffing
@@ -165,6 +167,13 @@ class ServoTarget:
 
 
 @dataclass(frozen=True)
+class ServoHold:
+    """PC -> module: "stop where you are": the module sets its servo target to the servo position
+    it measures when it applies the command. No payload, so a late or repeated HOLD can never
+    move anything to a stale position (docs/protocol.md, SERVO_HOLD)."""
+
+
+@dataclass(frozen=True)
 class MagnetCmd:
     """PC -> module: per physical edge P0..P3 a MagnetAction."""
 
@@ -228,7 +237,7 @@ class ModuleStatus:
     duplicates: int
 
 
-Body = Ping | Hello | ServoTarget | MagnetCmd | TelemetryRate | Telemetry | Ack | Nack | GatewayStatus | ModuleStatus
+Body = Ping | Hello | ServoTarget | ServoHold | MagnetCmd | TelemetryRate | Telemetry | Ack | Nack | GatewayStatus | ModuleStatus
 
 
 @dataclass(frozen=True)
@@ -244,6 +253,7 @@ class Frame:
 def _type_of(body: Body) -> MsgType:
     mapping: dict[type, MsgType] = {
         Ping: MsgType.PING, Hello: MsgType.HELLO, ServoTarget: MsgType.SERVO_TARGET,
+        ServoHold: MsgType.SERVO_HOLD,
         MagnetCmd: MsgType.MAGNET, TelemetryRate: MsgType.TELEMETRY_RATE, Telemetry: MsgType.TELEMETRY,
         Ack: MsgType.ACK, Nack: MsgType.NACK,
         GatewayStatus: MsgType.GATEWAY_STATUS, ModuleStatus: MsgType.GATEWAY_STATUS,
@@ -254,7 +264,7 @@ def _type_of(body: Body) -> MsgType:
 def encode_body(body: Body) -> bytes:
     """Serialise a message body; raises ProtocolError if a field is out of range."""
     try:
-        if isinstance(body, Ping):
+        if isinstance(body, (Ping, ServoHold)):
             return b""
         if isinstance(body, ServoTarget):
             return _SERVO.pack(body.position, body.max_speed)
@@ -296,6 +306,8 @@ def decode_body(mtype: int, module: int, payload: bytes) -> Body | None:
     try:
         if mtype == MsgType.PING:
             return Ping() if not payload else None
+        if mtype == MsgType.SERVO_HOLD:
+            return ServoHold() if not payload else None
         if mtype == MsgType.SERVO_TARGET:
             p, s = _SERVO.unpack(payload)
             return ServoTarget(p, s)

@@ -415,3 +415,22 @@ class DiagnosticStatusLevels:
     WARN = b"\x01"
     ERROR = b"\x02"
     STALE = b"\x03"
+
+
+def test_mode_hold_stops_the_module_where_it_is_and_the_theta_loop_with_it(rig: Rig) -> None:
+    """ServoCommand MODE_HOLD -> SERVO_HOLD: the module stops at the servo position it measures
+    then (no target from the PC), and the driver's θ loop sends no correction afterwards."""
+    rig.start()
+    rig.wait_telemetry()
+    rig.command(2, D(125.0), max_speed=0.25)
+    wait_for(lambda: rig.true_theta(2) > D(100.0), 20.0, what="M2 on its way to 125°")
+    rig.servo[2].publish(ServoCommand(mode=ServoCommand.MODE_HOLD))
+    wait_for(lambda: (t := rig.last_tel(2)) is not None and math.isnan(t.target_theta), 10.0,
+             what="the driver's θ loop stopped")
+    n = len(rig.tel[2])
+    wait_for(lambda: len(rig.tel[2]) > n + 25, 10.0, what="half a second of telemetry")
+    held = rig.true_theta(2)
+    assert held < D(120.0), math.degrees(held)  # it did not go on to its old target
+    n = len(rig.tel[2])
+    wait_for(lambda: len(rig.tel[2]) > n + 50, 10.0, what="a second of telemetry")
+    assert abs(rig.true_theta(2) - held) <= HALF_DEG  # and it stays there

@@ -227,3 +227,47 @@ def test_reconnect_attempts_back_off_exponentially_up_to_the_limit(tmp_path: obj
     for gap, want in zip(gaps, (0.1, 0.2, 0.4, 0.4, 0.4, 0.4)):
         assert want - 0.01 <= gap <= want + 0.09, (gaps, want)
     assert not link.connected.is_set() and link.port == ""
+
+
+def test_no_command_is_replayed_after_a_link_loss_only_a_hold_waits_for_the_link(tmp_path: object) -> None:
+    """docs/protocol.md §5: a command in flight when the link goes away fails ('link lost') and
+    is not written again after the reconnect; a target sent while the link is down fails at
+    once; a SERVO_HOLD (no target) waits and is delivered after the reconnect."""
+    from rhomorph_driver.fleet_config import read_ports_file
+
+    ports = os.path.join(str(tmp_path), "ports.json")
+    r = _runner(ports_file=ports)
+    r.dropout = {2}  # M2 never acks: its command stays in flight, retried
+    r.start()
+    link = _link(lambda: [read_ports_file(ports).get("gw0", "")], backoff_initial_s=0.05,
+                 backoff_max_s=0.2)
+    outcomes: dict[str, tuple[bool, str]] = {}
+    try:
+        assert link.wait_connected(5.0)
+        before = r.modules[2].servo_target
+        link.send(2, p.ServoTarget(round(before) + 800, 0),
+                  lambda ok, why: outcomes.setdefault("inflight", (ok, why)))
+        wait_for(lambda: link.inflight() >= 1, 2.0, what="the command in flight")
+        r.unplug(0.5)
+        wait_for(lambda: "inflight" in outcomes, 3.0, what="the in-flight command failing")
+        assert outcomes["inflight"][0] is False and "link lost" in outcomes["inflight"][1]
+        assert not link.connected.is_set()
+        link.send(1, p.ServoTarget(5000, 0), lambda ok, why: outcomes.setdefault("down", (ok, why)))
+        assert outcomes["down"][0] is False and "link down" in outcomes["down"][1]  # at once
+        with r.lock:
+            r.modules[1].servo_target = r.modules[1].servo + 3000.0  # M1 moving on its own
+        link.send(1, p.ServoHold(), lambda ok, why: outcomes.setdefault("hold", (ok, why)))
+        r.dropout = set()
+        wait_for(lambda: "hold" in outcomes, 10.0, what="the hold after the reconnect")
+        assert outcomes["hold"] == (True, "acknowledged")
+        with r.lock:
+            m1 = r.modules[1]
+            assert m1.servo_target < m1.servo + 50.0  # stopped where it was, not at +3000
+        n = link.stats.telemetry_rx
+        wait_for(lambda: link.stats.telemetry_rx > n + 30, 5.0, what="telemetry after the reconnect")
+        assert r.modules[2].servo_target == before  # the lost command never reached M2
+        assert r.modules[1].servo_target != 5000.0
+        assert link.stats.commands_dropped_on_reset >= 1
+    finally:
+        link.close()
+        r.close()

@@ -19,6 +19,7 @@ i32 = st.integers(-(2 ** 31), 2 ** 31 - 1)
 actions = st.sampled_from(list(p.MagnetAction))
 bodies = st.one_of(
     st.just(p.Ping()),
+    st.just(p.ServoHold()),
     st.builds(p.ServoTarget, i32, u16),
     st.builds(p.MagnetCmd, st.tuples(actions, actions, actions, actions)),
     st.builds(p.TelemetryRate, u16),
@@ -52,6 +53,7 @@ def test_every_message_round_trips_with_a_known_layout() -> None:
 
 
 @pytest.mark.parametrize("seq, module, body, wire", [
+    (6, 4, p.ServoHold(), "03 01 13 02 06 02 04 03 96 76 00"),
     (0x0102, 7, p.ServoTarget(-2, 300), "07 01 10 06 02 01 07 09 FE FF FF FF 2C 01 A0 C5 00"),
     (5, 3, p.MagnetCmd((p.MagnetAction.KEEP, p.MagnetAction.KEEP, p.MagnetAction.RELEASE, p.MagnetAction.HOLD)),
      "05 01 11 01 05 02 03 04 60 F6 AA 00"),
@@ -72,6 +74,15 @@ def test_encode_rejects_out_of_range_fields() -> None:
         p.encode_frame(1, 1, p.ServoTarget(2 ** 40, 0))
     with pytest.raises(ProtocolError, match="32"):
         p.encode_radio(p.MsgType.HELLO, 1, p.Hello(1, p.HelloReason.RESET, "x", 1, 1, tuple(range(20))))
+
+
+def test_servo_hold_has_no_payload_and_refuses_one() -> None:
+    raw = p.cobs_decode(p.encode_frame(6, 4, p.ServoHold())[:-1])
+    assert raw is not None and raw[:7] == bytes([1, 0x13, 0, 6, 0, 4, 0])
+    assert p.decode_body(p.MsgType.SERVO_HOLD, 4, b"") == p.ServoHold()
+    assert p.decode_body(p.MsgType.SERVO_HOLD, 4, b"\x01") is None  # a HOLD never carries a target
+    assert p.decode_radio(p.encode_radio(p.MsgType.SERVO_HOLD, 6, p.ServoHold())) == (
+        p.MsgType.SERVO_HOLD, 6, p.ServoHold())
 
 
 def test_radio_payloads_fit_the_nrf24() -> None:

@@ -45,6 +45,8 @@ class Executor:
         self._released: list[tuple[int, int]] = []
         self._moving: set[int] = set()
         self._last_feedback = -math.inf
+        self._ready = False  # past the readiness check: commands may have gone out
+        self.reread_note = ""  # why the configuration after a stop is not fully re-read
 
     # ---------------------------------------------------------------- entry point
     def run(self, plan: Plan, max_speed: float | None = None,
@@ -59,6 +61,8 @@ class Executor:
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
+        self._ready = False
+        self.reread_note = ""
         self._timings: list[tuple[int, str, float]] = []
         self._t_mark = self.io.now()
         self._current = plan.initial
@@ -72,12 +76,14 @@ class Executor:
                 done += 1
         except ExecutionError as err:
             self._safe_stop()
-            return ExecutionResult(False, err.code, err.message, done, total,
-                                   self._measured_config(), self._parents, self._timings)
+            config = self._measured_config()
+            return ExecutionResult(False, err.code, err.message + self.reread_note, done, total,
+                                   config, self._parents, self._timings)
         except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
             self._safe_stop()
-            return ExecutionResult(False, ErrorCode.INTERNAL, f"step {done + 1}: {err}", done,
-                                   total, self._measured_config(), self._parents)
+            config = self._measured_config()
+            return ExecutionResult(False, ErrorCode.INTERNAL, f"step {done + 1}: {err}"
+                                   + self.reread_note, done, total, config, self._parents)
         self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None,
                             progress=1.0), force=True)
         return ExecutionResult(True, ErrorCode.NONE, f"{total} morphpivoting steps done", done,
@@ -255,11 +261,12 @@ class Executor:
 
     # ---------------------------------------------------------------- safety
     def _safe_stop(self) -> None:
-        """Every moving module holds its measured θ; released-but-not-separated back to HOLD."""
+        """Every moving module stops where it is (MODE_HOLD: the module holds the θ it measures
+        when the hold arrives, never a target from θ read before a fault, which an outage made
+        stale: replayed after the reconnect it tore latches); released-but-not-separated
+        connectors back to HOLD."""
         for m in sorted(self._moving):
-            r = self.io.theta(m)
-            if r is not None:
-                self.io.send_servo(m, r.theta, self.settings.max_speed)
+            self.io.send_hold(m)
         for m, e in self._released:
             self._magnet(m, e, Magnet.HOLD)
         self._moving = set()
@@ -284,6 +291,7 @@ class Executor:
                        or now - r.stamp > s.silent_timeout_s]
             no_latches = s.require_latch_source and self.io.latched() is None
             if not missing and not no_latches:
+                self._ready = True
                 return
             if now - t0 > s.ready_timeout_s:
                 what = []
@@ -295,6 +303,37 @@ class Executor:
                                      f"{s.ready_timeout_s:.1f} s); nothing moved", 0,
                                      ErrorCode.NOT_READY)
             self._check_cancel(0, Phase.MORPH)
+            self.io.wait_update(s.poll_s)
+
+    def _await_fresh(self) -> None:
+        """After a stop: wait up to `reread_timeout_s` for telemetry of every module that arrived
+        after the stop, with every module still (θ within theta_tol) for `still_s`: θ read
+        before a fault (an outage, a restarted fleet) is not the configuration. Past the
+        deadline, `reread_note` names the modules not re-read."""
+        s = self.settings
+        t_stop = self.io.now()
+        modules = sorted(self._current.modules)
+        first: dict[int, ThetaReading] = {}  # start of each module's current still interval
+        while True:
+            now = self.io.now()
+            waiting = []
+            for m in modules:
+                r = self.io.theta(m)
+                if r is None or r.stamp <= t_stop:
+                    waiting.append(m)
+                    continue
+                f = first.get(m)
+                if f is None or abs(r.theta - f.theta) > s.theta_tol:
+                    first[m] = f = r
+                if r.stamp - f.stamp < s.still_s:
+                    waiting.append(m)
+            if not waiting:
+                return
+            if now - t_stop > s.reread_timeout_s:
+                self.reread_note = ("; configuration not re-read for " + ", ".join(
+                    f"M{m}" for m in waiting) + f" within {s.reread_timeout_s:.1f} s "
+                    "(their last θ kept)")
+                return
             self.io.wait_update(s.poll_s)
 
     def _await_alive(self, index: int, modules: Sequence[int]) -> None:
@@ -354,7 +393,11 @@ class Executor:
         return out
 
     def _measured_config(self) -> Configuration:
-        """After a stop: measured θ, and the latch source's connections when there is one."""
+        """After a stop: the real configuration, re-read (see `_await_fresh`): measured θ, and
+        the latch source's connections when there is one. Nothing sent yet: the model's."""
+        if not self._ready:
+            return self._current
+        self._await_fresh()
         try:
             config = self._current.with_thetas(self._measured_thetas())
         except kerr.KinematicsError:

@@ -61,6 +61,10 @@ class FleetIO(Protocol):
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         """Command module θ to `target_theta` [rad] at most `max_speed` [rad/s] (> 0)."""
 
+    def send_hold(self, module: int) -> None:
+        """Tell a module to stop where it is (ServoCommand MODE_HOLD -> SERVO_HOLD): it holds the
+        θ it measures when the command arrives; no target, so never a move to a stale θ."""
+
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         """Command the four connectors P0..P3 of a module (KEEP/HOLD/RELEASE each)."""
 
@@ -90,6 +94,11 @@ class ExecutionSettings:
     # discovery takes seconds on a loaded machine), which is not a module gone silent
     ready_timeout_s: float = 15.0
     require_latch_source: bool = False  # readiness includes a first message of the latch source
+    # after a fault or a cancel, before the result and the state file: wait this long for
+    # telemetry of every module newer than the stop, with the modules standing still for
+    # `still_s` (θ within theta_tol), then read the configuration from it and the latch source
+    reread_timeout_s: float = 10.0
+    still_s: float = 0.2
     align_tol_mm: float = 5.0
     align_tol_deg: float = 3.0
     separation_mm: float = 15.0

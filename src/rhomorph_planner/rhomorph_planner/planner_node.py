@@ -64,6 +64,9 @@ PARAMS: dict[str, Param] = {
     "ready_timeout_s": Param(15.0, "before any motion, wait this long for fresh telemetry of "
                              "every module the goal involves (and the latch source), else "
                              "ERROR_NOT_READY [s]", 0.1, 300.0),
+    "reread_timeout_s": Param(10.0, "after a fault or cancel: wait this long for fresh telemetry "
+                              "of every module, standing still, before the result and the state "
+                              "file are written from it [s]", 0.1, 120.0),
     "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
     "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
     "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
@@ -137,6 +140,7 @@ class PlannerNode(Node):
             silent_timeout_s=float(self._p["silent_timeout_s"]),
             ready_timeout_s=float(self._p["ready_timeout_s"]),
             require_latch_source=self._p["latch_source"] == "ground_truth",
+            reread_timeout_s=float(self._p["reread_timeout_s"]),
             align_tol_mm=float(self._p["align_tol_mm"]),
             align_tol_deg=float(self._p["align_tol_deg"]),
             separation_mm=float(self._p["separation_mm"]),
@@ -287,6 +291,15 @@ class PlannerNode(Node):
             self._servo_pubs[module].publish(msg)
         except RCLError:
             pass  # context gone (shutdown): nothing can be sent any more
+
+    def send_hold(self, module: int) -> None:
+        """Publish a ServoCommand MODE_HOLD ("stop where you are"; no target)."""
+        msg = rm.ServoCommand(mode=rm.ServoCommand.MODE_HOLD)
+        msg.header.stamp = self.get_clock().now().to_msg()
+        try:
+            self._servo_pubs[module].publish(msg)
+        except RCLError:
+            pass
 
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         """Publish a MagnetCommand (KEEP/HOLD/RELEASE per physical edge)."""

@@ -56,6 +56,10 @@ class SimFleet:
         self.target[module], self.speed[module] = target_theta, max_speed
         self.log.append((self.t, "servo", module, target_theta))
 
+    def send_hold(self, module: int) -> None:
+        self.target[module] = self.th[module]  # stops where it is
+        self.log.append((self.t, "hold", module, self.th[module]))
+
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         self.log.append((self.t, "magnet", module, tuple(edges)))
 
@@ -181,9 +185,10 @@ def test_cancel_mid_morph_holds_theta_and_releases_nothing() -> None:
     result = _run(fleet, plan, cancel_requested=lambda: fleet.t > 0.3)
     assert result.code == ErrorCode.CANCELED and not result.success
     assert fleet.releases() == []
-    holds = [(m, th) for t, k, m, th in fleet.log if k == "servo" and t > 0.3]
+    holds = [(m, th) for t, k, m, th in fleet.log if k == "hold" and t > 0.3]
     assert sorted(m for m, _ in holds) == [1, 2, 3]
-    for m, th in holds:  # the hold target is the measured θ, between 90° and 120°
+    assert not [1 for t, k, *_ in fleet.log if k == "servo" and t >= min(t for t, k, *_ in fleet.log if k == "hold")]
+    for m, th in holds:  # each module stopped where it was, between 90° and 120°
         assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]
     assert result.configuration.connections == three().connections
 
@@ -333,7 +338,7 @@ def test_cancel_mid_morph_back_holds_theta_and_the_released_connector() -> None:
     result = _run(fleet, plan, cancel_requested=cancel)
     assert result.code == ErrorCode.CANCELED and "morph_back" in result.message.replace(" ", "_"), result.message
     t_cancel = marks[0] + 0.2
-    holds = [(m, th) for t, k, m, th in fleet.log if k == "servo" and t > t_cancel]
+    holds = [(m, th) for t, k, m, th in fleet.log if k == "hold" and t > t_cancel]
     assert sorted(m for m, _ in holds) == [1, 2, 3]
     for m, th in holds:  # held where measured: on the way back from 120° to 90°
         assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]

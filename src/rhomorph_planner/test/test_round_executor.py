@@ -23,8 +23,8 @@ def _teeth_round():  # type: ignore[no-untyped-def]
     return config, teeth, plan
 
 
-def _servo_log(fleet: SimFleet, after: float = -1.0) -> list[tuple[float, int, float]]:
-    return [(t, m, th) for t, k, m, th in fleet.log if k == "servo" and t > after]  # type: ignore[misc]
+def _servo_log(fleet: SimFleet, after: float = -1.0, kind: str = "servo") -> list[tuple[float, int, float]]:
+    return [(t, m, th) for t, k, m, th in fleet.log if k == kind and t > after]  # type: ignore[misc]
 
 
 def test_a_round_drives_both_groups_at_once_and_releases_after_every_latch() -> None:
@@ -74,7 +74,7 @@ def test_a_fault_in_one_group_holds_every_module_of_every_group() -> None:
     assert result.code == ErrorCode.MODULE_SILENT and f"M{teeth[0].g3}" in result.message
     assert result.rounds_executed == 0 and result.steps_executed == 0
     t_fault = max(t for t, _, _ in _servo_log(fleet)) - 1e-9
-    held = {m: th for t, m, th in _servo_log(fleet, t_fault)}
+    held = {m: th for t, m, th in _servo_log(fleet, t_fault, "hold")}
     everyone = {m for t in teeth for m in (t.g1, t.g2, t.g3)}
     assert everyone <= set(held)  # the other tooth holds too
     for m in everyone - {teeth[0].g3}:  # held where measured, on the way to 120°
@@ -101,7 +101,7 @@ def test_cancel_mid_round_holds_both_groups() -> None:
     fleet = SimFleet(config.thetas())
     result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, cancel_requested=lambda: fleet.t > 0.3)
     assert result.code == ErrorCode.CANCELED
-    held = {m for _, m, _ in _servo_log(fleet, 0.3)}
+    held = {m for _, m, _ in _servo_log(fleet, 0.3, "hold")}
     assert held == {m for t in teeth for m in (t.g1, t.g2, t.g3)}
     assert fleet.releases() == []
 

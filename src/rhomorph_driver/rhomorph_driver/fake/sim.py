@@ -110,6 +110,9 @@ class SimModule:
             self.servo_target = float(body.position)
             self.speed = float(body.max_speed) if body.max_speed else self.physics.servo_speed_counts_s
             self.speed = min(self.speed, self.physics.servo_speed_counts_s)
+        elif isinstance(body, p.ServoHold):
+            # "stop where you are": the servo position measured now becomes the target
+            self.servo_target = float(round(self.servo))
         elif isinstance(body, p.MagnetCmd):
             before = list(self.magnets)
             for k, act in enumerate(body.actions):
@@ -297,7 +300,7 @@ class SimGateway:
                 self._period[t] = frame.body.period_ms / 1000.0
             self._emit(now, frame.module, p.Ack(0), frame.seq)
             return
-        # SERVO_TARGET / MAGNET: over the radio
+        # SERVO_TARGET / SERVO_HOLD / MAGNET: over the radio
         self.commands_received += 1
         if frame.module not in self.modules:
             self._emit(now, frame.module, p.Nack(p.NackReason.UNKNOWN_MODULE), frame.seq)

@@ -1,0 +1,128 @@
+"""End to end on fake hardware: a safe stop after a link outage or a fleet restart never moves
+anything to a stale θ, tears no latch, and the result and the state file are the truth
+(issue 17.1).
+
+The fault: μ → F, the link unplugged during step 2's morph. The planner aborted MODULE_SILENT
+and sent 'holds' as θ targets read before the outage; the link replayed them after the
+reconnect (18-30° of motion after the stop) and the simulator tore M6.P1–M7.P3 and
+M4.P0–M7.P1, while the result and the state file still listed them. Now a hold is MODE_HOLD
+(SERVO_HOLD: stop where you are), the link replays nothing queued for a link that went away,
+and after a fault the planner re-reads θ and latches before it writes anything.
+"""
+from __future__ import annotations
+
+import math
+import signal
+from pathlib import Path
+
+import pytest
+import yaml
+
+from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
+from test_e2e_support import (CONFIG_DIR, Probe, _args, connections, set_sim_params,
+                              start_hardware, start_planner, thetas_deg)
+
+MU = CONFIG_DIR / "mu_seven.yaml"
+THREE = CONFIG_DIR / "three_module.yaml"
+DEMO_SERVO = 6750.0  # the demo's speeds (rhomorph_bringup.demo)
+DEMO_PLANNER = 0.5
+
+
+def _pairs(name: str) -> list[tuple[list[int], list[int]]]:
+    doc = yaml.safe_load((CONFIG_DIR / name).read_text())
+    return [(p["connect"], p["disconnect"]) for p in doc["pairs"]]
+
+
+def _when(feedback: list, step: int, phase: int, module: int, past_deg: float, rising: bool = True):  # type: ignore[no-untyped-def]
+    def pred() -> bool:
+        for f in list(feedback):
+            if f.step == step and f.phase == phase and module in f.module_ids:
+                th = math.degrees(f.measured_theta[list(f.module_ids).index(module)])
+                if (th > past_deg) if rising else (th < past_deg):
+                    return True
+        return False
+    return pred
+
+
+def _assert_truth(probe: Probe, result, state: Path, modules: range) -> None:  # type: ignore[no-untyped-def]
+    """No latch opened that no step released; result = state file = ground truth, θ too."""
+    released = set(probe.releases())
+    torn = {c for c in probe.latches_lost()
+            if (c[0], c[1]) not in released and (c[2], c[3]) not in released}
+    assert not torn, f"latches opened that no step released: {sorted(torn)} ({probe.latch_history})"
+    truth = probe.latches
+    assert truth is not None
+    assert connections(result.final_configuration) == truth, (result.error_msg, truth)
+    saved = yaml.safe_load(state.read_text())
+    assert {tuple(c) for c in saved["connections"]} == truth
+    # θ in the result and the state file: what the modules measure now (they stand still)
+    now = dict(probe.theta)
+    res = thetas_deg(result.final_configuration)
+    for m in modules:
+        assert abs(res[m] - math.degrees(now[m])) < 1.5, (m, res[m], math.degrees(now[m]))
+        entry = next(e for e in saved["modules"] if e["id"] == m)
+        assert abs(entry["theta_deg"] - math.degrees(now[m])) < 1.5, (m, entry, math.degrees(now[m]))
+
+
+def _still(probe: Probe, modules: range) -> None:
+    """After the result nothing moves any more (a replayed stale target would)."""
+    probe.wait_live(modules, count=10)
+    held = dict(probe.theta)
+    probe.wait_live(modules, count=60)  # more than a second at 50 Hz
+    for m in modules:
+        assert abs(math.degrees(probe.theta[m] - held[m])) < 1.0, f"M{m} kept moving after the stop"
+
+
+@pytest.mark.slow
+def test_an_outage_during_step_2s_morph_stops_where_the_modules_are_and_tears_nothing(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    from rhomorph_msgs.action import Reconfigure
+
+    state = tmp_path / "state.yaml"
+    start_hardware(processes, MU, tmp_path, {"servo_speed_counts_s": DEMO_SERVO})
+    start_planner(processes, MU, state, max_speed=DEMO_PLANNER)
+    probe = Probe(ros_node, range(1, 8))
+    probe.wait_server()
+    feedback: list = []
+    handle = probe.send(probe.goal(_pairs("mu_to_f_pairs.yaml")), feedback)
+    wait_for(_when(feedback, 1, 1, 6, 105.0), 120.0, what="step 2's morph with M6 past 105°")
+    set_sim_params(ros_node, unplug_s=1.0)
+    result = probe.result(handle, 120.0)
+    # the outage may be bridged (success) or end the goal; either way the truth holds
+    assert result.success or result.error_code in (
+        Reconfigure.Result.ERROR_MODULE_SILENT, Reconfigure.Result.ERROR_TIMEOUT,
+        Reconfigure.Result.ERROR_LATCH_NOT_CONFIRMED), result.error_msg
+    _still(probe, range(1, 8))
+    _assert_truth(probe, result, state, range(1, 8))
+    if not result.success:
+        assert all(not math.isnan(t) for _, t in probe.servo)  # targets only: holds are MODE_HOLD
+        assert {m for m, _ in probe.holds} >= {6}  # the moving modules were told to stop
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("moment", ["morph", "morph back"])
+def test_a_fleet_killed_and_restarted_mid_morph_tears_nothing_and_the_state_is_the_truth(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path, moment: str) -> None:
+    from rhomorph_msgs.action import Reconfigure
+
+    state = tmp_path / "state.yaml"
+    start_hardware(processes, THREE, tmp_path, {"servo_speed_counts_s": DEMO_SERVO})
+    start_planner(processes, THREE, state, max_speed=DEMO_PLANNER)
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    feedback: list = []
+    handle = probe.send(probe.goal(_pairs("three_module_pairs.yaml")), feedback)
+    if moment == "morph":
+        wait_for(_when(feedback, 0, 1, 2, 100.0), 60.0, what="the morph past 100°")
+    else:
+        wait_for(_when(feedback, 0, 4, 1, 110.0, rising=False), 60.0,
+                 what="the morph back below 110°")
+    processes.stop("fleet", sig=signal.SIGKILL, timeout=5.0)
+    processes.start("fleet_restarted", [executable("rhomorph_driver", "fleet")] + _args(
+        {"fleet_file": THREE, "ports_file": tmp_path / "ports.json"}))
+    result = probe.result(handle, 90.0)
+    assert result.success or result.error_code in (
+        Reconfigure.Result.ERROR_MODULE_SILENT, Reconfigure.Result.ERROR_TIMEOUT,
+        Reconfigure.Result.ERROR_SEPARATION_FAILED), result.error_msg
+    _still(probe, range(1, 4))
+    _assert_truth(probe, result, state, range(1, 4))
