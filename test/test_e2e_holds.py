@@ -18,9 +18,10 @@ from pathlib import Path
 import pytest
 import yaml
 
-from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
-from test_e2e_support import (CONFIG_DIR, Probe, _args, connections, set_sim_params,
-                              start_hardware, start_planner, thetas_deg)
+from rhomorph_bringup import graph
+from ros_testing import ProcessGroup, RosTestNode, wait_for
+from test_e2e_support import (CONFIG_DIR, Probe, connections, set_sim_params, start_hardware,
+                              start_node, start_planner, thetas_deg)
 
 MU = CONFIG_DIR / "mu_seven.yaml"
 THREE = CONFIG_DIR / "three_module.yaml"
@@ -118,8 +119,7 @@ def test_a_fleet_killed_and_restarted_mid_morph_tears_nothing_and_the_state_is_t
         wait_for(_when(feedback, 0, 4, 1, 110.0, rising=False), 60.0,
                  what="the morph back below 110°")
     processes.stop("fleet", sig=signal.SIGKILL, timeout=5.0)
-    processes.start("fleet_restarted", [executable("rhomorph_driver", "fleet")] + _args(
-        {"fleet_file": THREE, "ports_file": tmp_path / "ports.json"}))
+    start_node(processes, graph.FLEET, THREE, "fleet_restarted", tmp_path / "ports.json")
     result = probe.result(handle, 90.0)
     assert result.success or result.error_code in (
         Reconfigure.Result.ERROR_MODULE_SILENT, Reconfigure.Result.ERROR_TIMEOUT,
