@@ -126,8 +126,9 @@ def main() -> None:
               f"   (θ as dict: {fast_map * 1e3:.3f} ms; depth {max(tree.depth.values())})")
     print()
     print("IK: solve_morph closing a loop vs the previous solver (ik_baseline), same run, interleaved;")
-    print("medians of wall time and of this process's CPU time (the machine is shared: CPU time is what")
-    print("the solver costs, wall time adds the waits for a core)")
+    print("medians over single calls (15 rounds x 40 new / 3 baseline calls; 10 / 2 for 10 modules) of")
+    print("wall time and of this process's CPU time (the machine is shared: CPU time is what the solver")
+    print("costs, wall time adds the waits for a core)")
     print(f"{'loop':>8} {'new wall':>10} {'old wall':>10} {'ratio':>6} {'new CPU':>9} {'old CPU':>9} {'ratio':>6}"
           f"  {'|Δθ| max':>8} {'dist new/old':>13}  residual new / old")
     for n in (3, 5, 10):
@@ -141,11 +142,13 @@ def main() -> None:
             return math.sqrt(sum((s.thetas[m] - now[m]) ** 2 for m in now))  # type: ignore[attr-defined]
 
         samples: dict[str, list[float]] = {"fw": [], "sw": [], "fc": [], "sc": []}
-        inner = 20 if n < 10 else 5
-        for _round in range(15 if n < 10 else 10):  # interleaved: both see the same load
+        n_new, n_old = (40, 3) if n < 10 else (10, 2)
+        for _round in range(15):  # interleaved: both see the same load; one call per sample
             for clock, f_key, s_key in ((time.perf_counter, "fw", "sw"), (time.process_time, "fc", "sc")):
-                samples[f_key].append(median_time(lambda: solve_morph(config, conn), repeats=inner, clock=clock))
-                samples[s_key].append(median_time(lambda: solve_morph_baseline(config, conn), repeats=2, clock=clock))
+                for _ in range(n_new):
+                    samples[f_key].append(median_time(lambda: solve_morph(config, conn), 1, clock=clock))
+                for _ in range(n_old):
+                    samples[s_key].append(median_time(lambda: solve_morph_baseline(config, conn), 1, clock=clock))
         med = {k: statistics.median(v) for k, v in samples.items()}
         results[f"ik{n}"], results[f"ik_ratio{n}"] = med["fw"], med["sw"] / med["fw"]
         results[f"ik_cpu{n}"], results[f"ik_cpu_ratio{n}"] = med["fc"], med["sc"] / med["fc"]
@@ -156,8 +159,8 @@ def main() -> None:
     config, conn = ring(10)
     tree = KinematicTree.build(config)
     warm = solve_morph(config, conn).thetas
-    given = median_time(lambda: solve_morph(config, conn, tree=tree), repeats=40)
-    warmed = median_time(lambda: solve_morph(config, conn, tree=tree, initial=warm), repeats=40)
+    given = median_time(lambda: solve_morph(config, conn, tree=tree), repeats=100)
+    warmed = median_time(lambda: solve_morph(config, conn, tree=tree, initial=warm), repeats=100)
     print(f" 10-module with the tree given (as the planner calls it): {given * 1e3:.3f} ms; "
           f"warm-started from the answer: {warmed * 1e3:.3f} ms")
     print(f"load average during the run: {' '.join(f'{v:.2f}' for v in os.getloadavg())} on {os.cpu_count()} cores")

@@ -254,15 +254,19 @@ class _Model:
         self.L = lin
         self.off = off
         self.m = 3 * len(constraints)
+        self.n_mono = len(coef)
+        self.SL = np.vstack([self.S, lin])
+        self.off_pi = off + math.pi
 
     def residual(self, x: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.complex128]]:
         """Return r(x) (3 rows per constraint, as _Problem.residual) and the monomial values."""
-        e = self.coef * np.exp(1j * (self.S @ x))
+        ph = self.SL @ x  # the monomials' phases, then the direction errors' angles
+        e = self.coef * np.exp(1j * ph[: self.n_mono])
         p = self.G @ e
         out = np.empty((p.size, 3))
         out[:, 0] = p.real
         out[:, 1] = p.imag
-        out[:, 2] = A_MM * ((self.L @ x + self.off + math.pi) % (2.0 * math.pi) - math.pi)
+        out[:, 2] = A_MM * ((ph[self.n_mono:] + self.off_pi) % (2.0 * math.pi) - math.pi)
         return out.ravel(), e
 
     def jacobian(self, e: npt.NDArray[np.complex128]) -> npt.NDArray[np.float64]:
@@ -377,6 +381,8 @@ def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iter
     """
     norms: list[float] = []
     prev: npt.NDArray[np.float64] | None = None
+    slow = 0  # consecutive full (unclamped) steps that did not even shrink |r| by 30 %
+    clamped = True
     for it in range(iters):
         r, e = model.residual(x)
         norm = float(np.linalg.norm(r))
@@ -385,6 +391,10 @@ def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iter
         norms.append(norm)
         if it >= 4 and norm > 0.999 * norms[it - 4]:
             return x, False
+        if it >= 1 and not clamped:
+            slow = slow + 1 if norm > 0.7 * norms[it - 1] else 0
+            if slow >= 3:  # converging linearly onto a least-squares point off r = 0
+                return x, False
         d = _gn_step(model.jacobian(e), r, x, bounded, rcond)
         big = float(np.max(np.abs(d))) if d.size else 0.0
         if prev is not None and big > 0.0:
@@ -395,7 +405,8 @@ def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iter
                 d = 2.0 * d
                 big *= 2.0
         prev = d
-        if big > _MAX_STEP:
+        clamped = big > _MAX_STEP
+        if clamped:
             d = d * (_MAX_STEP / big)
         x = x + d
         if bounded:
@@ -407,11 +418,7 @@ def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iter
 
 def _min_norm(jac: npt.NDArray[np.float64], rhs: npt.NDArray[np.float64], rcond: float) -> npt.NDArray[np.float64]:
     """Return the min-norm least-squares d of jac·d = rhs (singular values below rcond·s_max dropped)."""
-    u, s, vt = np.linalg.svd(jac, full_matrices=False)
-    if not s.size or s[0] <= 0.0:
-        return np.zeros(jac.shape[1])
-    k = int(np.count_nonzero(s > rcond * s[0]))
-    return vt[:k].T @ ((u[:, :k].T @ rhs) / s[:k])
+    return np.linalg.lstsq(jac, rhs, rcond=rcond)[0]
 
 
 def _gn_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], x: npt.NDArray[np.float64],
@@ -860,6 +867,10 @@ def solve_morph(
     configuration's typed errors for bad input (unknown module/edge, edge already latched).
     """
     tree, current, constraints, var_list = _prepare(config, connect, thetas, tree, movable)
+    if initial is not None:
+        for mid, th in initial.items():
+            config.require_module(mid)
+            check_theta(mid, th)
     problem = _Problem(tree, constraints, var_list)
     theta0 = np.array([current[m] for m in tree.order])
     if len(constraints) == 1:
@@ -894,8 +905,7 @@ def solve_morph(
     def numeric(p: _Problem, bounded: bool, start: Mapping[int, float] | None = None,
                 points: list[npt.NDArray[np.float64]] | None = None) -> npt.NDArray[np.float64]:
         x0 = theta0[p.var_idx]
-        x_start = x0 if start is None else np.array(
-            [check_theta(m, start[m]) if m in start else current[m] for m in var_list])
+        x_start = x0 if start is None else np.array([start.get(m, current[m]) for m in var_list])
         th = theta0.copy()
         th[p.var_idx] = _fast_solve(model_of(p), x0, x_start, bounded, max_iter, points)
         return th

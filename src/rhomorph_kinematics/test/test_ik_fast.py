@@ -307,3 +307,12 @@ def test_plain_float_overlap_test_equals_the_collision_module(n, data):
     few, ref = ik._overlapping_few(poses, tol), overlapping_pairs(poses, tol)
     assert [(a, b) for a, b, _ in few] == [(a, b) for a, b, _ in ref]
     assert_allclose([d for *_, d in few], [d for *_, d in ref], atol=1e-9)
+
+
+def test_bad_warm_start_is_rejected():
+    from rhomorph_kinematics.errors import ThetaOutOfRangeError, UnknownModuleError
+    config, face = lattice_ring(3)
+    with pytest.raises(UnknownModuleError, match="module 42"):
+        solve_morph(config, face, initial={42: D(90)})
+    with pytest.raises(ThetaOutOfRangeError, match="module 1"):
+        solve_morph(config, face, initial={1: D(150)})
