@@ -290,7 +290,12 @@ class Executor:
             missing = [m for m in modules if (r := self.io.theta(m)) is None
                        or now - r.stamp > s.silent_timeout_s]
             no_latches = s.require_latch_source and self.io.latched() is None
-            if not missing and not no_latches:
+            # a command published before the driver's subscription is matched is lost: the
+            # module would not move (seen on a loaded machine with 25 modules, where DDS
+            # matches the 50 command topics seconds after the telemetry ones)
+            unmatched_of = getattr(self.io, "unmatched_commands", None)
+            unmatched = unmatched_of(modules) if unmatched_of is not None else []
+            if not missing and not no_latches and not unmatched:
                 self._ready = True
                 return
             if now - t0 > s.ready_timeout_s:
@@ -299,6 +304,9 @@ class Executor:
                     what.append("no telemetry from " + ", ".join(f"M{m}" for m in missing) + " yet")
                 if no_latches:
                     what.append("no message from the latch source yet")
+                if unmatched:
+                    what.append("no driver subscribed to the commands of "
+                                + ", ".join(f"M{m}" for m in unmatched) + " yet")
                 raise ExecutionError(f"not ready: {'; '.join(what)} (waited "
                                      f"{s.ready_timeout_s:.1f} s); nothing moved", 0,
                                      ErrorCode.NOT_READY)

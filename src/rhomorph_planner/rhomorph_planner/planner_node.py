@@ -283,6 +283,12 @@ class PlannerNode(Node):
         self._news.wait(max(0.0, seconds))
         self._news.clear()
 
+    def unmatched_commands(self, modules: Sequence[int]) -> list[int]:
+        """Modules whose servo or magnet command publisher has no matched subscription yet
+        (a command published now would be lost); the executor waits for none before moving."""
+        return [m for m in modules if self._servo_pubs[m].get_subscription_count() == 0
+                or self._magnet_pubs[m].get_subscription_count() == 0]
+
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
         msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))

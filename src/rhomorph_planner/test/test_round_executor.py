@@ -130,3 +130,24 @@ def test_a_sequential_rounds_plan_runs_like_the_executor() -> None:
     assert rounds[0] == 0 and rounds[-1] == 1 and sorted(set(rounds)) == [0, 1]
     assert all(len(f.group_phases) == 1 for f in feedback
                if isinstance(f, RoundFeedback) and f.round_steps)
+
+
+def test_no_command_goes_out_before_every_driver_subscribed_to_its_commands() -> None:
+    """A command published before DDS matched the driver's subscription is lost (the module
+    never moves, the morph times out): readiness waits for every command topic."""
+    config, teeth, plan = _teeth_round()
+
+    class LateDrivers(SimFleet):
+        def unmatched_commands(self, modules):  # type: ignore[no-untyped-def]
+            return [m for m in modules if self.t < 0.5 and m == teeth[1].g2]
+
+    fleet = LateDrivers(config.thetas())
+    result = RoundExecutor(fleet, SETTINGS).run_rounds(plan)
+    assert result.success, result.message
+    assert min(t for t, _, _ in _servo_log(fleet)) >= 0.5
+    never = LateDrivers(config.thetas())
+    never.unmatched_commands = lambda modules: [teeth[1].g2]  # type: ignore[method-assign]
+    result = RoundExecutor(never, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2,
+                                                    ready_timeout_s=0.3)).run_rounds(plan)
+    assert result.code == ErrorCode.NOT_READY and f"commands of M{teeth[1].g2}" in result.message
+    assert _servo_log(never) == []

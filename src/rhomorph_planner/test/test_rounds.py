@@ -197,3 +197,20 @@ def test_gateways_serve_every_module_once_at_most_twelve_each() -> None:
     gws = gateways(list(range(1, 101)))
     assert len(gws) == 9 and max(len(g["modules"]) for g in gws) <= 12
     assert sorted(m for g in gws for m in g["modules"]) == list(range(1, 101))
+
+
+def test_a_sequence_planned_by_the_target_search_is_scheduled_too() -> None:
+    """h12's search plans the pairs (any ordered pair list will do): both teeth of a comb
+    to their forward cells is two independent steps, one round."""
+    from rhomorph_planner.search import FOUND, plan_to_target
+    from rhomorph_planner.target import EXACT, TargetShape
+
+    config, teeth = comb_fleet(1)
+    goal = Planner().plan(config, [t.forward() for t in teeth]).final
+    res = plan_to_target(config, TargetShape(frozenset(s.cell for s in goal.modules.values()),
+                                             EXACT), deadline_s=120.0)
+    assert res.outcome == FOUND and len(res.pairs) == 2, res.message
+    rp = plan_rounds(Planner(), config, res.pairs)
+    assert _rounds(rp) == [(0, 1)]
+    assert {m: s.cell for m, s in rp.final.modules.items()} == {
+        m: s.cell for m, s in goal.modules.items()}
