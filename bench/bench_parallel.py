@@ -32,6 +32,7 @@ from bench_planner import (PLANNER_PARAMS, SERVO_SPEED, _counts_per_mm,  # noqa:
 
 RUNS = int(os.environ.get("RHOMORPH_BENCH_RUNS", "1"))
 SIZES = [int(n) for n in os.environ.get("RHOMORPH_BENCH_SIZES", "25,50,100").split(",")]
+DEADLINE_MARGIN_S = 8.0
 CFG = Path(__file__).resolve().parent.parent / "src" / "rhomorph_bringup" / "config"
 
 
@@ -46,6 +47,10 @@ def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float) -
                          sim_params={"servo_speed_counts_s": SERVO_SPEED,
                                      "ground_truth_rate_hz": 5.0})
         spec.planner_params.update(PLANNER_PARAMS)
+        # the morph deadline is a fault detector, not part of the figure: on the shared 2-core
+        # machine the simulator of 50-100 modules runs behind real time while a round moves
+        # two dozen of them (comb_50 round 1 stopped 0.7° short of 120° at the 2.9 s deadline)
+        spec.planner_params["deadline_margin_s"] = DEADLINE_MARGIN_S
         with Supervisor(spec) as sup:
             client = ReconfigureClient("rhomorph_bench_parallel")
             try:

@@ -340,14 +340,16 @@ def _prove_combined(planner: Planner, index: int, config: Configuration,
     tree_c = planner._build(connected, tree_parents(tree))
     new_parents = dict(tree_parents(tree_c))
     releases: list[tuple[int, int]] = []
-    for idx, pair in items:
+    for (idx, pair), step in zip(items, seq):
         child = planner.determine_child(tree_c, pair.disconnect)
-        releasing = child if child is not None else pair.disconnect.module_b
+        # the end that releases as the step in order chose it (the child, or with
+        # release_either_end its mate), at its θ in the round
+        releasing = step.releasing_module
         try:
             mechanics.check_release(releasing, goal[releasing])
         except kerr.TorqueInsufficientError as err:
             raise RoundFailure(f"step {idx + 1}: release by M{releasing}: {err}") from err
-        releases.append((releasing, pair.disconnect.edge_of(releasing)))
+        releases.append((releasing, step.releasing_edge))
         if child is not None:
             _, conn = planner.assign_new_parent(tree_c, released, child, pair.disconnect)
             new_parents[child] = conn
