@@ -254,18 +254,23 @@ def same_configuration(a: Configuration, b: Configuration, tol_rad: float = 1e-6
 
 def prove_round(planner: Planner, index: int, config: Configuration,
                 parents: Mapping[int, Connection | None], items: Sequence[tuple[int, Pair]],
-                clearance_mm: float | None = None) -> RoundPlan:
+                clearance_mm: float | None = None,
+                in_order: Sequence[StepPlan] | None = None) -> RoundPlan:
     """Prove the steps `items` ((goal index, pair)) as one round from `config`; raise
-    RoundFailure naming the reason (a step that fails even alone raises PlanningError)."""
+    RoundFailure naming the reason (a step that fails even alone raises PlanningError).
+    `in_order`: the steps already proven in order from this very configuration and parents
+    (the sequential plan's, when the round is its next consecutive steps), not proven again."""
     s = planner.settings
     clear = s.separation_mm if clearance_mm is None else clearance_mm
     # the steps in order from here: what the round must end in, and each step's own proof
-    seq: list[StepPlan] = []
-    cur, cur_parents = config, parents
-    for idx, pair in items:
-        step = planner.morphpivoting(idx, cur, cur_parents, pair)
-        seq.append(step)
-        cur, cur_parents = step.after, step.parents
+    seq: list[StepPlan] = list(in_order or ())
+    if len(seq) != len(items):
+        seq = []
+        cur, cur_parents = config, parents
+        for idx, pair in items:
+            step = planner.morphpivoting(idx, cur, cur_parents, pair)
+            seq.append(step)
+            cur, cur_parents = step.after, step.parents
     if len(items) == 1:
         return _from_step(index, seq[0])
     try:
@@ -424,8 +429,14 @@ def plan_rounds(planner: Planner, config: Configuration, pairs: Sequence[Pair],
     def prove(idxs: list[int]) -> bool:
         nonlocal cur, cur_parents
         items = [(i, pairs[i]) for i in idxs]
+        # the sequential plan's own steps when the round continues it from where it stands
+        in_order = None
+        k = idxs[0]
+        if idxs == list(range(k, k + len(idxs))) and same_configuration(cur, plan.steps[k].before) \
+                and dict(cur_parents) == dict(plan.steps[k - 1].parents if k else plan.initial_parents):
+            in_order = plan.steps[k:k + len(idxs)]
         try:
-            rp = prove_round(planner, len(rounds), cur, cur_parents, items, clear)
+            rp = prove_round(planner, len(rounds), cur, cur_parents, items, clear, in_order)
         except RoundFailure as err:
             notes.append(f"steps {', '.join(str(i + 1) for i in idxs)}: {err}")
             half = len(idxs) // 2
