@@ -62,6 +62,8 @@ class RoundExecutor(Executor):
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
+        self._ready = False
+        self.reread_note = ""
         self._timings = []
         self._t_mark = self.io.now()
         self._current = plan.initial
@@ -92,11 +94,13 @@ class RoundExecutor(Executor):
                 round_timings.append((rnd.index, self.io.now() - t0))
         except ExecutionError as err:
             self._safe_stop()
-            return result(False, err.code, err.message, self._measured_config())
+            config = self._measured_config()
+            return result(False, err.code, err.message + self.reread_note, config)
         except (kerr.KinematicsError, ValueError, KeyError) as err:  # a bug, still stop safely
             self._safe_stop()
-            return result(False, ErrorCode.INTERNAL, f"round {done_rounds + 1}: {err}",
-                          self._measured_config())
+            config = self._measured_config()
+            return result(False, ErrorCode.INTERNAL, f"round {done_rounds + 1}: {err}"
+                          + self.reread_note, config)
         self._round = None
         self._emit(Feedback(total - 1 if total else 0, total, Phase.DONE, None, None, progress=1.0),
                    force=True)
