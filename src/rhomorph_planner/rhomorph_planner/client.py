@@ -1,6 +1,10 @@
 """`reconfigure`: send a goal of connect/disconnect pairs to /rhomorph/reconfigure.
 
     reconfigure PAIRS.yaml [--dry-run] [--max-speed RAD_S] [--timeout S]
+    reconfigure --to SHAPE.yaml [--deadline S] [--dry-run] ...   # the planner finds the pairs
+
+A target-shape goal shows the search's progress (states searched, depth) and prints the
+planned pairs, whether they are proven shortest, and the planning time.
 
 Shows the phase, the step and a progress bar while it runs, prints the result, exits 0 on
 success and with the result's error code otherwise (100: no server, 101: no result in
@@ -25,9 +29,10 @@ from rclpy.executors import SingleThreadedExecutor
 
 from rhomorph_msgs.action import Reconfigure
 
-from .conversions import pairs_to_goal
+from .conversions import pairs_to_goal, target_to_goal
 from .errors import ErrorCode, GoalFileError
 from .goalfile import load_goal
+from .target import TargetError, load_target
 
 EXIT_NO_SERVER = 100
 EXIT_NO_RESULT = 101
@@ -174,6 +179,8 @@ def format_feedback(fb: Reconfigure.Feedback) -> str:
         mods.append(f"M{m} {meas}/{math.degrees(t):.1f}°")
     if mods:
         parts.append(" ".join(mods))
+    if fb.phase == Reconfigure.Feedback.PHASE_PLANNING and fb.states_searched:
+        parts.append(f"{fb.states_searched} states searched, depth {fb.best_depth}")
     return "  ".join(parts)
 
 
@@ -189,26 +196,53 @@ def format_result(result: Reconfigure.Result) -> str:
                       for c in cfg.connections)
     cells = ", ".join(f"M{m.id}@({m.cell_x},{m.cell_y})/o{m.orientation} "
                       f"θ={math.degrees(m.theta):.1f}°" for m in cfg.modules)
-    return (f"{head}: {result.error_msg}\n  steps executed: {result.steps_executed}/"
-            f"{result.steps_total}\n  connections: {conns}\n  modules: {cells}")
+    out = (f"{head}: {result.error_msg}\n  steps executed: {result.steps_executed}/"
+           f"{result.steps_total}\n  connections: {conns}\n  modules: {cells}")
+    if result.states_searched:
+        out += (f"\n  planned: {len(result.planned_pairs)} steps, "
+                + ("proven shortest" if result.proven_shortest else
+                   f"not proven shortest (lower bound {result.lower_bound})")
+                + f", {result.states_searched} states searched, planning time "
+                f"{result.planning_time_s:.2f} s")
+        for n, p in enumerate(result.planned_pairs):
+            c, d = p.connect, p.disconnect
+            out += (f"\n    {n + 1}. connect M{c.module_a}.P{c.edge_a}–M{c.module_b}.P{c.edge_b}, "
+                    f"disconnect M{d.module_a}.P{d.edge_a}–M{d.module_b}.P{d.edge_b}")
+    return out
 
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point; returns the process exit code."""
     ap = argparse.ArgumentParser(prog="reconfigure", description=__doc__.split("\n\n")[0])
-    ap.add_argument("pairs_file", help="YAML file with a 'pairs' list (connect/disconnect)")
+    ap.add_argument("pairs_file", nargs="?", help="YAML file with a 'pairs' list (connect/disconnect)")
+    ap.add_argument("--to", metavar="SHAPE.yaml", help="target-shape file: the planner plans the pairs")
+    ap.add_argument("--deadline", type=float, default=0.0,
+                    help="planning deadline of a --to goal [s] (0 = the planner's default)")
     ap.add_argument("--dry-run", action="store_true", help="plan and validate only")
     ap.add_argument("--max-speed", type=float, default=None, help="θ speed limit [rad/s]")
     ap.add_argument("--timeout", type=float, default=600.0, help="wait for the result [s]")
     ap.add_argument("--server-timeout", type=float, default=15.0, help="wait for the server [s]")
     args = ap.parse_args(argv)
-    try:
-        goal_file = load_goal(args.pairs_file)
-    except GoalFileError as err:
-        print(f"reconfigure: {err}", file=sys.stderr)
+    if (args.pairs_file is None) == (args.to is None):
+        print("reconfigure: give a pairs file or --to SHAPE.yaml (one of them)", file=sys.stderr)
         return int(ErrorCode.INVALID_GOAL)
-    speed = args.max_speed if args.max_speed is not None else goal_file.max_speed
-    goal = pairs_to_goal(goal_file.pairs, speed, args.dry_run)
+    if args.to is not None:
+        try:
+            target = load_target(args.to)
+        except TargetError as err:
+            print(f"reconfigure: {err}", file=sys.stderr)
+            return int(ErrorCode.INVALID_TARGET)
+        goal = target_to_goal(target, args.deadline, args.max_speed or 0.0, args.dry_run)
+        source = f"target {args.to} ({len(target.cells)} cells)"
+    else:
+        try:
+            goal_file = load_goal(args.pairs_file)
+        except GoalFileError as err:
+            print(f"reconfigure: {err}", file=sys.stderr)
+            return int(ErrorCode.INVALID_GOAL)
+        speed = args.max_speed if args.max_speed is not None else goal_file.max_speed
+        goal = pairs_to_goal(goal_file.pairs, speed, args.dry_run)
+        source = f"{len(goal.pairs)} pairs from {args.pairs_file}"
     client = ReconfigureClient()
     cancel = threading.Event()
     tty = sys.stdout.isatty()
@@ -227,8 +261,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         client.wait_for_server(args.server_timeout)
-        print(f"reconfigure: {len(goal.pairs)} pairs from {args.pairs_file}"
-              + (" (dry run)" if args.dry_run else ""), flush=True)
+        print(f"reconfigure: {source}" + (" (dry run)" if args.dry_run else ""), flush=True)
         while True:
             try:
                 outcome = client.send(goal, args.timeout, show, cancel)

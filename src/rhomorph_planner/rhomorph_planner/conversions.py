@@ -11,6 +11,7 @@ from rhomorph_msgs.action import Reconfigure
 
 from .algorithm import Pair
 from .errors import ErrorCode, PlanningError
+from .target import TargetShape, from_fields
 from .fleet_io import Feedback
 
 
@@ -33,10 +34,9 @@ def connection_from_msg(m: rm.Connection, what: str = "connection") -> Connectio
 
 def pairs_from_goal(goal: Reconfigure.Goal, known: Iterable[int]) -> list[Pair]:
     """Goal -> pairs; unknown modules / edges and malformed goals raise PlanningError."""
-    if len(goal.target_shape.cells_x) or len(goal.target_shape.cells_y):
-        # Target-shape goals are planned first (issue 12); until then they are refused here.
-        raise PlanningError("target_shape goals are not supported by this planner yet", None,
-                            ErrorCode.INVALID_GOAL)
+    if has_target(goal):
+        raise PlanningError("the goal has a target_shape: it is planned, not read as pairs",
+                            None, ErrorCode.INVALID_GOAL)
     if not math.isfinite(goal.max_speed) or goal.max_speed < 0.0:
         raise PlanningError(f"max_speed {goal.max_speed} rad/s must be finite and >= 0", None,
                             ErrorCode.INVALID_GOAL)
@@ -58,6 +58,58 @@ def pairs_from_goal(goal: Reconfigure.Goal, known: Iterable[int]) -> list[Pair]:
             err.step = n
             raise
     return pairs
+
+
+def has_target(goal: Reconfigure.Goal) -> bool:
+    """True if the goal names a target shape (any cell or pin)."""
+    t = goal.target_shape
+    return bool(len(t.cells_x) or len(t.cells_y) or len(t.pinned_ids))
+
+
+def target_from_goal(goal: Reconfigure.Goal, default_deadline_s: float,
+                     max_deadline_s: float) -> tuple[TargetShape, float] | None:
+    """(target, planning deadline [s]) of a target-shape goal, None for a pairs goal.
+
+    INVALID_GOAL for both pairs and a target, or a deadline that is not a number in
+    (0, max_deadline_s] (0 = the default); INVALID_TARGET for a malformed shape."""
+    if not has_target(goal):
+        return None
+    if goal.pairs:
+        raise PlanningError("the goal gives both pairs and a target_shape: give one of them",
+                            None, ErrorCode.INVALID_GOAL)
+    d = float(goal.planning_deadline_s)
+    if not math.isfinite(d) or d < 0.0 or d > max_deadline_s:
+        raise PlanningError(f"planning_deadline_s {goal.planning_deadline_s} must be a number in "
+                            f"[0, {max_deadline_s:g}] s (0 = the planner's default)", None,
+                            ErrorCode.INVALID_GOAL)
+    if not math.isfinite(goal.max_speed) or goal.max_speed < 0.0:
+        raise PlanningError(f"max_speed {goal.max_speed} rad/s must be finite and >= 0", None,
+                            ErrorCode.INVALID_GOAL)
+    t = goal.target_shape
+    target = from_fields(t.cells_x, t.cells_y, int(t.placement), t.pinned_ids, t.pinned_x,
+                         t.pinned_y)
+    return target, (d if d > 0.0 else default_deadline_s)
+
+
+def target_to_goal(target: TargetShape, deadline_s: float = 0.0, max_speed: float = 0.0,
+                   dry_run: bool = False) -> Reconfigure.Goal:
+    """A target-shape goal (no validation beyond the shape's own: the server decides)."""
+    goal = Reconfigure.Goal()
+    cells = sorted(target.cells)
+    goal.target_shape = rm.TargetShape(
+        cells_x=[c[0] for c in cells], cells_y=[c[1] for c in cells], placement=target.placement,
+        pinned_ids=list(target.pins), pinned_x=[c[0] for c in target.pins.values()],
+        pinned_y=[c[1] for c in target.pins.values()])
+    goal.planning_deadline_s = float(deadline_s)
+    goal.max_speed = float(max_speed)
+    goal.dry_run = bool(dry_run)
+    return goal
+
+
+def search_feedback(states: int, best_depth: int) -> Reconfigure.Feedback:
+    """PHASE_PLANNING feedback of a target-shape search."""
+    return Reconfigure.Feedback(phase=Reconfigure.Feedback.PHASE_PLANNING,
+                                states_searched=int(states), best_depth=int(best_depth))
 
 
 def pair_to_msg(pair: Pair) -> rm.ConnectDisconnectPair:

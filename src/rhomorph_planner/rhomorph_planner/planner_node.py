@@ -38,6 +38,8 @@ from .errors import ErrorCode, PlannerError, PlanningError
 from .fleet_io import ExecutionSettings, Feedback, Magnet, ThetaReading
 from .round_executor import RoundExecutor
 from .rounds import describe_rounds, plan_rounds
+from .search import CANCELED, FOUND, Search, SearchResult
+from .target import TargetShape
 from .persistence import load_configuration, save_configuration
 
 
@@ -82,6 +84,13 @@ PARAMS: dict[str, Param] = {
     "latch_source": Param("ground_truth", "latch confirmation: 'ground_truth' "
                           "(/rhomorph/ground_truth_latches) or 'fk' (measured θ only)"),
     "collision_samples": Param(24, "samples per morph in the dry-run collision check", 2, 1000),
+    "planning_deadline_s": Param(30.0, "target-shape search budget when a goal gives 0 [s]",
+                                 0.1, 3600.0),
+    "planning_deadline_max_s": Param(600.0, "largest planning_deadline_s a goal may ask for [s]",
+                                     0.1, 3600.0),
+    "release_either_end": Param(False, "let either end of a release de-energise its magnet "
+                                "(the mate when the child is below the torque floor); off = "
+                                "the paper's release by the child"),
     "publish_period_s": Param(1.0, "period of re-publishing /rhomorph/configuration [s]",
                               0.05, 60.0),
 }
@@ -127,7 +136,8 @@ class PlannerNode(Node):
             self.get_logger().info(f"configuration from fleet file {fleet_file}")
         self._planner = Planner(PlannerSettings(
             collision_samples=int(self._p["collision_samples"]),
-            separation_mm=float(self._p["separation_mm"])))
+            separation_mm=float(self._p["separation_mm"]),
+            release_either_end=bool(self._p["release_either_end"])))
         self._tree_parents()
         if self._state_file is not None and not self._state_file.exists():
             save_configuration(self._state_file, self._config, self._parents)  # from now on
@@ -205,6 +215,8 @@ class PlannerNode(Node):
                                  "'ground_truth' or 'fk'")
         if values["max_speed"] > values["max_speed_limit"]:
             raise ParameterError("parameter max_speed exceeds max_speed_limit")
+        if values["planning_deadline_s"] > values["planning_deadline_max_s"]:
+            raise ParameterError("parameter planning_deadline_s exceeds planning_deadline_max_s")
         return values
 
     # ---------------------------------------------------------------- topics
@@ -379,12 +391,26 @@ class PlannerNode(Node):
         fb = Reconfigure.Feedback(phase=Reconfigure.Feedback.PHASE_PLANNING, steps_total=total)
         goal_handle.publish_feedback(fb)
         t0 = time.perf_counter()
+        found: SearchResult | None = None
         try:
             if goal.max_speed > float(self._p["max_speed_limit"]):
                 raise PlanningError(f"max_speed {goal.max_speed} rad/s exceeds the limit "
                                     f"{self._p['max_speed_limit']} rad/s", None,
                                     ErrorCode.INVALID_GOAL)
-            pairs = conversions.pairs_from_goal(goal, config.modules)
+            target = conversions.target_from_goal(goal, float(self._p["planning_deadline_s"]),
+                                                  float(self._p["planning_deadline_max_s"]))
+            if target is not None:
+                found = self._search(goal_handle, config, parents, *target)
+                if found.outcome != FOUND:
+                    return self._search_failed(goal_handle, found, config)
+                pairs = found.pairs
+                total = len(pairs)
+                if not pairs:
+                    goal_handle.succeed()
+                    return self._with_plan(self._result(ErrorCode.NONE, found.message, 0, 0,
+                                                        config), found, None, config)
+            else:
+                pairs = conversions.pairs_from_goal(goal, config.modules)
             plan = plan_rounds(self._planner, config, pairs, parents, sequential=goal.sequential)
         except PlanningError as err:
             self.get_logger().warning(f"goal rejected by the dry run ({err.code.name}): "
@@ -399,9 +425,11 @@ class PlannerNode(Node):
             self.get_logger().info(f"rounds split: {note}")
         if goal.dry_run:
             goal_handle.succeed()
-            return self._result(ErrorCode.NONE, f"dry run: {total} steps feasible on the model "
-                                f"in {n_rounds} rounds ({plan_ms:.1f} ms); nothing moved", 0,
-                                total, config, rounds_total=n_rounds)
+            head = f"{found.message}; " if found is not None else ""
+            return self._with_plan(self._result(
+                ErrorCode.NONE, f"dry run: {head}{total} steps feasible on the model "
+                f"in {n_rounds} rounds ({plan_ms:.1f} ms); nothing moved", 0,
+                total, config, rounds_total=n_rounds), found, plan, config)
 
         def on_feedback(f: Feedback) -> None:
             try:
@@ -423,10 +451,13 @@ class PlannerNode(Node):
         if result.timings:
             self.get_logger().info("phase times: " + ", ".join(
                 f"{i + 1}:{what} {dt:.3f}s" for i, what, dt in result.timings))
+        def final(res: Reconfigure.Result) -> Reconfigure.Result:
+            return self._with_plan(res, found, plan, config)
+
         if not self.context.ok():
-            return self._result(result.code, result.message, result.steps_executed,
-                                result.steps_total, result.configuration,
-                                result.rounds_executed, result.rounds_total)
+            return final(self._result(result.code, result.message, result.steps_executed,
+                                      result.steps_total, result.configuration,
+                                      result.rounds_executed, result.rounds_total))
         if result.success:
             goal_handle.succeed()
             self.get_logger().info(result.message)
@@ -436,9 +467,62 @@ class PlannerNode(Node):
         else:
             goal_handle.abort()
             self.get_logger().error(f"{result.code.name}: {result.message}")
-        return self._result(result.code, result.message, result.steps_executed,
-                            result.steps_total, result.configuration,
-                            result.rounds_executed, result.rounds_total)
+        return final(self._result(result.code, result.message, result.steps_executed,
+                                  result.steps_total, result.configuration,
+                                  result.rounds_executed, result.rounds_total))
+
+    # ---------------------------------------------------------------- target shapes
+    def _search(self, goal_handle: ServerGoalHandle, config: Configuration,
+                parents: dict[int, Connection | None], target: TargetShape,
+                deadline_s: float) -> SearchResult:
+        """Plan a target-shape goal (PHASE_PLANNING feedback; a cancel ends the search)."""
+        target.check_fleet(config)
+
+        def progress(states: int, depth: int) -> None:
+            try:
+                goal_handle.publish_feedback(conversions.search_feedback(states, depth))
+            except RCLError:
+                pass
+
+        self.get_logger().info(f"planning a target of {len(target.cells)} cells "
+                               f"(deadline {deadline_s:g} s)")
+        found = Search(config, target, parents=parents, deadline_s=deadline_s,
+                       settings=self._planner.settings, progress=progress,
+                       cancel=lambda: bool(goal_handle.is_cancel_requested)
+                       or not self.context.ok()).run()
+        progress(found.states_searched, found.best_depth if found.outcome != FOUND
+                 else len(found.pairs))
+        self.get_logger().info(f"target search: {found.message}")
+        return found
+
+    def _search_failed(self, goal_handle: ServerGoalHandle, found: SearchResult,
+                       config: Configuration) -> Reconfigure.Result:
+        """End a goal whose search found nothing (or was canceled); nothing moved."""
+        res = self._with_plan(self._result(found.code, found.message, 0, 0, config), found,
+                              None, config)
+        if found.outcome == CANCELED and goal_handle.is_cancel_requested:
+            goal_handle.canceled()
+        else:
+            self.get_logger().warning(f"{found.code.name}: {found.message}")
+            goal_handle.abort()
+        return res
+
+    def _with_plan(self, res: Reconfigure.Result, found: SearchResult | None, plan: Any,
+                   config: Configuration) -> Reconfigure.Result:
+        """Add the planned pairs / configuration and the search figures to a result."""
+        if plan is not None:
+            res.planned_pairs = [conversions.pair_to_msg(st.pair) for st in plan.sequential.steps]
+            res.planned_configuration = conversions.configuration_to_msg(
+                plan.final, self.get_clock().now().to_msg())
+        elif found is not None and found.outcome == FOUND:
+            res.planned_configuration = conversions.configuration_to_msg(
+                config, self.get_clock().now().to_msg())
+        if found is not None:
+            res.proven_shortest = bool(found.proven_shortest)
+            res.lower_bound = int(found.lower_bound)
+            res.states_searched = int(found.states_searched)
+            res.planning_time_s = float(found.planning_time_s)
+        return res
 
 
 def main(args: list[str] | None = None) -> None:

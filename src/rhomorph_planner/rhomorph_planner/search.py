@@ -60,6 +60,7 @@ class SearchResult:
     message: str
     method: str
     stats: dict[str, int] = field(default_factory=dict)
+    best_depth: int = 0  # depth the search reached
 
     @property
     def code(self) -> ErrorCode:
@@ -162,7 +163,7 @@ class Search:
                 bound: int, states: int, message: str) -> SearchResult:
         return SearchResult(outcome, pairs, plan, proven, bound, states,
                             self.clock() - self._t0, message, self.method,
-                            self.generator.stats.as_dict())
+                            self.generator.stats.as_dict(), self.best_depth)
 
     def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool) -> SearchResult:
         plan = self.generator.verify(self.config, pairs, self.parents)  # plain Planner.plan
