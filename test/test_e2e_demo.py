@@ -1,4 +1,5 @@
-"""`make demo`'s job end to end: μ → F on fake hardware, its figure, final configuration and bag."""
+"""`make demo`'s job end to end: μ → F planned from the target shape and executed on fake
+hardware, its figure, final configuration and bag."""
 from __future__ import annotations
 
 import os
@@ -9,7 +10,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from test_e2e_reconfigure import B_FINAL
+# the F of config/mu_to_f_target.yaml, reached by the planner's 1-step plan (M6-M7 pivot
+# together about (3, 1)): every adjacent face of the F latched
+F_CELLS = {(0, 2), (1, 2), (2, 2), (3, 2), (2, 1), (3, 1), (3, 0)}
 
 
 @pytest.mark.slow
@@ -21,14 +24,17 @@ def test_the_demo_runs_mu_to_f_and_leaves_its_artifacts(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr
     text = proc.stdout
     assert "demo: SUCCESS: the fleet is an F" in text
-    # progress: every phase of both steps was shown
-    for step in (1, 2):
-        for phase in ("morph ", "connect", "disconnect", "morph back"):
-            assert any(f"step {step}/2  {phase}" in ln for ln in text.splitlines()), (step, phase, text)
+    assert "demo: plan: 1 steps, proven shortest; planning time" in text, text
+    assert "1. connect M5.P1–M7.P2, disconnect M5.P0–M6.P2" in text
+    # progress: the search, then every phase of the step was shown
+    assert "states searched, depth" in text
+    for phase in ("morph ", "connect", "disconnect", "morph back"):
+        assert any(f"step 1/1  {phase}" in ln for ln in text.splitlines()), (phase, text)
     figure = out / "mu_to_f_sequence.png"
     assert f"demo: figure            {figure}" in text
     assert figure.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and figure.stat().st_size > 20_000
     final = yaml.safe_load((out / "final_configuration.yaml").read_text())
-    assert {tuple(c) for c in final["connections"]} == B_FINAL
+    assert {tuple(m["cell"]) for m in final["modules"]} == F_CELLS
+    assert len(final["connections"]) == 7  # the 7 adjacent faces of the F, one loop
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
     assert meta["rosbag2_bagfile_information"]["message_count"] > 1000

@@ -1,8 +1,11 @@
 """`make demo`: the paper's experiment (b), "μ" -> "F" (7 modules), end to end on fake hardware.
 
 Brings the graph up as processes (rhomorph_bringup's supervisor: fake_hardware, fleet
-drivers, kinematics, planner), records it (`record`), sends the pairs of
-config/mu_to_f_pairs.yaml to /rhomorph/reconfigure with live progress, then leaves under
+drivers, kinematics, planner), records it (`record`), sends the target shape of
+config/mu_to_f_target.yaml to /rhomorph/reconfigure — the planner searches the shortest
+morphpivoting sequence, then executes it with live progress; the demo prints the plan,
+whether it is proven shortest and the planning time (`--pairs config/mu_to_f_pairs.yaml`
+sends the hand-made pairs instead) — then leaves under
 artifacts/demo/: the figure of the sequence of configurations (the dry run's model, like the
 paper's simulation figure, plus the measured final state), the final configuration file, the
 planner's persisted state, the bag and every process log. Exit 0 on success. `run_demo` is
@@ -46,10 +49,10 @@ class DemoRun:
     bag: Path
 
 
-def run_demo(out: Path, fleet: Path, pairs_file: Path, client_name: str = "rhomorph_demo",
+def run_demo(out: Path, fleet: Path, pairs_file: Path | None, client_name: str = "rhomorph_demo",
              record_topics: tuple[str, ...] = ("/rhomorph/configuration",),
              on_feedback: Callable[[Any], None] | None = None, settle_s: tuple[float, float] = (0.0, 0.0),
-             announce: Callable[[str], None] = print) -> DemoRun:
+             announce: Callable[[str], None] = print, target_file: Path | None = None) -> DemoRun:
     """The demo, once: prove the pairs on the model, bring up the graph on fake hardware with the
     demo's speeds, wait for the fleet, record into <out>/bag, send the goal; the graph is
     stopped before this returns. `settle_s`: seconds recorded before the goal and after it.
@@ -62,7 +65,9 @@ def run_demo(out: Path, fleet: Path, pairs_file: Path, client_name: str = "rhomo
     from rhomorph_planner.client import ReconfigureClient
     from rhomorph_planner.conversions import pairs_to_goal
     from rhomorph_planner.goalfile import load_goal
+    from rhomorph_planner.conversions import target_to_goal
     from rhomorph_planner.persistence import load_configuration
+    from rhomorph_planner.target import PLACEMENT_NAMES, load_target
 
     from .demo_recording import Recording
 
@@ -70,11 +75,23 @@ def run_demo(out: Path, fleet: Path, pairs_file: Path, client_name: str = "rhomo
     state = out / "planner_state.yaml"
     state.unlink(missing_ok=True)
     config, parents = load_configuration(fleet)
-    goal_file = load_goal(pairs_file)
-    pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
-    plan = Planner().plan(config, pairs, parents)  # the same dry run the planner does
-    announce(f"{fleet.name} + {pairs_file.name}: {len(plan.steps)} morphpivoting steps proven "
-             f"on the model; bringing up the graph on fake hardware (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}) ...")
+    plan = None
+    if target_file is not None:
+        target = load_target(target_file)
+        target.check_fleet(config)
+        goal = target_to_goal(target)
+        rows = " / ".join(target.rows())
+        announce(f"{fleet.name} -> {target_file.name} ({rows}, placement "
+                 f"{PLACEMENT_NAMES[target.placement]}): the planner searches the sequence; "
+                 f"bringing up the graph on fake hardware (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}) ...")
+    else:
+        assert pairs_file is not None
+        goal_file = load_goal(pairs_file)
+        pairs = [Pair(Connection(*c), Connection(*d)) for c, d in goal_file.pairs]
+        plan = Planner().plan(config, pairs, parents)  # the same dry run the planner does
+        goal = pairs_to_goal(goal_file.pairs)
+        announce(f"{fleet.name} + {pairs_file.name}: {len(plan.steps)} morphpivoting steps proven "
+                 f"on the model; bringing up the graph on fake hardware (ROS_DOMAIN_ID={os.environ.get('ROS_DOMAIN_ID')}) ...")
     spec = GraphSpec(fleet_file=fleet, workdir=out / "logs", state_file=state,
                      sim_params={"servo_speed_counts_s": SIM_SERVO_SPEED_COUNTS_S},
                      planner_params={"max_speed": PLANNER_SPEED_RAD_S})
@@ -89,10 +106,17 @@ def run_demo(out: Path, fleet: Path, pairs_file: Path, client_name: str = "rhomo
                            log=spec.workdir / "record.log", announce=announce):
                 sup.check_alive()
                 time.sleep(settle_s[0])
-                outcome = client.send(pairs_to_goal(goal_file.pairs), GOAL_TIMEOUT_S, on_feedback)
+                outcome = client.send(goal, GOAL_TIMEOUT_S, on_feedback)
                 time.sleep(settle_s[1])
         finally:
             client.close()
+    if plan is None:  # the planned pairs, proven again here for the figure
+        planned = [Pair(Connection(p.connect.module_a, p.connect.edge_a, p.connect.module_b,
+                                   p.connect.edge_b),
+                        Connection(p.disconnect.module_a, p.disconnect.edge_a,
+                                   p.disconnect.module_b, p.disconnect.edge_b))
+                   for p in outcome.result.planned_pairs]
+        plan = Planner().plan(config, planned, parents) if planned else None
     return DemoRun(plan, outcome, state, spec.workdir, bag)
 
 
@@ -110,11 +134,15 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="demo", description=__doc__.split("\n\n")[0])
     ap.add_argument("--out", type=Path, default=Path("artifacts/demo"), help="artifact directory")
     ap.add_argument("--fleet", type=Path, default=None, help="fleet file (default: mu_seven.yaml)")
-    ap.add_argument("--pairs", type=Path, default=None, help="pairs (default: mu_to_f_pairs.yaml)")
+    ap.add_argument("--target", type=Path, default=None,
+                    help="target-shape file the planner plans to (default: mu_to_f_target.yaml)")
+    ap.add_argument("--pairs", type=Path, default=None,
+                    help="send these pairs instead of planning (e.g. mu_to_f_pairs.yaml)")
     args = ap.parse_args(argv)
     cfg_dir = config_dir()
     fleet = (args.fleet or cfg_dir / "mu_seven.yaml").resolve()
-    pairs_file = (args.pairs or cfg_dir / "mu_to_f_pairs.yaml").resolve()
+    pairs_file = args.pairs.resolve() if args.pairs else None
+    target_file = None if pairs_file else (args.target or cfg_dir / "mu_to_f_target.yaml").resolve()
     out = args.out.resolve()
     t_start = time.monotonic()
     last: list[tuple[int, int, float]] = [(-1, -1, 0.0)]  # step, phase, progress printed
@@ -122,13 +150,14 @@ def main(argv: list[str] | None = None) -> int:
     def show(fb: Any) -> None:
         # every phase of every step, and the progress every 2.5 % in between
         step, phase, progress = last[0]
-        if (step, phase) != (fb.step, fb.phase) or fb.progress >= progress + 0.025:
+        searching = fb.phase == 0 and fb.states_searched > 0  # PHASE_PLANNING: the search
+        if (step, phase) != (fb.step, fb.phase) or fb.progress >= progress + 0.025 or searching:
             print("  " + format_feedback(fb), flush=True)
             last[0] = (fb.step, fb.phase, fb.progress)
 
     try:
         run = run_demo(out, fleet, pairs_file, on_feedback=show,
-                       announce=lambda s: print(f"demo: {s}", flush=True))
+                       announce=lambda s: print(f"demo: {s}", flush=True), target_file=target_file)
     except PlannerError as err:
         print(f"demo: the goal is not feasible on the model: {err}", file=sys.stderr)
         return 1
@@ -137,6 +166,15 @@ def main(argv: list[str] | None = None) -> int:
         return 1
     result = run.outcome.result
     print(format_result(result), flush=True)
+    if target_file is not None:
+        print(f"demo: plan: {len(result.planned_pairs)} steps, "
+              + ("proven shortest" if result.proven_shortest else
+                 f"not proven shortest (lower bound {result.lower_bound})")
+              + f"; planning time {result.planning_time_s:.2f} s, {result.states_searched} states "
+              "searched", flush=True)
+    if run.plan is None:
+        print(f"demo: FAILED: {result.error_msg}", file=sys.stderr)
+        return 1
     print(f"demo: execution wall time {run.outcome.wall_s:.1f} s", flush=True)
     state = run.state_file
     if not state.exists():
