@@ -48,3 +48,9 @@ clean:
 
 distclean: clean
 	rm -rf .venv
+
+# firmware/ (issue 16): the AVR toolchain, then both AVR builds (size-checked) and the host builds
+test: firmware
+.PHONY: firmware
+firmware:
+	scripts/setup_firmware.sh && $(MAKE) -s -C firmware all
