@@ -25,7 +25,7 @@ HOST_CFLAGS := -O2 -g -std=c99 -Wall -Wextra -Werror -D_DEFAULT_SOURCE $(INC) -f
 all: avr host
 
 avr: $(BUILD)/avr/gateway.hex $(BUILD)/avr/module.hex
-host: $(BUILD)/host/librmcore.so $(BUILD)/host/gateway_host
+host: $(BUILD)/host/librmcore.so $(BUILD)/host/gateway_host $(BUILD)/host/simavr_gateway
 
 $(BUILD)/avr/%.elf: avr/%_main.c avr/hal_avr.c $(CORE) include/*.h core/*.h avr/hal.h Makefile size_check.sh
 	@mkdir -p $(@D)
@@ -42,6 +42,12 @@ $(BUILD)/host/librmcore.so: $(CORE) host/rm_host_api.c include/*.h core/*.h Make
 $(BUILD)/host/gateway_host: host/gateway_host.c $(CORE) include/*.h core/*.h Makefile
 	@mkdir -p $(@D)
 	$(HOST_CC) $(HOST_CFLAGS) -o $@ host/gateway_host.c $(CORE) -lutil
+
+# the AVR gateway binary in simavr, UART on a pty, a stub nRF24L01+ on its SPI (libsimavr-dev)
+$(BUILD)/host/simavr_gateway: host/simavr_gateway.c Makefile
+	@mkdir -p $(@D)
+	$(HOST_CC) -O2 -g -Wall -Wextra -Werror -I/usr/include/simavr -I/usr/include/simavr/parts -o $@ $< \
+	  -lsimavrparts -lsimavr -lpthread -lutil
 
 # flashing (README): the Nano's bootloader at 115200 (Optiboot) or 57600 ("old bootloader")
 PORT ?= /dev/ttyUSB0

@@ -1,11 +1,12 @@
 #!/usr/bin/env bash
-# The AVR toolchain for firmware/ (Debian/Ubuntu packages): installed when missing and we are
+# The AVR toolchain and simavr for firmware/ (Debian/Ubuntu packages): installed when missing and we are
 # root (these machines, CI), otherwise the exact command is printed and the setup fails.
 set -euo pipefail
-pkgs=(gcc-avr avr-libc binutils-avr)
+pkgs=(gcc-avr avr-libc binutils-avr simavr libsimavr-dev)
 missing=()
 command -v avr-gcc >/dev/null 2>&1 || missing+=(gcc-avr binutils-avr)
 [ -f /usr/lib/avr/include/avr/io.h ] || missing+=(avr-libc)
+[ -f /usr/include/simavr/sim_avr.h ] || missing+=(simavr libsimavr-dev)
 if [ ${#missing[@]} -eq 0 ]; then
   exit 0
 fi

@@ -429,3 +429,18 @@ def test_module_faults_encoder_low_battery_stall_and_magnet_driver() -> None:
     assert not m.flags & 64                                    # not yet 100 ms
     m.tick(815, servo=5000, battery_mv=12000, coil_ma=500)
     assert m.flags & 64 and tel_of(m).flags & 64
+
+
+def test_a_firmware_magnet_fault_is_an_error_in_the_drivers_diagnostics() -> None:
+    from rhomorph_driver import diagnostics
+
+    m = rmcore.Module(5, 0)
+    m.on_radio(0, magnet(1, 2, 0, 0, 0))
+    m.tick(0, servo=0, coil_ma=0)            # P0's coil is on, but no current flows
+    m.tick(150, servo=0, coil_ma=0)
+    tel = tel_of(m)
+    assert tel.flags & p.FLAG_MAGNET
+    level, msg = diagnostics.module_level(connected=True, gateway="gw0", last_error="", tel=tel, stale=False,
+                                          age_s=0.0, failed="", low_battery_v=11.1, quality=1.0, refusals=0,
+                                          last_refusal="")
+    assert level == diagnostics.ERROR and "0x" in msg

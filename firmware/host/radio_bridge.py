@@ -183,7 +183,7 @@ def sims_from_fleet(fleet: Path, servo_speed: float = 13500.0, seed: int = 0) ->
     """Simulated module hardware at the fleet file's initial θ, with its calibrations."""
     import yaml
     from rhomorph_driver.fleet_config import load_driver_config
-    from rhomorph_driver.sim import PhysicsParams, build_modules
+    from rhomorph_driver.fake.sim import PhysicsParams, build_modules
 
     doc = yaml.safe_load(fleet.read_text())
     thetas = {int(m["id"]): math.radians(float(m.get("theta_deg", 90.0))) for m in doc["modules"]}

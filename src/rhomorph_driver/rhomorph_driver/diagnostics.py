@@ -22,7 +22,7 @@ def module_level(*, connected: bool, gateway: str, last_error: str, tel: p.Telem
         return ERROR, f"gateway {gateway} not connected: {last_error}"
     if tel is None or stale:
         return STALE, f"no telemetry for {age_s:.2f} s"
-    if tel.flags & (p.FLAG_ENCODER | p.FLAG_SERVO_STALL):
+    if tel.flags & (p.FLAG_ENCODER | p.FLAG_SERVO_STALL | p.FLAG_MAGNET):
         return ERROR, f"module fault flags 0x{tel.flags:x}"
     if failed:
         return WARN, failed

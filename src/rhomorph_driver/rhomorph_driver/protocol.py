@@ -76,6 +76,7 @@ FLAG_SERVO_STALL = 2
 FLAG_LOW_BATTERY = 4
 FLAG_BROWNOUT = 8
 FLAG_RADIO = 16
+FLAG_MAGNET = 64  # magnet driver fault (coil current disagrees with the coils switched on)
 
 PC_TO_GATEWAY = frozenset({MsgType.PING, MsgType.SERVO_TARGET, MsgType.MAGNET, MsgType.TELEMETRY_RATE,
                            MsgType.SERVO_HOLD})

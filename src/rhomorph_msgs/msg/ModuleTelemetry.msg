@@ -24,4 +24,5 @@ uint16 FAULT_LOW_BATTERY=4
 uint16 FAULT_BROWNOUT=8     # the module reset since the last telemetry
 uint16 FAULT_RADIO=16       # radio link degraded (losses above threshold)
 uint16 FAULT_STALE=32       # no telemetry within the stale timeout (set by the driver)
+uint16 FAULT_MAGNET=64      # magnet driver: coil current disagrees with the coils switched on
 uint16 fault_flags          # bitwise OR of FAULT_*

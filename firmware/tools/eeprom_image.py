@@ -1,0 +1,58 @@
+#!/usr/bin/env python3
+"""Intel HEX EEPROM image of a gateway's or a module's configuration (layout: firmware/README.md).
+
+    tools/eeprom_image.py --channel 76 --ids 1,2,3 -o gw0.eep     # a gateway serving 1, 2, 3
+    tools/eeprom_image.py --channel 76 --ids 7 -o module7.eep      # module 7
+    avrdude -p atmega328p -c arduino -P /dev/ttyUSB0 -b 115200 -U eeprom:w:gw0.eep:i
+"""
+from __future__ import annotations
+
+import argparse
+import struct
+import sys
+
+MAX_IDS = 24
+
+
+def image(channel: int, ids: list[int]) -> bytes:
+    """The EEPROM bytes: 'R' 'M' version 1, channel, n, ids as u16 little endian."""
+    if not 0 <= channel <= 125:
+        raise ValueError(f"RF channel {channel} outside 0..125")
+    if not 1 <= len(ids) <= MAX_IDS or len(set(ids)) != len(ids):
+        raise ValueError(f"1..{MAX_IDS} distinct module ids needed, got {ids}")
+    if any(not 1 <= m <= 65534 for m in ids):
+        raise ValueError(f"module ids must lie in 1..65534, got {ids}")
+    return b"RM" + bytes([1, channel, len(ids)]) + struct.pack(f"<{len(ids)}H", *ids)
+
+
+def intel_hex(data: bytes, base: int = 0) -> str:
+    """Data records of 16 bytes and the end record."""
+    lines = []
+    for off in range(0, len(data), 16):
+        chunk = data[off:off + 16]
+        addr = base + off
+        rec = bytes([len(chunk), addr >> 8, addr & 0xFF, 0]) + chunk
+        lines.append(":" + rec.hex().upper() + f"{(-sum(rec)) & 0xFF:02X}")
+    lines.append(":00000001FF")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--channel", type=int, default=76)
+    ap.add_argument("--ids", required=True, help="comma-separated module ids (one for a module)")
+    ap.add_argument("-o", "--output", required=True)
+    args = ap.parse_args(argv)
+    try:
+        ids = [int(x) for x in args.ids.split(",")]
+        text = intel_hex(image(args.channel, ids))
+    except ValueError as err:
+        print(f"eeprom_image: {err}", file=sys.stderr)
+        return 2
+    with open(args.output, "w") as f:
+        f.write(text)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
