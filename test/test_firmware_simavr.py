@@ -77,7 +77,40 @@ def test_avr_gateway_binary_in_simavr_talks_to_the_link(processes: ProcessGroup,
         link.close()
     processes.stop("simavr")
     log = (tmp_path / "simavr.log").read_text()
-    assert "RADIO module 2 payload 10" in log          # the SERVO_TARGET went out over SPI
-    assert "RADIO module 3 payload 01" in log          # and polls to the silent module
+    assert "RADIO channel 76 module 2 payload 10" in log   # the SERVO_TARGET went out over SPI
+    assert "RADIO channel 76 module 3 payload 01" in log   # and polls to the silent module
     assert "stopped (running)" in log                  # not crashed, not stopped
     assert link.stats.gateway_resets == 0              # one HELLO: the watchdog never fired
+
+
+def test_avr_gateway_reads_its_eeprom_configuration(processes: ProcessGroup, tmp_path: Path) -> None:
+    """tools/eeprom_image.py's image in the simulated EEPROM: the gateway serves those modules
+    on that RF channel."""
+    import sys
+
+    sys.path.insert(0, str(FIRMWARE / "tools"))
+    import eeprom_image
+
+    r = subprocess.run(["make", "-s", "-C", str(FIRMWARE), "avr", "host"], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    ee = eeprom_image.image(80, [7, 4, 300])
+    assert eeprom_image.intel_hex(ee).splitlines()[-1] == ":00000001FF"
+    ports = tmp_path / "ports.json"
+    processes.start("simavr", [str(FIRMWARE / "build" / "host" / "simavr_gateway"),
+                               str(FIRMWARE / "build" / "avr" / "gateway.elf"), "--modules", "300",
+                               "--ports-file", str(ports), "--eeprom", ee.hex()])
+    wait_for(ports.exists, 20.0, what="the simulated AVR's pty")
+    link = GatewayLink("gw0", [json.loads(ports.read_text())["gw0"]], LinkConfig(telemetry_period_ms=50))
+    got: list[int] = []
+    link.add_telemetry_callback(lambda m, t, now: got.append(m))
+    link.start()
+    try:
+        assert link.wait_connected(15.0), link.last_error
+        assert link.hello is not None and link.hello.modules == (7, 4, 300)
+        wait_for(lambda: 300 in got, 10.0, what="telemetry of module 300")
+        assert set(got) == {300}
+    finally:
+        link.close()
+    processes.stop("simavr")
+    log = (tmp_path / "simavr.log").read_text()
+    assert "RADIO channel 80 module 300 payload 01" in log and "channel 76" not in log

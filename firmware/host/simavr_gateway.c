@@ -5,6 +5,7 @@
  * of retransmissions (MAX_RT).
  *
  *   simavr_gateway build/avr/gateway.elf --modules 1,2,3 [--ports-file F --name gw0]
+ *                  [--eeprom HEXBYTES]   (the EEPROM contents, e.g. from tools/eeprom_image.py)
  *
  * Prints "RADIO module N payload HEX" for every transmission. Paced to real time. */
 #include <signal.h>
@@ -17,6 +18,7 @@
 #include "sim_elf.h"
 #include "avr_spi.h"
 #include "avr_ioport.h"
+#include "avr_eeprom.h"
 #include "uart_pty.h"
 
 static avr_t *avr;
@@ -50,7 +52,7 @@ static void put32(uint8_t *p, uint32_t v) { for (int k = 0; k < 4; k++) p[k] = (
 static void transmit(void)
 {
     uint16_t id = (uint16_t)(tx_addr[3] | tx_addr[4] << 8);
-    printf("RADIO module %u payload ", id);
+    printf("RADIO channel %u module %u payload ", regs[0x05], id);
     for (int i = 0; i < txn; i++)
         printf("%02X", txp[i]);
     printf("\n");
@@ -160,7 +162,7 @@ int main(int argc, char **argv)
         fprintf(stderr, "usage: simavr_gateway gateway.elf --modules 1,2,3 [--ports-file F --name gw0]\n");
         return 2;
     }
-    const char *ports_file = NULL, *name = "gw0";
+    const char *ports_file = NULL, *name = "gw0", *eeprom = NULL;
     for (int i = 2; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--modules")) {
             for (char *s = argv[i + 1]; *s && n_served < 32;) {
@@ -172,6 +174,8 @@ int main(int argc, char **argv)
             ports_file = argv[i + 1];
         } else if (!strcmp(argv[i], "--name")) {
             name = argv[i + 1];
+        } else if (!strcmp(argv[i], "--eeprom")) {
+            eeprom = argv[i + 1];
         }
     }
     elf_firmware_t f;
@@ -189,6 +193,17 @@ int main(int argc, char **argv)
     avr_load_firmware(avr, &f);
     avr->frequency = 16000000;
     avr->log = 1;
+    if (eeprom) {
+        static uint8_t ee[1024];
+        size_t n = strlen(eeprom) / 2;
+        for (size_t k = 0; k < n && k < sizeof ee; k++) {
+            unsigned v;
+            sscanf(eeprom + 2 * k, "%2x", &v);
+            ee[k] = (uint8_t)v;
+        }
+        avr_eeprom_desc_t d = {ee, 0, (uint32_t)n};
+        avr_ioctl(avr, AVR_IOCTL_EEPROM_SET, &d);
+    }
     uart_pty_init(avr, &uart);
     uart_pty_connect(&uart, '0');
     avr_irq_register_notify(avr_io_getirq(avr, AVR_IOCTL_SPI_GETIRQ(0), SPI_IRQ_OUTPUT), spi_hook, NULL);
