@@ -68,7 +68,7 @@ def _random_command(rng: random.Random) -> bytes:
     seq, mod = rng.randrange(1, 65536), rng.randrange(0, 65536)
     body = rng.choice([p.Ping(), p.ServoTarget(rng.randrange(-2 ** 31, 2 ** 31), rng.randrange(65536)),
                        p.MagnetCmd(tuple(p.MagnetAction(rng.randrange(3)) for _ in range(4))),  # type: ignore[arg-type]
-                       p.TelemetryRate(rng.randrange(65536))])
+                       p.TelemetryRate(rng.randrange(65536)), p.ServoHold()])
     return p.encode_frame(seq, mod, body)
 
 
@@ -76,7 +76,7 @@ def test_fuzzed_streams_give_the_python_decoders_frames() -> None:
     """Garbage, truncation, bit flips and overruns: the C decoder (as on the gateway) keeps
     exactly the frames the Python decoder keeps, and drops (and counts) the rest."""
     rng = random.Random(1616)
-    accept = bytes([0x01, 0x10, 0x11, 0x12])
+    accept = GW_TYPES
     total_frames = total_dropped = 0
     for _ in range(150):
         stream = bytearray()
@@ -155,9 +155,8 @@ class GatewayRig:
 
 
 def hold_frame(seq: int, module: int) -> bytes:
-    """SERVO_HOLD on the wire (built here: protocol.py may not know it yet)."""
-    raw = struct.pack("<BBBHH", 1, 0x13, 0, seq, module)
-    return p.cobs_encode(raw + struct.pack("<H", p.crc16_ccitt(raw))) + b"\0"
+    """SERVO_HOLD on the wire, from the Python codec."""
+    return p.encode_frame(seq, module, p.ServoHold())
 
 
 def test_hello_on_reset_and_on_ping() -> None:

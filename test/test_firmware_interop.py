@@ -4,7 +4,8 @@ the MODULE FIRMWARE cores (ctypes, firmware/host/radio_bridge.py) on the simulat
 Two independent implementations of docs/protocol.md (the Python link, the C gateway and
 module) against each other: connect (HELLO), telemetry at the requested rate, a servo command
 closing the θ loop, magnets, radio silence (failsafe), and the paper's 3-module
-reconfiguration with the planner confirming latches from FK (there is no ground truth)."""
+reconfiguration with the planner confirming latches from FK (there is no ground truth);
+SERVO_HOLD, too."""
 from __future__ import annotations
 
 import json
@@ -116,6 +117,17 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
     assert abs(rig.sim(2).theta - D(105.0)) < D(1.0), math.degrees(rig.sim(2).theta)
     assert rig.fw(2).applied >= 1 and rig.fw(2).duplicates == 0
     assert abs(rig.sim(1).theta - D(90.0)) < D(0.5)             # nobody else moved
+    # SERVO_HOLD ("stop where you are") through the driver, the C gateway and the C module
+    applied = rig.fw(2).applied
+    servo.publish(ServoCommand(mode=ServoCommand.MODE_TARGET, target_theta=D(130.0), max_speed=0.3))
+    wait_for(lambda: rig.sim(2).theta > D(110.0), 30.0, what="module 2 moving towards 130°")
+    servo.publish(ServoCommand(mode=ServoCommand.MODE_HOLD))
+    wait_for(lambda: rig.fw(2).applied >= applied + 2 and rig.sim(2).servo_vel == 0.0, 10.0,
+             what="module 2 holding")
+    stopped = rig.sim(2).theta
+    assert abs(rig.fw(2).servo_target - rig.sim(2).servo) < 200 and stopped < D(128.0)
+    time.sleep(0.5)
+    assert abs(rig.sim(2).theta - stopped) < D(0.2), "a held module does not move"
     # magnets: RELEASE energises P1's coil on module 3, HOLD switches it off again
     magnet.publish(MagnetCommand(edges=[0, 2, 0, 0]))
     wait_for(lambda: list(last(3).magnets) == [1, 0, 1, 1], 10.0, what="P1 of module 3 released")

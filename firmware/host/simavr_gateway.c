@@ -235,6 +235,7 @@ int main(int argc, char **argv)
     }
     printf("simavr_gateway: stopped (%s) after %.2f s of AVR time\n",
            state == cpu_Crashed ? "CRASHED" : state == cpu_Done ? "done" : "running", (double)avr->cycle / 16e6);
-    uart_pty_stop(&uart);
-    return state == cpu_Crashed ? 1 : 0;
+    fflush(stdout);
+    /* no uart_pty_stop(): its thread may sit in select() on a pty the PC closed; exiting ends it */
+    _exit(state == cpu_Crashed ? 1 : 0);
 }
