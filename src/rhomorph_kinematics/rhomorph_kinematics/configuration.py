@@ -382,12 +382,59 @@ def _config_from_dict(data: Mapping[str, Any], source: str) -> Configuration:
             specs, conns, root, root_edge, name=str(fleet.get("name", "")),
             base_frame=str(fleet.get("base_frame", "rhomorph_base")),
         )
-        return config.validate()
+        config.validate()
+        check_geometry(config, raw_modules)
+        return config
     except KinematicsError as err:
         if str(err).startswith(source):
             raise
         # keep the specific type (callers catch it) but say which file
         raise type(err)(f"{source}: {err}") from err
+
+
+OVERLAP_TOL_MM = 2.0  # lattice neighbours touch (depth ≈ 0; measured θ adds noise); more: two bodies in one place
+LOOP_TOL_MM = 5.0  # a declared loop must close at the file's θ (the planner's alignment tolerance)
+
+
+def check_geometry(config: Configuration, entries: list[Any] | None = None) -> None:
+    """The fleet as a body: no two declared cells alike, no two modules overlapping in the
+    forward kinematics of the connections at the file's θ, every declared loop closed.
+
+    However the connections are given ('lattice' from cells, or an explicit list that may
+    wrap a module onto another's cell), the geometry decides. ConfigurationFileError names
+    the modules (and the entries of `entries`, the file's module list, when given).
+    """
+    from .collision import overlapping_pairs  # builds on this module
+    from .tree import KinematicTree
+
+    index = {}
+    if entries is not None:
+        index = {e.get("id"): n for n, e in enumerate(entries) if isinstance(e, Mapping)}
+
+    def name(m: int) -> str:
+        return f"modules[{index[m]}] (M{m})" if m in index else f"M{m}"
+
+    seen: dict[tuple[int, int], int] = {}
+    for mid, spec in config.modules.items():
+        if spec.cell is None:
+            continue
+        if spec.cell in seen:
+            raise ConfigurationFileError(f"{name(mid)}.cell: {list(spec.cell)} is also the cell of "
+                                         f"{name(seen[spec.cell])}: two modules in one cell")
+        seen[spec.cell] = mid
+    tree = KinematicTree.build(config)
+    poses = tree.forward(config.thetas())
+    overlaps = overlapping_pairs(poses, OVERLAP_TOL_MM)
+    if overlaps:
+        a, b, depth = overlaps[0]
+        raise ConfigurationFileError(
+            f"{name(a)} and {name(b)} overlap by {depth:.0f} mm in the geometry of the connections "
+            f"(connections put two modules in one place)")
+    for r in tree.loop_residuals(poses):
+        if r.position_mm > LOOP_TOL_MM:
+            raise ConfigurationFileError(
+                f"connection {r.connection} does not close: its edges are {r.position_mm:.1f} mm "
+                "apart at the file's θ")
 
 
 def load_fleet_file(path: str | Path) -> Configuration:

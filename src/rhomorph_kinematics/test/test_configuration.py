@@ -145,6 +145,13 @@ def test_dump_load_round_trip(tmp_path):
     ("modules: [{id: 1}]\nconnections: lattice", ConfigurationFileError, "no cell"),
     ("modules: [{id: 1}, {id: 2}]\nconnections: [[1, 1, 2, 3], [1, 1, 2, 2]]", EdgeAlreadyLatchedError, "module 1 edge 1"),
     ("[1, 2", ConfigurationFileError, "YAML"),
+    # issue 17.4: the overlap from the geometry, whatever way the connections are given
+    ("modules: [{id: 1}, {id: 2}, {id: 3}, {id: 4}, {id: 5}]\n"
+     "connections: [[1, 1, 2, 3], [2, 2, 3, 0], [3, 3, 4, 1], [4, 0, 5, 2]]",
+     ConfigurationFileError, r"modules\[0\] \(M1\) and modules\[4\] \(M5\) overlap"),
+    ("modules: [{id: 1, cell: [0, 0]}, {id: 2, cell: [1, 0]}, {id: 3, cell: [1, 0]}]\n"
+     "connections: [[1, 1, 2, 3], [1, 2, 3, 0]]",
+     ConfigurationFileError, r"modules\[2\] \(M3\)\.cell: \[1, 0\] is also the cell of modules\[1\]"),
 ])
 def test_bad_fleet_files(tmp_path, text, err, match):
     p = tmp_path / "bad.yaml"
