@@ -163,7 +163,7 @@ class Probe:
         """A Reconfigure goal from raw 4-tuples."""
         from rhomorph_planner.conversions import pairs_to_goal
 
-        return pairs_to_goal(pairs, max_speed, dry_run)
+        return pairs_to_goal(pairs, max_speed, dry_run, check=False)  # raw: the server judges
 
     def send(self, goal: Any, feedback: list[Any] | None = None) -> Any:
         """Send a goal, return its goal handle (accepted)."""

@@ -10,7 +10,7 @@ from rhomorph_msgs import msg as rm
 from rhomorph_msgs.action import Reconfigure
 
 from .algorithm import Pair
-from .errors import ErrorCode, PlanningError
+from .errors import ErrorCode, GoalFileError, PlanningError
 from .target import TargetShape, from_fields
 from .fleet_io import Feedback
 
@@ -119,9 +119,22 @@ def pair_to_msg(pair: Pair) -> rm.ConnectDisconnectPair:
 
 
 def pairs_to_goal(pairs: Sequence[tuple[Sequence[int], Sequence[int]]], max_speed: float = 0.0,
-                  dry_run: bool = False, sequential: bool = False) -> Reconfigure.Goal:
-    """Raw ([a, ea, b, eb], [a, ea, b, eb]) pairs -> goal (no validation: the server does it);
-    `sequential`: one step at a time (no parallel rounds)."""
+                  dry_run: bool = False, sequential: bool = False,
+                  check: bool = True) -> Reconfigure.Goal:
+    """Raw ([a, ea, b, eb], [a, ea, b, eb]) pairs -> goal; `sequential`: one step at a time (no
+    parallel rounds). Every number is range-checked first (GoalFileError naming
+    pairs[n].connect[k] and its field): a message field would wrap it silently (edge 257 -> P1,
+    module 65538 -> M2). Whether the modules exist is the planner's verdict. `check=False`
+    only for tests that send raw values to the server on purpose."""
+    from .goalfile import check_connection
+
+    if check:
+        for n, (con, dis) in enumerate(pairs):
+            check_connection(con, f"pairs[{n}].connect")
+            check_connection(dis, f"pairs[{n}].disconnect")
+        if isinstance(max_speed, bool) or not isinstance(max_speed, (int, float)) or not \
+                math.isfinite(float(max_speed)) or max_speed < 0:
+            raise GoalFileError(f"max_speed {max_speed!r} is not a number >= 0 [rad/s]")
     goal = Reconfigure.Goal()
     for con, dis in pairs:
         goal.pairs.append(rm.ConnectDisconnectPair(

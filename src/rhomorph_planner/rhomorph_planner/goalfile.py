@@ -29,12 +29,28 @@ class GoalFile:
     max_speed: float = 0.0
 
 
-def _connection(value: Any, where: str) -> RawConnection:
-    if not isinstance(value, (list, tuple)) or len(value) != 4 or any(
-            isinstance(v, bool) or not isinstance(v, int) or v < 0 for v in value):
-        raise GoalFileError(f"{where}: {value!r} is not [module_a, edge_a, module_b, edge_b] "
-                            "(non-negative integers)")
+FIELDS = ("module_a", "edge_a", "module_b", "edge_b")
+MODULE_MAX = 0xFFFE  # the message's uint16; 0xFFFF is the protocol's broadcast address
+
+
+def check_connection(value: Any, where: str) -> RawConnection:
+    """[module_a, edge_a, module_b, edge_b] range-checked before it becomes a message field
+    (uint16 module ids, uint8 edges: a value out of range would wrap silently, 257 -> P1,
+    65538 -> M2). GoalFileError names `where` and the field."""
+    if not isinstance(value, (list, tuple)) or len(value) != 4:
+        raise GoalFileError(f"{where}: {value!r} is not [module_a, edge_a, module_b, edge_b]")
+    for k, (name, v) in enumerate(zip(FIELDS, value)):
+        at = f"{where}[{k}] ({name})"
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise GoalFileError(f"{at}: {v!r} is not an integer")
+        if name.startswith("edge") and not 0 <= v <= 3:
+            raise GoalFileError(f"{at}: {v} is not an edge 0..3")
+        if name.startswith("module") and not 1 <= v <= MODULE_MAX:
+            raise GoalFileError(f"{at}: {v} is not a module id 1..{MODULE_MAX}")
     return (int(value[0]), int(value[1]), int(value[2]), int(value[3]))
+
+
+_connection = check_connection
 
 
 def parse_goal(data: Any, source: str = "<goal>") -> GoalFile:

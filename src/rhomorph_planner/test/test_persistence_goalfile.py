@@ -60,7 +60,7 @@ def test_goal_file_parses_pairs_and_speed(tmp_path: Path) -> None:
     ({}, "pairs"),
     ({"pairs": [{"connect": [1, 2, 3]}]}, "exactly"),
     ({"pairs": [{"connect": [1, 2, 3], "disconnect": [1, 2, 3, 4]}]}, r"pairs\[0\].connect"),
-    ({"pairs": [{"connect": [1, 2, 3, -1], "disconnect": [1, 2, 3, 4]}]}, "non-negative"),
+    ({"pairs": [{"connect": [1, 2, 3, -1], "disconnect": [1, 2, 3, 4]}]}, r"connect\[3\] \(edge_b\): -1 is not an edge 0..3"),
     ({"pairs": [], "max_speed": -1}, "max_speed"),
 ])
 def test_bad_goal_files_name_the_item(doc: object, match: str) -> None:
@@ -73,3 +73,25 @@ def test_error_codes_mirror_the_action_definition() -> None:
 
     for code in ErrorCode:
         assert getattr(Reconfigure.Result, f"ERROR_{code.name}") == int(code)
+
+
+@pytest.mark.parametrize("connect, field, words", [
+    ([2, 257, 3, 0], "connect[1] (edge_a)", "not an edge 0..3"),
+    ([65538, 1, 3, 0], "connect[0] (module_a)", "not a module id"),
+    ([2, 1, 0, 0], "connect[2] (module_b)", "not a module id"),
+    ([2, 1, 3, 1.0], "connect[3] (edge_b)", "not an integer"),
+    ([2, True, 3, 0], "connect[1] (edge_a)", "not an integer"),
+])
+def test_numbers_that_a_message_would_wrap_are_refused_naming_entry_and_field(
+        connect: list, field: str, words: str) -> None:
+    from rhomorph_planner.conversions import pairs_to_goal
+    from rhomorph_planner.errors import GoalFileError
+    from rhomorph_planner.goalfile import parse_goal
+
+    with pytest.raises(GoalFileError, match=r"pairs\[0\]\." + field.replace("[", r"\[").replace(
+            "]", r"\]").replace("(", r"\(").replace(")", r"\)") + ".*" + words):
+        parse_goal({"pairs": [{"connect": connect, "disconnect": [1, 2, 3, 3]}]}, "g.yaml")
+    with pytest.raises(GoalFileError, match="pairs"):
+        pairs_to_goal([(connect, [1, 2, 3, 3])])
+    goal = pairs_to_goal([([2, 1, 3, 0], [1, 2, 3, 3])])  # in range: unchanged
+    assert (goal.pairs[0].connect.module_a, goal.pairs[0].connect.edge_a) == (2, 1)
