@@ -34,8 +34,13 @@ CASES = {
                     [(A[0], [2, 0, 4, 3])], {}, "WOULD_SPLIT", ["step 1", "M2 P0 – M4 P3", "split"]),
     "unreachable": (({1: (0, 0), 2: (1, 0), 3: (2, 0)}, {}), [([1, 2, 3, 2], [1, 1, 2, 3])], {},
                     "UNREACHABLE", ["step 1", "M1 P2 – M3 P2"]),
-    "theta_out_of_range": (({1: (0, 0), 2: (0, 1)}, {}), [([1, 1, 2, 3], [1, 2, 2, 0])], {},
-                           "THETA_OUT_OF_RANGE", ["step 1", "M1 P1 – M2 P3", "range"]),
+    # edges that meet only when both rhombi are flat (θ = 0°): no module has that θ, so the
+    # connect is UNREACHABLE (issue 17.7: it was THETA_OUT_OF_RANGE with impossible θ values)
+    "cannot_meet_flat": (({1: (0, 0), 2: (0, 1)}, {}), [([1, 1, 2, 3], [1, 2, 2, 0])], {},
+                         "UNREACHABLE", ["step 1", "M1 P1 – M2 P3", "cannot meet at any θ"]),
+    "cannot_meet_negative": (({1: (0, 0), 2: (1, 0), 3: (0, 1)}, {2: 1, 3: 1}),
+                             [([2, 0, 3, 2], [1, 1, 2, 2])], {}, "UNREACHABLE",
+                             ["step 1", "M2 P0 – M3 P2", "cannot meet at any θ", "-60.0°"]),
     "collision": (({1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 2)}, {}),
                   [([4, 1, 5, 0], [1, 1, 4, 3])], {}, "COLLISION", ["step 1", "M4 and M5", "collide"]),
     "torque_insufficient": (({1: (0, 0), 2: (0, 1), 3: (0, 2), 4: (1, 0), 5: (1, 1)}, {}),

@@ -2,16 +2,18 @@
 client (dry run, verdict exit codes, Ctrl-C cancel); the bringup supervisor."""
 from __future__ import annotations
 
+import math
 import os
 import signal
 import subprocess
+import time
 from pathlib import Path
 
 import pytest
 import yaml
 
 from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
-from test_e2e_support import (CONFIG_DIR, Probe, cells, connections, start_hardware,
+from test_e2e_support import (CONFIG_DIR, Probe, cells, connections, settle, start_hardware,
                               start_planner)
 
 FLEET = CONFIG_DIR / "three_module.yaml"
@@ -63,6 +65,43 @@ def test_a_state_file_of_another_fleet_is_refused(processes: ProcessGroup, tmp_p
     assert "another fleet's state" in log and "[1, 2, 3]" in log, log
     assert state.read_text() == FLEET.read_text()  # left as it was
 
+@pytest.mark.parametrize("case", ["wrapped connections", "declared cells"])
+def test_a_fleet_file_with_two_modules_in_one_place_is_refused_by_every_node(
+        processes: ProcessGroup, tmp_path: Path, case: str) -> None:
+    """Issue 17.4: explicit connections that wrap M5 onto M1's place, or two modules declaring one
+    cell, were accepted by the planner, the kinematics node and the fake hardware (and
+    persisted). The overlap is checked from the geometry, however the connections are given."""
+    bad = tmp_path / "overlap.yaml"
+    if case == "wrapped connections":
+        modules = [{"id": m, "theta_deg": 90} for m in range(1, 6)]
+        conns: object = [[1, 1, 2, 3], [2, 2, 3, 0], [3, 3, 4, 1], [4, 0, 5, 2]]
+        words = ["M1", "M5", "overlap"]
+    else:
+        modules = [{"id": 1, "cell": [0, 0]}, {"id": 2, "cell": [1, 0]}, {"id": 3, "cell": [1, 0]}]
+        conns = [[1, 1, 2, 3], [1, 2, 3, 0]]
+        words = ["modules[2] (M3).cell", "[1, 0]", "M2", "two modules in one cell"]
+    bad.write_text(yaml.safe_dump({
+        "fleet": {"name": "bad", "root": 1}, "modules": modules, "connections": conns,
+        "gateways": [{"name": "gw0", "port": "/dev/null", "modules": [m["id"] for m in modules]}]},
+        sort_keys=False))
+    state = tmp_path / "state.yaml"
+    procs = {
+        "planner": [executable("rhomorph_planner", "planner"), "--ros-args", "-p",
+                    f"fleet_file:={bad}", "-p", f"state_file:={state}"],
+        "kinematics": [executable("rhomorph_kinematics", "kinematics"), "--ros-args", "-p",
+                       f"fleet_file:={bad}"],
+        "fake_hardware": [executable("rhomorph_driver", "fake_hardware"), "--ros-args", "-p",
+                          f"fleet_file:={bad}", "-p", f"ports_file:={tmp_path / 'ports.json'}"],
+    }
+    started = {name: processes.start(name, argv) for name, argv in procs.items()}
+    for name, proc in started.items():
+        assert proc.wait(timeout=60) != 0, name
+        log = processes.log_text(name)
+        for w in words:
+            assert w in log, (name, w, log)
+    assert not state.exists()  # nothing persisted
+
+
 def _client(args: list[str], **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
     return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -106,16 +145,43 @@ def test_reconfigure_client_dry_run_verdicts_and_ctrl_c(
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 2 and "UNKNOWN_MODULE" in out, out  # ERROR_UNKNOWN_MODULE
     assert probe.commands() == before
+    # values that a message field would wrap (uint8 257 -> P1, uint16 65538 -> M2) or a type
+    # that is not an int: refused by the client before anything is sent, naming entry and field
+    # (issue 17.2: the first two dry-ran as SUCCESS, and without --dry-run moved the fleet)
+    for connect, words in (("[2, 257, 3, 0]", ["pairs[0].connect[1] (edge_a)", "257", "0..3"]),
+                           ("[65538, 1, 3, 0]", ["pairs[0].connect[0] (module_a)", "65538"]),
+                           ("[2, 1.0, 3, 0]", ["pairs[0].connect[1] (edge_a)", "not an integer"]),
+                           ("[2, true, 3, 0]", ["pairs[0].connect[1] (edge_a)", "not an integer"]),
+                           ("[2, 1, 3, -1]", ["pairs[0].connect[3] (edge_b)", "-1"])):
+        wrapped = tmp_path / "wrapped.yaml"
+        wrapped.write_text(f"pairs:\n  - {{connect: {connect}, disconnect: [1, 2, 3, 3]}}\n")
+        for extra in (["--dry-run"], []):
+            proc = _client([str(wrapped), *extra])
+            out, _ = proc.communicate(timeout=60)
+            assert proc.returncode == 1, (connect, out)  # ERROR_INVALID_GOAL
+            for w in words:
+                assert w in out, (connect, w, out)
+    proc = _client([str(pairs), "--max-speed", "nan"])
+    out, _ = proc.communicate(timeout=60)
+    assert proc.returncode == 1 and "max_speed" in out, out
+    settle(0.5)
+    assert probe.commands() == before
     slow = tmp_path / "slow.yaml"
     slow.write_text("pairs:\n  - {connect: [2, 1, 3, 0], disconnect: [1, 2, 3, 3]}\n"
                     "max_speed: 0.15\n")
     servo_before = len(probe.servo)
     proc = _client([str(slow)], start_new_session=True)
     wait_for(lambda: len(probe.servo) >= servo_before + 3, 30.0, what="the morph to start")
+    t_morph = time.monotonic()  # the goal was sent before this
+    wait_for(lambda: probe.theta[2] > math.radians(104.0), 30.0, what="the slow morph past 104°")
+    t_int = time.monotonic()
     os.killpg(proc.pid, signal.SIGINT)
     out, _ = proc.communicate(timeout=60)
     assert proc.returncode == 10, out  # ERROR_CANCELED
     assert "canceling" in out and "CANCELED" in out
+    # the wall time counts from when the goal was sent, not from the Ctrl-C (issue 17.7)
+    wall = float(out.split("wall time: ")[1].split(" s")[0])
+    assert wall >= t_int - t_morph > 1.0, (wall, t_int - t_morph, out)
     assert probe.releases() == [(3, 3), (3, 0)]  # the two full runs' releases, none after
     assert probe.latches == A_START
 

@@ -810,6 +810,11 @@ def _overlapping_few(poses: Poses, tol_mm: float) -> list[tuple[int, int, float]
 def _range_error(connect: Connection, out: list[tuple[int, float]]) -> UnreachableError:
     """The RANGE_LIMITS error naming the modules that would leave [45°, 135°] (θ in deg)."""
     detail = ", ".join(f"module {m} would need θ = {deg:.1f}°" for m, deg in out)
+    if any(not 0.5 < deg < 179.5 for _, deg in out):
+        # no rhombus has such a θ (flat or inside out): the edges cannot meet at all, which
+        # is UNREACHABLE, not a range limit a wider servo could lift
+        return UnreachableError(f"{connect}: {CANNOT_MEET} at any θ a "
+                                f"module can have ({detail})", reason=CANNOT_MEET)
     return UnreachableError(
         f"{connect}: {RANGE_LIMITS}: {detail} (range [{math.degrees(THETA_MIN):.0f}°, {math.degrees(THETA_MAX):.0f}°])",
         reason=RANGE_LIMITS)

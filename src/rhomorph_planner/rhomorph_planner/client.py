@@ -66,6 +66,7 @@ class ReconfigureClient:
         self._client = ThreadSafeActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
         self._goal_handle = None
         self._send_future = None
+        self.t_sent: float | None = None
 
     def close(self) -> None:
         """Stop spinning and release the context."""
@@ -123,6 +124,7 @@ class ReconfigureClient:
              cancel_event: threading.Event | None = None) -> Outcome:
         """Send `goal` and block until its result (cancel when `cancel_event` is set)."""
         t0 = time.monotonic()
+        self.t_sent = t0  # the wall time of a goal counts from here, also after a Ctrl-C
         fb_cb = (lambda m: on_feedback(m.feedback)) if on_feedback else None
         send_future = self._client.send_goal_async(goal, feedback_callback=fb_cb)
         self._send_future = send_future
@@ -237,11 +239,11 @@ def main(argv: list[str] | None = None) -> int:
     else:
         try:
             goal_file = load_goal(args.pairs_file)
+            speed = args.max_speed if args.max_speed is not None else goal_file.max_speed
+            goal = pairs_to_goal(goal_file.pairs, speed, args.dry_run)  # every number checked
         except GoalFileError as err:
             print(f"reconfigure: {err}", file=sys.stderr)
             return int(ErrorCode.INVALID_GOAL)
-        speed = args.max_speed if args.max_speed is not None else goal_file.max_speed
-        goal = pairs_to_goal(goal_file.pairs, speed, args.dry_run)
         source = f"{len(goal.pairs)} pairs from {args.pairs_file}"
     client = ReconfigureClient()
     cancel = threading.Event()
@@ -290,8 +292,10 @@ def main(argv: list[str] | None = None) -> int:
 
 
 def _wait_canceled(client: ReconfigureClient) -> Outcome:
-    """After Ctrl-C: cancel the active goal and wait (bounded) for its result."""
+    """After Ctrl-C: cancel the active goal and wait (bounded) for its result; the wall time
+    counts from when the goal was sent (not from the Ctrl-C)."""
     t0 = time.monotonic()
+    t_sent = client.t_sent if client.t_sent is not None else t0
     handle = client._goal_handle  # noqa: SLF001 - same module
     fut = client._send_future  # noqa: SLF001
     if handle is None and fut is not None:  # Ctrl-C before the goal response arrived
@@ -307,7 +311,7 @@ def _wait_canceled(client: ReconfigureClient) -> Outcome:
             raise ClientError("no result within 30 s after the cancel", EXIT_NO_RESULT)
         time.sleep(0.01)
     res = fut.result()
-    return Outcome(res.result, res.status, time.monotonic() - t0)
+    return Outcome(res.result, res.status, time.monotonic() - t_sent)
 
 
 def entry() -> None:
