@@ -179,7 +179,9 @@ def test_closed_form_unreachable_is_range_limits_with_the_module():
     ring, closing = vertex_ring(3, [45, 45, 45])
     with pytest.raises(UnreachableError) as info:
         solve_morph(ring, closing, movable=[1])
-    assert info.value.reason == RANGE_LIMITS and "module 1 would need θ = 270.0°" in str(info.value)
+    # 270° is no rhombus's θ: the edges cannot meet at all, UNREACHABLE (issue 17.7), not a
+    # range limit
+    assert info.value.reason == CANNOT_MEET and "module 1 would need θ = 270.0°" in str(info.value)
 
 
 def test_two_modules_that_would_fold_flat_cannot_meet():

@@ -101,10 +101,13 @@ def test_release_of_a_bridge_would_split() -> None:
     assert err.code == ErrorCode.WOULD_SPLIT and "M2 P0 – M4 P3" in err.message
 
 
-def test_closure_beyond_the_theta_range_is_out_of_range() -> None:
+def test_a_closure_that_needs_flat_modules_is_unreachable_not_out_of_range() -> None:
+    """θ = 0° is no module's θ: the edges cannot meet (issue 17.7: it was THETA_OUT_OF_RANGE
+    with 'module 1 would need θ = 0.0°'); a θ a module could have stays a range limit
+    (rhomorph_kinematics test_ik_fast)."""
     config = lattice.configuration_from_lattice({1: (0, 0), 2: (0, 1)}, root=1)
     err = _reject(config, [Pair(Connection(1, 1, 2, 3), Connection(1, 2, 2, 0))])
-    assert err.code == ErrorCode.THETA_OUT_OF_RANGE and "range" in err.message
+    assert err.code == ErrorCode.UNREACHABLE and "cannot meet at any θ" in err.message
 
 
 def test_edges_that_cannot_meet_are_unreachable() -> None:
