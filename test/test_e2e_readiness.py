@@ -51,11 +51,19 @@ def test_a_goal_before_the_first_telemetry_waits_for_it_and_a_silent_module_is_n
     wait_for(lambda: probe.latches == A_FINAL, 10.0, what="ground-truth latches of (a)")
 
     # a module that stays silent: NOT_READY after the readiness deadline, nothing sent
+    from rhomorph_msgs.msg import ModuleTelemetry
+
+    stale: list[bool] = []
+    ros_node.node.create_subscription(
+        ModuleTelemetry, "/rhomorph/module_2/telemetry",
+        lambda msg: stale.append(bool(msg.fault_flags & ModuleTelemetry.FAULT_STALE)), 10)
     set_sim_params(ros_node, dropout_modules=[2])
-    n = dict(probe.joint_count)
-    wait_for(lambda: probe.joint_count.get(1, 0) > n.get(1, 0) + 100
-             and probe.joint_count.get(2, 0) < n.get(2, 0) + 5, 20.0,
-             what="M1 still talking, M2 silent")  # the drivers republish stale, rarely
+    # the driver flags M2's telemetry stale once it stopped (what the planner reads as silent)
+    wait_for(lambda: stale and stale[-1], 30.0, what="M2's telemetry flagged stale")
+    t_stale = time.monotonic()
+    # and silent for the planner too: no fresh θ for longer than its silent timeout
+    wait_for(lambda: time.monotonic() - t_stale > SILENT_S and stale[-1], 10.0,
+             what="M2 silent for the planner")
     before = probe.commands()
     back = [([1, 2, 3, 3], [2, 1, 3, 0])]
     t0 = time.monotonic()

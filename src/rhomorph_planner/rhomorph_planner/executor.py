@@ -45,7 +45,7 @@ class Executor:
         self._released: list[tuple[int, int]] = []
         self._moving: set[int] = set()
         self._last_feedback = -math.inf
-        self._ready = False  # past the readiness check: commands may have gone out
+        self._commanded = False  # a servo or magnet command went out in this run
         self.reread_note = ""  # why the configuration after a stop is not fully re-read
 
     # ---------------------------------------------------------------- entry point
@@ -61,7 +61,7 @@ class Executor:
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
-        self._ready = False
+        self._commanded = False
         self.reread_note = ""
         self._timings: list[tuple[int, str, float]] = []
         self._t_mark = self.io.now()
@@ -179,6 +179,7 @@ class Executor:
         while True:
             while pending and self.io.now() - t0 >= pending[0][0]:
                 m = pending.pop(0)[1]
+                self._commanded = True
                 self.io.send_servo(m, targets[m], speeds[m])
             measured = {m: self._read(i, m).theta for m in targets}
             if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
@@ -296,7 +297,6 @@ class Executor:
             unmatched_of = getattr(self.io, "unmatched_commands", None)
             unmatched = unmatched_of(modules) if unmatched_of is not None else []
             if not missing and not no_latches and not unmatched:
-                self._ready = True
                 return
             if now - t0 > s.ready_timeout_s:
                 what = []
@@ -389,6 +389,7 @@ class Executor:
     def _magnet(self, module: int, edge: int, action: Magnet) -> None:
         edges = [Magnet.KEEP] * 4
         edges[edge] = action
+        self._commanded = True
         self.io.send_magnets(module, edges)
 
     def _measured_thetas(self) -> dict[int, float]:
@@ -403,7 +404,7 @@ class Executor:
     def _measured_config(self) -> Configuration:
         """After a stop: the real configuration, re-read (see `_await_fresh`): measured θ, and
         the latch source's connections when there is one. Nothing sent yet: the model's."""
-        if not self._ready:
+        if not self._commanded:
             return self._current
         self._await_fresh()
         try:

@@ -62,7 +62,7 @@ class RoundExecutor(Executor):
         self._on_config = on_configuration or (lambda c, p: None)
         self._released = []
         self._moving = set()
-        self._ready = False
+        self._commanded = False
         self.reread_note = ""
         self._timings = []
         self._t_mark = self.io.now()
@@ -232,6 +232,7 @@ class RoundExecutor(Executor):
         while True:
             while pending and self.io.now() - t0 >= pending[0][0]:
                 m = pending.pop(0)[1]
+                self._commanded = True
                 self.io.send_servo(m, targets[m], speeds[m])
             measured = {m: self._read(first, m).theta for m in targets}
             if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
