@@ -4,7 +4,8 @@ services on an executor that sleeps otherwise)."""
 from __future__ import annotations
 
 import gc
-from collections.abc import Callable, Sequence
+import time
+from collections.abc import Callable, Iterable, Sequence
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -18,7 +19,7 @@ from . import protocol as p
 from .control import Calibration
 from .diagnostics import chunks
 from .driver_node import ModuleDriver
-from .errors import FleetConfigError
+from .errors import DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, load_driver_config
 from .link import GatewayLink, LinkConfig
 from .params import LINK_PARAMS
@@ -38,6 +39,18 @@ def calibration_overrides(cal: Calibration, module_id: int) -> list[Parameter]:
             Parameter("zero_offset_count", value=cal.zero_offset_count),
             Parameter("direction", value=cal.direction),
             Parameter("counts_per_turn", value=cal.counts_per_turn)]
+
+
+def await_connected(links: Iterable[GatewayLink], timeout_s: float) -> None:
+    """connect_timeout_s > 0 (fail fast): DriverError naming the gateway and the reason unless
+    every link connected within `timeout_s`."""
+    if timeout_s <= 0.0:
+        return
+    deadline = time.monotonic() + timeout_s
+    for link in links:
+        if not link.wait_connected(max(0.0, deadline - time.monotonic())):
+            raise DriverError(f"gateway {link.name}: not connected within {timeout_s:g} s "
+                              f"(connect_timeout_s): {link.last_error or 'no reason known'}")
 
 
 class FleetProcess:
@@ -83,6 +96,7 @@ class FleetProcess:
         self.diagnostics_tick_s = period / len(self._diag_chunks)
         for link in self.links.values():
             link.start()
+        await_connected(self.links.values(), float(params["connect_timeout_s"]))  # type: ignore[arg-type]
 
     def publish_diagnostics(self) -> None:
         """One DiagnosticArray with the statuses of the next chunk of modules (every diagnostics_tick_s)."""

@@ -95,6 +95,8 @@ class GatewayLink:
         self.module_status: dict[int, p.ModuleStatus] = {}
         self.gateway_status: p.GatewayStatus | None = None
         self.last_error = ""
+        self._reported = ""  # the connection failure last logged
+        self._last_candidates: list[str] = []
         self._lat_cache: tuple[float, tuple[int, float, float, float]] | None = None
         self._hist_cache: tuple[float, dict[int, int]] | None = None
         self._thread = threading.Thread(target=self._run, name=f"gateway-link-{name}", daemon=True)
@@ -233,6 +235,7 @@ class GatewayLink:
     # ------------------------------------------------------------ internals
     def _resolve(self) -> list[str]:
         cands = self._candidates() if callable(self._candidates) else self._candidates
+        self._last_candidates = list(cands)
         out: list[str] = []
         for c in cands:
             if any(ch in c for ch in "*?[") and "://" not in c:
@@ -317,8 +320,20 @@ class GatewayLink:
                     return f.body
         return None
 
+    def _report_failure(self) -> None:
+        """Log why the link cannot connect: at WARNING on the first failure and whenever the
+        reason changes, not on every retry (diagnostics say it continuously)."""
+        why = self.last_error or "no reason known"
+        if why != self._reported:
+            self._reported = why
+            self._log.warning(f"gateway {self.name}: cannot connect: {why} (retrying with "
+                              "backoff; logged again when the reason changes)")
+
     def _connect(self) -> bool:
-        for url in self._resolve():
+        urls = self._resolve()
+        if not urls:
+            self.last_error = f"no port matches {self._last_candidates}"
+        for url in urls:
             try:
                 ser = serial.serial_for_url(url, baudrate=self.config.baud, timeout=self.config.read_timeout_s,
                                             write_timeout=1.0)
@@ -426,7 +441,9 @@ class GatewayLink:
             if self._serial is None:
                 if self._connect():
                     backoff = self.config.backoff_initial_s
+                    self._reported = ""
                 else:
+                    self._report_failure()
                     self._expire(time.monotonic())
                     self._stop.wait(backoff)
                     backoff = min(backoff * 2.0, self.config.backoff_max_s)

@@ -12,7 +12,7 @@ from rhomorph_common.params import declare
 from .driver_node import ModuleDriver
 from .errors import DriverError, FleetConfigError
 from .fleet_config import GatewayConfig, load_driver_config
-from .fleet_process import FleetProcess, calibration_overrides, link_config, spin
+from .fleet_process import FleetProcess, await_connected, calibration_overrides, link_config, spin
 from .link import GatewayLink
 from .params import LINK_PARAMS
 from .ports import port_candidates
@@ -64,6 +64,7 @@ def main_driver(args: list[str] | None = None) -> None:
         drv = node
         link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)
         link.start()
+        await_connected([link], float(lp["connect_timeout_s"]))  # type: ignore[arg-type]
         spin([node], [node], node.publish_diagnostics, node.diagnostics_period_s,
               int(lp["command_rt_priority"]))  # type: ignore[call-overload]
     except DriverError as err:

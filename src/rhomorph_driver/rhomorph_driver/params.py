@@ -17,6 +17,8 @@ LINK_PARAMS = (
     ParamSpec("hello_timeout_s", 5.0, "deadline for the gateway's HELLO after opening the port [s]", 0.2, 60.0),
     ParamSpec("ack_timeout_s", 0.25, "resend a command not acknowledged after this long [s]", 0.01, 5.0),
     ParamSpec("command_timeout_s", 3.0, "give a command up after this long [s]", 0.1, 60.0),
+    ParamSpec("connect_timeout_s", 0.0, "fail fast (for scripts): exit with an error naming the "
+              "reason if a gateway is not connected within this long [s]; 0 = keep retrying", 0.0, 600.0),
     ParamSpec("ports_wait_s", 10.0, "how long to wait at start for ports_file to appear [s]", 0.0, 120.0),
     ParamSpec("command_rt_priority", 10, "SCHED_FIFO priority of the thread that writes commands (0: normal "
               "scheduling); needs root, CAP_SYS_NICE or an rtprio limit, else it stays normal", 0, 99),
