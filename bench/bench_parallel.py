@@ -13,7 +13,8 @@ forward pivot, then half of them back: two rounds), in one run:
   per magnet switch), for the parallel one per round the longest step of the round.
 Prints the figures and the ratios parallel / sequential (goal <= 0.5 for n >= 25) and wall /
 minimum. RHOMORPH_BENCH_RUNS (default 1) runs per mode; RHOMORPH_BENCH_SIZES (default
-"25,50,100") the fleets.
+"25,50,100") the fleets; RHOMORPH_BENCH_MODES (default "sequential,parallel");
+RHOMORPH_BENCH_TELEMETRY_MS (default 20) the drivers' telemetry period.
 """
 from __future__ import annotations
 
@@ -32,12 +33,16 @@ from bench_planner import (PLANNER_PARAMS, SERVO_SPEED, _counts_per_mm,  # noqa:
 
 RUNS = int(os.environ.get("RHOMORPH_BENCH_RUNS", "1"))
 SIZES = [int(n) for n in os.environ.get("RHOMORPH_BENCH_SIZES", "25,50,100").split(",")]
+MODES = [m == "sequential" for m in os.environ.get("RHOMORPH_BENCH_MODES",
+                                                  "sequential,parallel").split(",")]
 DEADLINE_MARGIN_S = 8.0
+TELEMETRY_MS = int(os.environ.get("RHOMORPH_BENCH_TELEMETRY_MS", "20"))  # the drivers' poll period
 CFG = Path(__file__).resolve().parent.parent / "src" / "rhomorph_bringup" / "config"
 
 
-def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float) -> tuple[float, str]:
-    """One fresh graph, one goal: (wall time [s], planner's last phase-times line)."""
+def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float
+             ) -> tuple[float | None, str]:
+    """One fresh graph, one goal: (wall time [s], or None when it failed; a note)."""
     from rhomorph_bringup.supervisor import GraphSpec, Supervisor
 
     from rhomorph_planner.client import ReconfigureClient
@@ -51,6 +56,7 @@ def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float) -
         # machine the simulator of 50-100 modules runs behind real time while a round moves
         # two dozen of them (comb_50 round 1 stopped 0.7° short of 120° at the 2.9 s deadline)
         spec.planner_params["deadline_margin_s"] = DEADLINE_MARGIN_S
+        spec.fleet_params["telemetry_period_ms"] = TELEMETRY_MS
         with Supervisor(spec) as sup:
             client = ReconfigureClient("rhomorph_bench_parallel")
             try:
@@ -61,9 +67,9 @@ def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float) -
                 client.close()
             log = sup.log_tail("planner", 40000)
             if not o.result.success:
-                for name in ("planner", "fleet", "fake_hardware"):
-                    print(f"----- {name} -----\n{sup.log_tail(name, 2500)}")
-                raise SystemExit(f"{fleet.name}: FAILED: {o.result.error_msg}")
+                warn = [ln for name in ("planner", "fleet", "fake_hardware")
+                        for ln in sup.log_tail(name, 200000).splitlines() if "WARN" in ln or "ERROR" in ln]
+                return None, f"FAILED: {o.result.error_msg}; " + " | ".join(warn[-4:])
     rounds = next((ln.split("rounds: ")[1] for ln in log.splitlines() if "rounds: " in ln), "")
     return o.wall_s, f"{o.result.steps_executed} steps, {o.result.rounds_executed} rounds {rounds}"
 
@@ -108,16 +114,25 @@ def main() -> int:
         walls: dict[bool, list[float]] = {True: [], False: []}
         notes: dict[bool, str] = {}
         timeout = 60.0 + 10.0 * len(pairs)
+        failed = False
         for _ in range(RUNS):
-            for sequential in (True, False):
+            for sequential in MODES:
                 goal = pairs_to_goal(goal_file.pairs, limit_rad_s, sequential=sequential)
                 wall, note = _execute(fleet, sorted(config.modules), goal, timeout)
+                mode = "sequential" if sequential else "parallel  "
+                if wall is None:
+                    print(f"comb_{n} {mode}: {note}", flush=True)
+                    failed = True
+                    break
                 walls[sequential].append(wall)
                 notes[sequential] = note
-                print(f"comb_{n} {'sequential' if sequential else 'parallel  '}: {wall:7.2f} s "
-                      f"({note})", flush=True)
+                print(f"comb_{n} {mode}: {wall:7.2f} s ({note})", flush=True)
+            if failed:
+                break
+        # medians of the runs that completed (a failed run ends the size; its line says why)
+        med = {k: statistics.median(v) if v else math.nan for k, v in walls.items()}
         rows.append((n, len(pairs), sizes, statistics.median(seq_ms), statistics.median(par_ms),
-                     min_seq, min_par, statistics.median(walls[True]), statistics.median(walls[False])))
+                     min_seq, min_par, med[True], med[False]))
     print()
     print(f"{'fleet':<6} {'steps':>5} {'rounds':>12} {'dry run':>9} {'rounds':>9} "
           f"{'seq min':>8} {'seq wall':>9} {'ratio':>6} {'par min':>8} {'par wall':>9} {'ratio':>6} "
@@ -126,6 +141,7 @@ def main() -> int:
         print(f"{n:<6} {steps:>5} {'+'.join(map(str, sizes)):>12} {s_ms:7.0f}ms {p_ms:7.0f}ms "
               f"{mn_s:7.2f}s {w_s:8.2f}s {w_s / mn_s:6.2f} {mn_p:7.2f}s {w_p:8.2f}s {w_p / mn_p:6.2f} "
               f"{w_p / w_s:8.3f}")
+    print("(nan: a run failed, see its line above; the physical minima are the model's)")
     print("\ngoal: parallel wall <= 0.5 x sequential wall for n >= 25 (walls: median of "
           f"{RUNS} run(s), goal sent -> result, dry run included; min: the physical minimum, "
           "for the rounds the longest step of each round)")
