@@ -267,3 +267,55 @@ def test_bringup_killed_outright_leaves_no_orphans(tmp_path: Path) -> None:
                 os.kill(pid, signal.SIGKILL)
             except ProcessLookupError:
                 pass
+
+
+BAD_FLEETS = {
+    # name: (fleet file text, words of the one-line message)
+    "duplicate_id": ("modules: [{id: 1, cell: [0, 0]}, {id: 1, cell: [1, 0]}]\nconnections: lattice\n",
+                     ["modules[1]", "module id 1 appears twice"]),
+    "two_in_a_cell": ("modules: [{id: 1, cell: [0, 0]}, {id: 2, cell: [0, 0]}]\nconnections: lattice\n",
+                      ["both occupy cell [0, 0]"]),
+    "theta_30": ("modules: [{id: 1, cell: [0, 0], theta_deg: 30}, {id: 2, cell: [1, 0]}]\n"
+                 "connections: lattice\n", ["module 1", "30.000°", "outside"]),
+    "missing_id": ("modules: [{cell: [0, 0]}, {id: 2, cell: [1, 0]}]\nconnections: lattice\n",
+                   ["modules[0]", "'id'"]),
+    "yaml_syntax": ("modules: [{id: 1, cell: [0, 0]\n", ["not valid YAML"]),
+    "no_gateway": ("modules: [{id: 1, cell: [0, 0]}, {id: 2, cell: [1, 0]}]\nconnections: lattice\n"
+                   "gateways: [{name: gw0, port: /dev/null, modules: [1]}]\n",
+                   ["modules [2] are not served by any gateway"]),
+}
+
+
+def test_bringup_refuses_a_bad_fleet_file_up_front_with_the_nodes_message(tmp_path: Path) -> None:
+    """Issue 17.3: for every bad fleet file bringup printed only 'process exited: fake_hardware
+    (code 1); logs in ...'. It validates the file once, before starting anything, with the
+    nodes' one-line message (file, entry, field)."""
+    for name, (text, words) in BAD_FLEETS.items():
+        if "gateways" not in text and "YAML" not in words[0]:
+            text += "gateways: [{name: gw0, port: /dev/null, modules: [1, 2]}]\n"
+        bad = tmp_path / f"{name}.yaml"
+        bad.write_text(text)
+        work = tmp_path / f"work_{name}"
+        proc = subprocess.run([executable("rhomorph_bringup", "bringup"), "--fleet", str(bad),
+                               "--workdir", str(work)], capture_output=True, text=True,
+                              timeout=120, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+        assert proc.returncode == 2, (name, proc.stdout, proc.stderr)
+        err = proc.stderr.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("bringup: ") and str(bad) in err[0], (name, err)
+        for w in words:
+            assert w in err[0], (name, w, err)
+        assert not list(work.glob("*.log")) if work.exists() else True  # nothing started
+
+
+def test_bringup_prints_the_last_error_line_of_a_child_that_died(tmp_path: Path) -> None:
+    """A valid fleet file, but the planner refuses the state file of another fleet: bringup
+    names the child and prints its last error line, not only its exit code."""
+    state = tmp_path / "state.yaml"
+    state.write_text((CONFIG_DIR / "mu_seven.yaml").read_text())  # another fleet's state
+    proc = subprocess.run([executable("rhomorph_bringup", "bringup"), "--fleet", str(FLEET),
+                           "--workdir", str(tmp_path / "work"), "--state-file", str(state)],
+                          capture_output=True, text=True, timeout=180,
+                          env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    assert proc.returncode == 1, (proc.stdout, proc.stderr)
+    lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("planner: ")]
+    assert lines and "another fleet's state" in lines[0] and "FATAL" in lines[0], proc.stderr

@@ -157,8 +157,10 @@ class ProcessGroup:
         gone = self.dead()
         if gone:
             tails = "".join(f"\n--- {n} log ends:\n{self.log_text(n)[-1500:]}" for n, _ in gone if not self.echo)
+            reasons = "".join(f"\n{n}: {line}" for n, _ in gone
+                              if (line := last_error_line(self.log_text(n))))
             raise ProcessError("process exited: " + ", ".join(f"{n} (code {c})" for n, c in gone)
-                               + f"; logs in {self.log_dir}" + tails)
+                               + reasons + f"; logs in {self.log_dir}" + tails)
 
     def wait(self, predicate: Callable[[], Any], timeout: float, what: str, interval: float = 0.05) -> Any:
         """Poll `predicate` until truthy; ProcessError if a process dies or `timeout` s pass."""
@@ -176,3 +178,16 @@ class ProcessGroup:
         """The end of every log in the directory, for a failing test's report."""
         return "\n".join(f"----- {path.name} -----\n{path.read_text(errors='replace')[-chars:]}"
                          for path in sorted(self.log_dir.glob("*.log")))
+
+
+_ERROR_MARKS = ("[FATAL]", "[ERROR]", "Error:", "Error ", "error:")
+
+
+def last_error_line(log: str) -> str:
+    """The last line of a log that states an error (a ROS FATAL/ERROR line, or a Python
+    exception's last line), '' if none: what bringup prints when a child dies."""
+    for line in reversed(log.splitlines()):
+        text = line.strip()
+        if text and any(mark in text for mark in _ERROR_MARKS):
+            return text
+    return ""

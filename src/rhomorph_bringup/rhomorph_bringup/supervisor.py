@@ -152,6 +152,23 @@ class Supervisor:
         return self.group.log_text(name)[-chars:]
 
 
+def check_fleet_file(path: Path) -> str:
+    """The one-line message the nodes would give for a bad fleet file (file, entry, field),
+    '' if it is valid: checked once, up front, before any process starts (they used to die one
+    by one with only 'process exited: fake_hardware (code 1)')."""
+    from rhomorph_driver.errors import DriverError
+    from rhomorph_driver.fleet_config import load_driver_config
+    from rhomorph_kinematics.configuration import load_fleet_file
+    from rhomorph_kinematics.errors import KinematicsError
+
+    try:
+        load_fleet_file(path)  # structure, θ range, cells, overlap from the geometry
+        load_driver_config(path)  # gateways, calibration
+    except (KinematicsError, DriverError) as err:
+        return " ".join(str(err).split())  # one line
+    return ""
+
+
 def main(argv: list[str] | None = None) -> int:
     """`bringup --fleet F [--state-file S] [--workdir D] [--servo-speed C] [--no-kinematics]`."""
     import argparse
@@ -171,6 +188,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-kinematics", action="store_true", help="do not start the kinematics node")
     ap.add_argument("--echo", action="store_true", help="show the processes' output here")
     args = ap.parse_args(argv)
+    problem = check_fleet_file(args.fleet)
+    if problem:
+        print(f"bringup: {problem}", file=sys.stderr)  # nothing started
+        return 2
     spec = GraphSpec(fleet_file=args.fleet.resolve(), workdir=args.workdir,
                      state_file=args.state_file, kinematics=not args.no_kinematics)
     if args.servo_speed is not None:

@@ -447,7 +447,10 @@ def load_fleet_file(path: str | Path) -> Configuration:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as err:
-        raise ConfigurationFileError(f"{p}: not valid YAML: {err}") from err
+        mark = getattr(err, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
+        what = getattr(err, "problem", None) or " ".join(str(err).split())
+        raise ConfigurationFileError(f"{p}: not valid YAML{where}: {what}") from err  # one line
     return Configuration.from_dict(data, source=str(p))
 
 
