@@ -271,3 +271,40 @@ def test_no_command_is_replayed_after_a_link_loss_only_a_hold_waits_for_the_link
     finally:
         link.close()
         r.close()
+
+
+def test_a_connection_failure_is_logged_once_per_reason_not_per_retry(tmp_path: object) -> None:
+    """Issue 17.5: the reason at WARNING on the first failure and on each change of reason."""
+    import logging
+
+    records: list[logging.LogRecord] = []
+
+    class Keep(logging.Handler):
+        def emit(self, record: logging.LogRecord) -> None:
+            records.append(record)
+
+    log = logging.getLogger("test_link.reasons")
+    log.addHandler(Keep())
+    log.setLevel(logging.DEBUG)
+    missing = f"{tmp_path}/ttyNOPE0"
+    cands = [missing]
+    attempts: list[float] = []
+
+    def candidates() -> list[str]:
+        attempts.append(time.monotonic())
+        return list(cands)
+
+    link = GatewayLink("gw0", candidates, LinkConfig(backoff_initial_s=0.02, backoff_max_s=0.05),
+                       logger=log)
+    link.start()
+    try:
+        wait_for(lambda: len(attempts) >= 8, 5.0, what="eight attempts on the missing port")
+        cands[:] = [f"{tmp_path}/ttyGONE*"]  # the reason changes: a glob that matches nothing
+        n = len(attempts)
+        wait_for(lambda: len(attempts) >= n + 8, 5.0, what="eight attempts on the glob")
+    finally:
+        link.close()
+    warned = [r.getMessage() for r in records if "cannot connect" in r.getMessage()]
+    assert len(warned) == 2, warned
+    assert all(r.levelno == logging.WARNING for r in records if "cannot connect" in r.getMessage())
+    assert f"cannot open {missing}" in warned[0] and "no port matches" in warned[1], warned
