@@ -515,9 +515,10 @@ def _cone_steps(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.fl
     if q[0] >= -1e-9 * abs(q[-1]) or q[-1] <= 1e-9 * abs(q[0]):
         return []  # a definite form: no crossing branches
     h = vecs.T @ (z.T @ (x0 - x))
+    qh = list(zip(q.tolist(), h.tolist()))  # the secular equation in plain floats (a few terms)
 
     def f(mu: float) -> float:
-        return float(np.sum(q * (h / (1.0 + mu * q)) ** 2))
+        return sum(qi * (hi / (1.0 + mu * qi)) ** 2 for qi, hi in qh)
 
     lo, hi = -1.0 / q[-1], -1.0 / q[0]  # 1 + μq > 0 between; f decreases from +∞ to −∞ (if h allows)
     eps = 1e-12 * (hi - lo)
@@ -540,7 +541,7 @@ def _cone_steps(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.fl
                     ys.extend((y + t * c / norm, y - t * c / norm))
     else:
         a, b = lo + eps, hi - eps
-        for _ in range(100):
+        for _ in range(60):  # bisection: 2^-60 of the bracket, below double precision
             mid = 0.5 * (a + b)
             if f(mid) > 0.0:
                 a = mid

@@ -160,6 +160,15 @@ def test_vertex_ring_closed_form_with_movable_subsets(n, data):
     try:
         ref = solve_morph_baseline(c, closing, **kw)
     except UnreachableError as err:
+        if sum(degs) < 180:  # the baseline aimed at 0 turns (θ = 0°); one turn may be reachable
+            try:
+                sol = solve_morph(c, closing, **kw)
+            except UnreachableError as mine:
+                assert mine.reason == err.reason
+                return
+            assert sol.residual_mm < 1e-6 and set(sol.moved) <= movable
+            assert sum(math.degrees(v) for v in sol.thetas.values()) == pytest.approx(360.0, abs=1e-6)
+            return
         with pytest.raises(UnreachableError) as info:
             solve_morph(c, closing, **kw)
         assert info.value.reason == err.reason
