@@ -418,7 +418,7 @@ def _fast_restore(model: _Model, x: npt.NDArray[np.float64], bounded: bool, iter
 
 def _min_norm(jac: npt.NDArray[np.float64], rhs: npt.NDArray[np.float64], rcond: float) -> npt.NDArray[np.float64]:
     """Return the min-norm least-squares d of jac·d = rhs (singular values below rcond·s_max dropped)."""
-    return np.linalg.lstsq(jac, rhs, rcond=rcond)[0]
+    return np.asarray(np.linalg.lstsq(jac, rhs, rcond=rcond)[0], dtype=np.float64)
 
 
 def _gn_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], x: npt.NDArray[np.float64],
@@ -874,9 +874,9 @@ def solve_morph(
     """
     tree, current, constraints, var_list = _prepare(config, connect, thetas, tree, movable)
     if initial is not None:
-        for mid, th in initial.items():
+        for mid, value in initial.items():
             config.require_module(mid)
-            check_theta(mid, th)
+            check_theta(mid, value)
     problem = _Problem(tree, constraints, var_list)
     theta0 = np.array([current[m] for m in tree.order])
     if len(constraints) == 1:
