@@ -6,14 +6,15 @@ VENV_STAMP := .venv/.rhomorph-setup
 BUILD_STAMP := install/.rhomorph-build
 SOURCES := $(shell find src -type f -not -path '*/__pycache__/*' -not -name '*.pyc' 2>/dev/null) colcon.meta
 
-.PHONY: help setup build test test-loaded demo clean distclean lock bench
+.PHONY: help setup tools build test test-loaded demo clean distclean lock bench
 
 help:
 	@echo "make demo   - set up, build and run the main job (a reconfiguration on fake hardware)"
 	@echo "make test   - set up, build and run every test"
 	@echo "make test-loaded - the same tests beside a CPU hog on every core (robustness to load)"
 	@echo "make setup  - create .venv with the pinned dependencies"
-	@echo "make build  - colcon build into build/ and install/"
+	@echo "make tools  - build the upstream ros2 CLI/launch from ../shared/ros2-tools (once, into .venv)"
+	@echo "make build  - colcon build into build/ and install/ (after make setup and make tools)"
 	@echo "make bench  - run the benchmarks in bench/"
 	@echo "make clean  - remove build/, install/, log/ (distclean also removes .venv)"
 
@@ -22,9 +23,13 @@ setup: $(VENV_STAMP)
 $(VENV_STAMP): requirements/*.txt scripts/setup_venv.sh scripts/fix_wheel_cmake_paths.py
 	scripts/setup_venv.sh
 
+# Keyed on the archives' content by the script itself: a no-op when nothing changed.
+tools: $(VENV_STAMP)
+	scripts/ros2_tools.sh
+
 build: $(BUILD_STAMP)
 
-$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES)
+$(BUILD_STAMP): $(VENV_STAMP) $(SOURCES) | tools
 	scripts/build.sh
 	@touch $@
 

@@ -11,6 +11,18 @@ if [ "$RHOMORPH_ROS_MODE" = wheels ]; then
   export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 fi
+if [ "$RHOMORPH_ROS_MODE" = wheels ]; then
+  # The upstream ros2 CLI and launch, built by scripts/ros2_tools.sh (if archives were found),
+  # under the workspace: `ros2 run/launch/action/topic/param/interface` find our packages.
+  . "$_ws/scripts/ros2_tools_paths.sh"
+  if [ -f "$RHOMORPH_ROS2_TOOLS_PREFIX/local_setup.bash" ]; then
+    case $- in *u*) _had_u=1; set +u ;; *) _had_u= ;; esac
+    # shellcheck disable=SC1091
+    . "$RHOMORPH_ROS2_TOOLS_PREFIX/local_setup.bash"
+    [ -n "$_had_u" ] && set -u
+    unset _had_u
+  fi
+fi
 if [ -f "$_ws/install/setup.bash" ]; then
   # colcon's setup scripts read unset variables: never source them under `set -u`.
   case $- in *u*) _had_u=1; set +u ;; *) _had_u= ;; esac
