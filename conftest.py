@@ -5,6 +5,7 @@ import os
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -62,3 +63,56 @@ def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):  
     outcome = yield
     rep = outcome.get_result()
     setattr(item, "rep_" + rep.when, rep)
+
+
+# ------------------------------------------------------------ the real ros2 tools
+_TOOL_TESTS_NOT_RUN: list[str] = []
+_TOOLS_USED = False
+
+
+@pytest.fixture(scope="session")
+def ros2_tools() -> Iterator[Any]:
+    """The `ros2` CLI and launch (test/ros2_cli.py). Missing with the archives at hand: the
+    setup is broken, FAIL. Missing without them (a fresh clone outside CI): skip, and the
+    summary names the tests once. No ros2 daemon is left behind for this session's domain."""
+    from ros2_cli import no_daemon_left, tools_status
+
+    global _TOOLS_USED
+    status = tools_status()
+    if not status.usable:
+        if status.archives:
+            pytest.fail(f"ros2 tool tests cannot run: {status.reason}", pytrace=False)
+        pytest.skip(f"ros2 tool tests not run: {status.reason}")
+    _TOOLS_USED = True
+    no_daemon_left()  # a stale daemon on this domain (from a killed session) would answer for it
+    yield status
+    no_daemon_left()
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Without any ros2 tools and without the archives to build them, the tests that need
+    them are deselected (the summary names them once); with the archives, they stay and fail."""
+    tool_tests = [it for it in items if "ros2_tools" in getattr(it, "fixturenames", ())]
+    if not tool_tests:
+        return
+    from ros2_cli import tools_status
+
+    status = tools_status()
+    if status.usable or status.archives:
+        return
+    _TOOL_TESTS_NOT_RUN.extend(it.nodeid for it in tool_tests)
+    config.hook.pytest_deselected(items=tool_tests)
+    items[:] = [it for it in items if it not in tool_tests]
+
+
+def pytest_terminal_summary(terminalreporter: Any) -> None:
+    """Say once, plainly, which tool tests did not run and why."""
+    if not _TOOL_TESTS_NOT_RUN:
+        return
+    from ros2_cli import tools_status
+
+    tr = terminalreporter
+    tr.section("ros2 tools", sep="-")
+    tr.write_line(f"{len(_TOOL_TESTS_NOT_RUN)} tests through the real ros2 CLI and launch did NOT "
+                  f"run: {tools_status().reason}.")
+    tr.write_line("Everything else ran. Not run: " + ", ".join(_TOOL_TESTS_NOT_RUN))

@@ -21,11 +21,14 @@ if [ -z "$RHOMORPH_ROS2_TOOLS_SRC" ]; then
   exit 0
 fi
 PACKAGES=(composition_interfaces rosidl_runtime_py tf2_msgs launch launch_xml launch_yaml
-  launch_ros launch_testing launch_testing_ros ros2cli ros2pkg ros2run ros2node ros2topic
-  ros2service ros2param ros2action ros2interface ros2launch ros2lifecycle)
-# Test-only packages in the same source trees: colcon must not look for them.
+  launch_ros ros2cli ros2pkg ros2run ros2node ros2topic ros2service ros2param ros2action
+  ros2interface ros2launch ros2lifecycle)
+# Test-only packages in the same source trees: colcon must not look for them. launch_testing
+# and launch_testing_ros are only the tools' own test dependencies, and they register pytest
+# plugins written for an older pytest ("pytest_pycollect_makemodule(path)"), which stop our
+# pytest 9 at start-up.
 IGNORED=(ros2cli_test_interfaces ros2lifecycle_test_fixtures test_launch_ros
-  test_launch_testing launch_testing_ament_cmake launch_pytest)
+  test_launch_testing launch_testing_ament_cmake launch_pytest launch_testing launch_testing_ros)
 VENV="$(cd .venv && pwd -P)"
 PY="$VENV/bin/python"
 base="$(dirname "$RHOMORPH_ROS2_TOOLS_PREFIX")"

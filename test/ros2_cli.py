@@ -1,0 +1,213 @@
+"""Driving the workspace through the real upstream ROS 2 tools: `ros2 launch/run/action/...`.
+
+Where the tools come from (scripts/ros2_tools.sh): a sourced apt Jazzy's, or the ones built
+from ../shared/ros2-tools into .venv/ros2-tools (scripts/env.sh puts them on PATH). The
+tests that need them take the `ros2_tools` fixture (conftest.py): with the tools, they run;
+with the archives but no build, they FAIL (a broken setup must not pass as a skip); with
+neither, they are skipped and the session's summary says once which ones and why.
+
+Every `ros2` verb that has `--no-daemon` gets it: a daemon would outlive the session and
+answer the next session on the same domain from a stale graph. `no_daemon_left()` checks
+that none was started for this session's domain.
+"""
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import signal
+import subprocess
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from ros_testing import WORKSPACE, wait_for
+
+
+@dataclass(frozen=True)
+class ToolsStatus:
+    """Whether the `ros2` tools are usable here, and if not, why."""
+
+    ros2: str | None          # path of the `ros2` executable, or None
+    archives: str | None      # the folder of the ../shared/ros2-tools archives, if any
+    reason: str               # why the tool tests cannot run (empty when they can)
+
+    @property
+    def usable(self) -> bool:
+        return self.ros2 is not None and not self.reason
+
+
+def _archives() -> str | None:
+    """The archives folder, as scripts/ros2_tools_paths.sh finds it (one rule, in shell)."""
+    if "RHOMORPH_ROS2_TOOLS_SRC" in os.environ:  # scripts/env.sh was sourced
+        return os.environ["RHOMORPH_ROS2_TOOLS_SRC"] or None
+    out = subprocess.run(["bash", "-c", f'_ws="{WORKSPACE}"; . "$_ws/scripts/ros2_tools_paths.sh"; '
+                                        'echo "$RHOMORPH_ROS2_TOOLS_SRC"'],
+                         capture_output=True, text=True, check=False)
+    return out.stdout.strip() or None
+
+
+def tools_status() -> ToolsStatus:
+    """Find `ros2` and check that it can load launch and our packages."""
+    ros2 = shutil.which("ros2")
+    archives = _archives()
+    if ros2 is None:
+        if os.environ.get("RHOMORPH_ROS_MODE") == "system":
+            why = "the sourced ROS 2 Jazzy has no `ros2` command (install ros-jazzy-ros-base)"
+        elif archives:
+            why = (f"the archives are at {archives} but the ros2 tools are not built "
+                   f"({os.environ.get('RHOMORPH_ROS2_TOOLS_PREFIX', '.venv/ros2-tools/install')} "
+                   "has no bin/ros2; run `make tools`, and run the tests through `make test` or "
+                   "after `. scripts/env.sh`)")
+        else:
+            why = ("no `ros2` command: no ROS 2 Jazzy is sourced and no ../shared/ros2-tools "
+                   "archives were found to build one from")
+        return ToolsStatus(None, archives, why)
+    return ToolsStatus(ros2, archives, "")
+
+
+def ros2(args: Sequence[str], timeout: float = 60.0, check: bool = True,
+         env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    """Run `ros2 <args>` to completion; its output (stdout + stderr) in `.stdout`."""
+    full_env = dict(os.environ, PYTHONUNBUFFERED="1", **(env or {}))
+    proc = subprocess.run(["ros2", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                          text=True, timeout=timeout, env=full_env, check=False,
+                          preexec_fn=_terminal_like)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"`ros2 {' '.join(args)}` exited {proc.returncode}:\n{proc.stdout[-4000:]}")
+    return proc
+
+
+def _terminal_like() -> None:  # pragma: no cover - runs in the child before exec
+    """SIGINT at its default, as in a terminal (a background job of a non-interactive shell
+    inherits it ignored, and launch then never stops on Ctrl-C)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+def node_names(timeout: float, want: Sequence[str]) -> list[str]:
+    """`ros2 node list --no-daemon` until every pattern of `want` (a regex, matched in full)
+    names a node (discovery of a fresh participant is incremental: one spin can miss some)."""
+    seen: list[str] = []
+    rxs = [re.compile(w) for w in want]
+
+    def complete() -> bool:
+        nonlocal seen
+        out = ros2(["node", "list", "--no-daemon", "--spin-time", "2"], timeout=60.0).stdout
+        seen = sorted(set(seen) | {ln.strip() for ln in out.splitlines() if ln.startswith("/")})
+        return all(any(rx.fullmatch(n) for n in seen) for rx in rxs)
+    try:
+        wait_for(complete, timeout, interval=0.2, what=f"nodes {list(want)}")
+    except TimeoutError as err:
+        raise AssertionError(f"{err}; `ros2 node list` saw {seen}") from err
+    return seen
+
+
+def retry_ros2(args: Sequence[str], ok: str, timeout: float = 30.0) -> str:
+    """Run `ros2 <args>` until its output contains `ok` (a node found by a fresh CLI
+    participant only once discovery reached it); return that output."""
+    last = ""
+
+    def done() -> bool:
+        nonlocal last
+        last = ros2(args, timeout=60.0, check=False).stdout
+        return ok in last
+    try:
+        wait_for(done, timeout, interval=0.3, what=f"`ros2 {' '.join(args)}` to say {ok!r}")
+    except TimeoutError as err:
+        raise AssertionError(f"{err}; last output:\n{last}") from err
+    return last
+
+
+def no_daemon_left() -> str:
+    """`ros2 daemon status` for this session's domain (and stop one if it runs)."""
+    out = ros2(["daemon", "status"], timeout=30.0, check=False).stdout
+    if "is running" in out:
+        ros2(["daemon", "stop"], timeout=30.0, check=False)
+    return out
+
+
+class Launch:
+    """`ros2 launch <package> <file> args...` in its own session, as a terminal would run it."""
+
+    def __init__(self, log_dir: Path, package: str, launch_file: str, args: dict[str, Any],
+                 name: str = "launch") -> None:
+        self.log_path = log_dir / f"{name}.log"
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in stop()
+        argv = ["ros2", "launch", package, launch_file] + [f"{k}:={v}" for k, v in args.items()]
+        self.proc = subprocess.Popen(argv, stdout=self._log, stderr=subprocess.STDOUT,
+                                     stdin=subprocess.DEVNULL, start_new_session=True,
+                                     env=dict(os.environ, PYTHONUNBUFFERED="1"),
+                                     preexec_fn=_terminal_like)
+        self.returncode: int | None = None
+
+    def text(self) -> str:
+        """Everything the launch and its nodes printed so far."""
+        return self.log_path.read_text(errors="replace")
+
+    def wait_log(self, pattern: str, timeout: float, count: int = 1) -> None:
+        """Wait until `pattern` (a regex) appears `count` times in the output."""
+        rx = re.compile(pattern)
+
+        def seen() -> bool:
+            if self.proc.poll() is not None:
+                raise AssertionError(f"ros2 launch exited {self.proc.returncode} while waiting for "
+                                     f"{pattern!r}:\n{self.text()[-4000:]}")
+            return len(rx.findall(self.text())) >= count
+        wait_for(seen, timeout, interval=0.1, what=f"{pattern!r} in the launch output")
+
+    def interrupt(self, whole_group: bool, timeout: float = 30.0) -> int:
+        """Ctrl-C: SIGINT to the whole process group (as a terminal delivers it) or to the launch
+        process alone; wait for the exit and return its code (SIGKILL after `timeout` s)."""
+        if self.proc.poll() is None:
+            if whole_group:
+                os.killpg(self.proc.pid, signal.SIGINT)
+            else:
+                os.kill(self.proc.pid, signal.SIGINT)
+            try:
+                self.proc.wait(timeout=timeout)
+            except subprocess.TimeoutExpired:
+                self.kill()
+                raise AssertionError(f"ros2 launch did not stop within {timeout:.0f} s of SIGINT:\n"
+                                     f"{self.text()[-4000:]}") from None
+        self.returncode = self.proc.returncode
+        self._log.close()
+        return self.returncode
+
+    def kill(self) -> None:
+        """Last resort at teardown: SIGKILL the group (nodes stay in it: launch does not setsid)."""
+        if self.proc.poll() is None:
+            try:
+                os.killpg(self.proc.pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+            self.proc.wait(timeout=10.0)
+        self._log.close()
+
+
+def unclean_stop_lines(text: str) -> list[str]:
+    """Lines of a launch's output that say a stop was not clean: tracebacks, "process has
+    died", KeyboardInterrupt, an abort."""
+    bad = re.compile(r"Traceback|process has died|KeyboardInterrupt|terminate called|Aborted|"
+                     r"Segmentation fault|RuntimeError")
+    return [ln for ln in text.splitlines() if bad.search(ln)]
+
+
+def launch_until_up(log_dir: Path, launch_file: str, args: dict[str, Any],
+                    timeout: float = 60.0, name: str = "launch") -> Launch:
+    """Start a launch of the fleet graph and wait until every gateway connected and the
+    planner is ready (read from the nodes' own log lines)."""
+    launch = Launch(log_dir, "rhomorph_bringup", launch_file, args, name=name)
+    try:
+        launch.wait_log(r"planner ready", timeout)
+        launch.wait_log(r"gateway \S+: connected", timeout)
+    except BaseException:
+        launch.kill()
+        raise
+    return launch
+
+
+def wait_quiet(seconds: float) -> None:
+    """A pause that is not a timing assertion (lets late output arrive before reading logs)."""
+    time.sleep(seconds)

@@ -1,0 +1,182 @@
+"""The lab path through the real upstream tools: `ros2 launch/action/run/topic/param/interface`.
+
+One `ros2 launch rhomorph_bringup fake_fleet.launch.py` of the 3-module fleet is shared by
+the tests of this file that do not disturb each other (read-only tools, dry runs, rejected
+goals, fault parameters set and reset), in file order; the real goal that moves the fleet
+comes last, then the Ctrl-C of the launch. Multi-process, real DDS on the session's private
+domain, the drivers on the fake hardware through their serial code path (pty).
+"""
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+
+from ros2_cli import Launch, launch_until_up, node_names, retry_ros2, ros2, unclean_stop_lines
+from ros_testing import WORKSPACE, RosTestNode, wait_for
+from test_e2e_support import CONFIG_DIR, Probe, cells, connections
+
+THREE = CONFIG_DIR / "three_module.yaml"
+ACTION = "rhomorph_msgs/action/Reconfigure"
+# The paper's 3-module morphpivoting (three_module_pairs.yaml) as a goal in YAML.
+PAPER_A = ("pairs: [{connect: {module_a: 2, edge_a: 1, module_b: 3, edge_b: 0}, "
+           "disconnect: {module_a: 1, edge_a: 2, module_b: 3, edge_b: 3}}]")
+A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
+A_CELLS = {1: ((0, 0), 0), 2: ((1, 0), 1), 3: ((1, 1), 0)}
+# (the planner's and kinematics' names move under /rhomorph with h15's redesign: either)
+NODES_3 = ["/rhomorph/fake_hardware", "/rhomorph/fleet", "/rhomorph/module_1/driver",
+           "/rhomorph/module_2/driver", "/rhomorph/module_3/driver",
+           r"/(rhomorph/|rhomorph_)planner", r"/(rhomorph/)?kinematics"]
+
+
+@dataclass
+class Graph:
+    launch: Launch
+    workdir: Path
+    state: Path
+
+
+@pytest.fixture(scope="module")
+def graph3(ros2_tools: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Graph]:
+    d = tmp_path_factory.mktemp("launch3")
+    state = d / "state.yaml"
+    launch = launch_until_up(d, "fake_fleet.launch.py", {
+        "fleet_file": THREE, "state_file": state, "ports_file": d / "ports.json",
+        "servo_speed_counts_s": "13500.0"})
+    try:
+        yield Graph(launch, d, state)
+    finally:
+        launch.kill()
+
+
+@pytest.fixture(scope="module")
+def probe3(graph3: Graph) -> Iterator[Probe]:
+    """A DDS probe of the launched graph (commands, ground truth, configuration)."""
+    node = RosTestNode("ros2_tools_probe")
+    try:
+        probe = Probe(node, [1, 2, 3])
+        probe.wait_server()
+        yield probe
+    finally:
+        node.close()
+
+
+def send_goal(goal_yaml: str, timeout: float = 120.0) -> tuple[str, dict[str, Any], str]:
+    """`ros2 action send_goal --feedback`: (final status, the result's top-level fields, output)."""
+    out = ros2(["action", "send_goal", "--feedback", "/rhomorph/reconfigure", ACTION, goal_yaml],
+               timeout=timeout).stdout
+    status = re.search(r"Goal finished with status: (\w+)", out)
+    assert status, out[-3000:]
+    fields: dict[str, Any] = {}
+    for key in ("success", "error_code", "error_msg", "steps_executed", "steps_total"):
+        m = re.search(rf"^\s*{key}: (.*)$", out.split("Result:", 1)[1], re.M)
+        assert m, (key, out[-3000:])
+        fields[key] = yaml.safe_load(m.group(1))
+    return status.group(1), fields, out
+
+
+# ------------------------------------------------------------ no graph needed
+def test_interface_show_reconfigure(ros2_tools: Any) -> None:
+    """`ros2 interface show` lists every line of our .action, in order, with the nested types
+    expanded (so launch, the CLI and our rosidl build agree on the interface)."""
+    out = ros2(["interface", "show", ACTION]).stdout
+    src = (WORKSPACE / "src" / "rhomorph_msgs" / "action" / "Reconfigure.action").read_text()
+
+    def norm(lines: list[str]) -> list[str]:
+        return [" ".join(ln.split("#", 1)[0].split()) for ln in lines if ln.split("#", 1)[0].strip()]
+    want = norm(src.splitlines())
+    top = norm([ln for ln in out.splitlines() if not ln.startswith(("\t", " "))])
+    assert top == want
+    assert "uint16 ERROR_STATE_MISMATCH=20" in top
+    # nested: a pair's connection and the target shape's fields are shown indented
+    assert re.search(r"^\tConnection connect", out, re.M), out
+    assert re.search(r"^\t\tuint16 module_a", out, re.M), out
+    assert re.search(r"^\tint32\[\] cells_x", out, re.M), out
+    bad = ros2(["interface", "show", "rhomorph_msgs/action/NoSuchAction"], check=False)
+    assert bad.returncode != 0
+
+
+# ------------------------------------------------------------ the launched 3-module graph
+def test_launch_three_modules_all_nodes_up(graph3: Graph) -> None:
+    node_names(60.0, NODES_3)
+    # every module's driver reached its gateway through the ports file of this launch
+    graph3.launch.wait_log(r"gateway gw0: connected", 10.0)
+    topics = retry_ros2(["topic", "list", "--no-daemon", "--spin-time", "2"],
+                        "/rhomorph/module_3/telemetry")
+    for t in ("/rhomorph/module_1/joint_states", "/rhomorph/configuration", "/rhomorph/ground_truth"):
+        assert t in retry_ros2(["topic", "list", "--no-daemon", "--spin-time", "2"], t), topics
+
+
+def test_send_goal_dry_run_with_feedback(graph3: Graph, probe3: Probe) -> None:
+    before = probe3.commands()
+    status, res, out = send_goal("{" + PAPER_A + ", dry_run: true}")
+    assert status == "SUCCEEDED", out
+    assert res["success"] is True and res["error_code"] == 0, res
+    assert res["steps_total"] == 1 and res["steps_executed"] == 0, res
+    assert "nothing moved" in res["error_msg"]
+    assert "Feedback:" in out, out  # --feedback printed the planner's feedback
+    assert probe3.commands() == before  # a dry run commands nothing
+
+
+@pytest.mark.parametrize("goal, code, words", [
+    # module 9 is not in the fleet: ERROR_UNKNOWN_MODULE
+    ("{pairs: [{connect: {module_a: 9, edge_a: 1, module_b: 3, edge_b: 0}, "
+     "disconnect: {module_a: 1, edge_a: 2, module_b: 3, edge_b: 3}}]}", 2, "9"),
+    # edge 5 does not exist: ERROR_UNKNOWN_EDGE
+    ("{pairs: [{connect: {module_a: 2, edge_a: 5, module_b: 3, edge_b: 0}, "
+     "disconnect: {module_a: 1, edge_a: 2, module_b: 3, edge_b: 3}}]}", 3, "5"),
+    # the disconnect names a connection that is not latched: ERROR_UNKNOWN_EDGE
+    ("{pairs: [{connect: {module_a: 2, edge_a: 1, module_b: 3, edge_b: 0}, "
+     "disconnect: {module_a: 1, edge_a: 0, module_b: 3, edge_b: 2}}]}", 3, "is not a latched connection"),
+    # M1 P0 and M3 P2 cannot meet by folding: ERROR_UNREACHABLE
+    ("{pairs: [{connect: {module_a: 1, edge_a: 0, module_b: 3, edge_b: 2}, "
+     "disconnect: {module_a: 1, edge_a: 2, module_b: 3, edge_b: 3}}]}", 4, "cannot bring M1 P0"),
+    # neither pairs nor a target shape: ERROR_INVALID_GOAL
+    ("{}", 1, ""),
+], ids=["unknown-module", "unknown-edge", "not-latched", "unreachable", "empty"])
+def test_send_goal_rejected_with_code(graph3: Graph, probe3: Probe, goal: str, code: int,
+                                      words: str) -> None:
+    before = probe3.commands()
+    status, res, out = send_goal(goal)
+    assert status == "ABORTED", out
+    assert res["success"] is False and res["error_code"] == code, res
+    assert words in str(res["error_msg"]), res
+    assert probe3.commands() == before  # rejected before anything moved
+
+
+def test_ros2_run_reconfigure_dry_run(graph3: Graph, probe3: Probe) -> None:
+    """`ros2 run rhomorph_planner reconfigure` (our client) against the launched graph."""
+    before = probe3.commands()
+    p = ros2(["run", "rhomorph_planner", "reconfigure", str(CONFIG_DIR / "three_module_pairs.yaml"),
+              "--dry-run"], timeout=120.0)
+    assert "feasible" in p.stdout, p.stdout
+    assert probe3.commands() == before
+
+
+def test_send_goal_paper_a_succeeds_on_the_hardware(graph3: Graph, probe3: Probe) -> None:
+    """A real goal: the fleet moves; the result and the simulator's own latches and camera agree."""
+    from test_e2e_reconfigure import assert_camera_sees
+
+    status, res, out = send_goal("{" + PAPER_A + "}", timeout=180.0)
+    assert status == "SUCCEEDED", out
+    assert res["success"] is True and res["steps_executed"] == 1, res
+    wait_for(lambda: probe3.latches == A_FINAL, 15.0, what="the ground-truth latches of (a)")
+    assert_camera_sees(probe3, A_CELLS, A_FINAL)
+    wait_for(lambda: connections(probe3.configuration) == A_FINAL, 10.0, what="/rhomorph/configuration")
+    assert cells(probe3.configuration) == A_CELLS
+    assert sorted(tuple(c) for c in yaml.safe_load(graph3.state.read_text())["connections"]) \
+        == sorted(A_FINAL)
+
+
+def test_sigint_to_the_launch_process_stops_every_node_cleanly(graph3: Graph) -> None:
+    """Ctrl-C to `ros2 launch` alone (as `kill -INT <pid>`): it forwards SIGINT to every node."""
+    rc = graph3.launch.interrupt(whole_group=False)
+    text = graph3.launch.text()
+    assert rc == 0, text[-4000:]
+    assert unclean_stop_lines(text) == [], text[-4000:]
+    assert len(re.findall(r"process has finished cleanly", text)) == 4, text[-4000:]
