@@ -90,7 +90,8 @@ def test_env_sh_finds_the_archives_and_the_tools() -> None:
     out = subprocess.run(["bash", "-c", '. scripts/env.sh >/dev/null; echo "$RHOMORPH_ROS2_TOOLS_SRC"; '
                                         'command -v ros2 || true'],
                          cwd=WORKSPACE, capture_output=True, text=True, timeout=60,
-                         env={k: v for k, v in os.environ.items() if not k.startswith("RHOMORPH_ROS2")})
+                         env={k: v for k, v in os.environ.items()
+                              if k in ("RHOMORPH_ROS2_TOOLS_ARCHIVES",) or not k.startswith("RHOMORPH_ROS2")})
     lines = out.stdout.splitlines()
     found = lines[0] if lines else ""
     if os.environ.get("RHOMORPH_ROS_MODE") == "system":
