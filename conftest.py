@@ -75,7 +75,7 @@ def ros2_tools() -> Iterator[Any]:
     """The `ros2` CLI and launch (test/ros2_cli.py). Missing with the archives at hand: the
     setup is broken, FAIL. Missing without them (a fresh clone outside CI): skip, and the
     summary names the tests once. No ros2 daemon is left behind for this session's domain."""
-    from ros2_cli import no_daemon_left, tools_status
+    from ros2_cli import no_daemon_left, start_daemon, tools_status
 
     global _TOOLS_USED
     status = tools_status()
@@ -84,9 +84,16 @@ def ros2_tools() -> Iterator[Any]:
             pytest.fail(f"ros2 tool tests cannot run: {status.reason}", pytrace=False)
         pytest.skip(f"ros2 tool tests not run: {status.reason}")
     _TOOLS_USED = True
-    no_daemon_left()  # a stale daemon on this domain (from a killed session) would answer for it
-    yield status
+    # One ros2 daemon for this session, on this session's domain (claimed exclusively, so no
+    # other session talks to it): the verbs without --no-daemon and `node list`/`param set`
+    # use its discovered graph instead of discovering afresh per call. A stale one (from a
+    # killed session on this domain) is stopped first; ours is stopped at the end.
     no_daemon_left()
+    start_daemon()
+    try:
+        yield status
+    finally:
+        no_daemon_left()
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -6,9 +6,9 @@ tests that need them take the `ros2_tools` fixture (conftest.py): with the tools
 with the archives but no build, they FAIL (a broken setup must not pass as a skip); with
 neither, they are skipped and the session's summary says once which ones and why.
 
-Every `ros2` verb that has `--no-daemon` gets it: a daemon would outlive the session and
-answer the next session on the same domain from a stale graph. `no_daemon_left()` checks
-that none was started for this session's domain.
+The session runs one ros2 daemon on its own domain (conftest.py: started with the first tool
+test, stopped at the end, a stale one from a killed session stopped first), so `node list` and
+`param set` ask its graph instead of discovering afresh in every call.
 """
 from __future__ import annotations
 
@@ -87,14 +87,14 @@ def _terminal_like() -> None:  # pragma: no cover - runs in the child before exe
 
 
 def node_names(timeout: float, want: Sequence[str]) -> list[str]:
-    """`ros2 node list --no-daemon` until every pattern of `want` (a regex, matched in full)
-    names a node (discovery of a fresh participant is incremental: one spin can miss some)."""
+    """`ros2 node list` (the session's daemon) until every pattern of `want` (a regex, matched
+    in full) names a node (discovery is incremental: a first answer can miss some)."""
     seen: list[str] = []
     rxs = [re.compile(w) for w in want]
 
     def complete() -> bool:
         nonlocal seen
-        out = ros2(["node", "list", "--no-daemon", "--spin-time", "2"], timeout=60.0).stdout
+        out = ros2(["node", "list"], timeout=60.0).stdout
         seen = sorted(set(seen) | {ln.strip() for ln in out.splitlines() if ln.startswith("/")})
         return all(any(rx.fullmatch(n) for n in seen) for rx in rxs)
     try:
@@ -118,6 +118,12 @@ def retry_ros2(args: Sequence[str], ok: str, timeout: float = 30.0) -> str:
     except TimeoutError as err:
         raise AssertionError(f"{err}; last output:\n{last}") from err
     return last
+
+
+def start_daemon() -> None:
+    """`ros2 daemon start` for this session's domain (it inherits ROS_DOMAIN_ID and the
+    localhost discovery range)."""
+    ros2(["daemon", "start"], timeout=60.0)
 
 
 def no_daemon_left() -> str:

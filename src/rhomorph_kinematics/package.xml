@@ -14,6 +14,8 @@
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>sensor_msgs</exec_depend>
   <exec_depend>visualization_msgs</exec_depend>
+  <!-- optional at run time: without it the node logs once and publishes no /tf -->
+  <exec_depend>tf2_msgs</exec_depend>
   <exec_depend>rhomorph_common</exec_depend>
   <exec_depend>rhomorph_msgs</exec_depend>
   <exec_depend>python3-numpy</exec_depend>

@@ -8,13 +8,13 @@ import math
 from collections.abc import Mapping
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point, Pose, PoseArray
+from geometry_msgs.msg import Point, Pose, PoseArray, TransformStamped
 from rhomorph_msgs import msg as rm
 from std_msgs.msg import ColorRGBA
 from visualization_msgs.msg import Marker, MarkerArray
 
 from .configuration import Configuration, Connection, ModuleSpec
-from .geometry import connector_positions_local
+from .geometry import connector_positions_local, edge_frame, physical_edge
 from .se2 import apply
 from .tree import KinematicTree, LoopResidual, Poses
 
@@ -164,3 +164,36 @@ def markers(config: Configuration, tree: KinematicTree, poses: Poses, stale: Map
                 conn.colors.append(colour)
         out.markers.append(conn)
     return out
+
+
+def tf_transforms(tree: KinematicTree, poses: Poses, stamp: Time, frame_id: str,
+                  edges: bool = True) -> list[TransformStamped]:
+    """The /tf transforms of the fleet, as robot_state_publisher gives a robot's links:
+    `module_N` ({O_i}: E0's midpoint, x along E0, y inward) in `frame_id` [m], and with `edges`
+    each connector's frame `module_N/P<k>` (physical edge k: its midpoint, x along the edge)
+    in `module_N`."""
+    out: list[TransformStamped] = []
+    for n, mid in enumerate(tree.order):
+        child = f"module_{mid}"
+        out.append(_transform(stamp, frame_id, child, complex(poses.u[n]), complex(poses.z[n])))
+        if not edges:
+            continue
+        sigma = float(poses.sigma_array[n])
+        for k in range(4):
+            f = edge_frame(k, sigma)
+            out.append(_transform(stamp, child, f"{child}/P{physical_edge(k, tree.e0_edge[mid])}",
+                                  complex(f[0, 0], f[1, 0]), complex(f[0, 2], f[1, 2])))
+    return out
+
+
+def _transform(stamp: Time, parent: str, child: str, u: complex, z: complex) -> TransformStamped:
+    t = TransformStamped()
+    t.header.stamp = stamp
+    t.header.frame_id = parent
+    t.child_frame_id = child
+    t.transform.translation.x = z.real * MM_TO_M
+    t.transform.translation.y = z.imag * MM_TO_M
+    yaw = math.atan2(u.imag, u.real)
+    t.transform.rotation.z = math.sin(yaw / 2.0)
+    t.transform.rotation.w = math.cos(yaw / 2.0)
+    return t

@@ -19,6 +19,7 @@ from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 from rclpy.subscription import Subscription
 from rhomorph_msgs.msg import FleetConfiguration
@@ -31,6 +32,11 @@ from .configuration import Configuration, load_fleet_file
 from .errors import KinematicsError
 from .tree import KinematicTree
 
+try:  # tf2_msgs: with a full Jazzy, or built from ../shared/ros2-tools; the node runs without
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - exercised by test_node's subprocess without tf2_msgs
+    TFMessage = None
+
 @dataclass
 class _Theta:
     """Latest θ of one module: value [rad] and monotonic arrival time [s] (None: never)."""
@@ -39,6 +45,13 @@ class _Theta:
     since: float
     received: float | None = None
     stale_logged: bool = False
+
+
+def _structure_key(config: Configuration) -> tuple[object, ...]:
+    """What makes two configurations the same structure: modules (cell, orientation), latched
+    connections, root; not θ, the name or the frame."""
+    return (config.root, config.root_edge, config.connections,
+            tuple(sorted((m, s.cell, s.orientation) for m, s in config.modules.items())))
 
 
 def _float_param(desc: str, lo: float, hi: float) -> ParameterDescriptor:
@@ -55,6 +68,7 @@ class KinematicsNode(Node):
         "stale_timeout_s": (1.0, _float_param("θ older than this is flagged stale [s]", 0.01, 3600.0)),
         "fleet_file": ("", ParameterDescriptor(description="fleet YAML to start from before a configuration arrives (empty: none)")),
         "base_frame": ("rhomorph_base", ParameterDescriptor(description="frame id of the published poses when the configuration names none")),
+        "publish_tf": (True, ParameterDescriptor(description="broadcast /tf (tf2_msgs/TFMessage): module_N in the base frame and its connectors module_N/P0..P3, as robot_state_publisher does")),
     }
 
     def __init__(self) -> None:
@@ -71,10 +85,20 @@ class KinematicsNode(Node):
         self._thetas: dict[int, _Theta] = {}
         self._joint_subs: dict[int, Subscription] = {}
         self._markers_reset = True
+        self._logged_key: tuple[object, ...] | None = None
         self._bad_joint_msgs = 0
         self._tree_pub = self.create_publisher(KinematicTreeMsg, "/rhomorph/kinematic_tree", SENSOR_QOS)
         self._pose_pub = self.create_publisher(PoseArray, "/rhomorph/module_poses", SENSOR_QOS)
         self._marker_pub = self.create_publisher(MarkerArray, "/rhomorph/markers", SENSOR_QOS)
+        self._tf_pub = None
+        if bool(self.get_parameter("publish_tf").value):
+            if TFMessage is None:
+                self.get_logger().warning("tf2_msgs is not installed: no /tf (the poses are on "
+                                          "/rhomorph/module_poses)")
+            else:
+                # the QoS of tf2_ros' TransformBroadcaster
+                self._tf_pub = self.create_publisher(TFMessage, "/tf", QoSProfile(
+                    depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
         self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, LATCHED_QOS)
         fleet_file = str(self.get_parameter("fleet_file").value)
         if fleet_file:
@@ -91,7 +115,7 @@ class KinematicsNode(Node):
                 self._timer = self.create_timer(1.0 / self._rate_hz, self._publish)
             elif p.name == "stale_timeout_s":
                 self._stale_s = float(p.value)
-            elif p.name in ("fleet_file", "base_frame"):
+            elif p.name in ("fleet_file", "base_frame", "publish_tf"):
                 return SetParametersResult(successful=False, reason=f"{p.name} is read at start only")
         return SetParametersResult(successful=True)
 
@@ -119,6 +143,14 @@ class KinematicsNode(Node):
                 self._joint_subs[mid] = self.create_subscription(
                     JointState, f"/rhomorph/module_{mid}/joint_states",
                     lambda m, mid=mid: self._on_joint_state(mid, m), SENSOR_QOS)
+        # The planner republishes its configuration every second: log a change, not a repetition
+        # (bug 14.5: 348 identical INFO lines in 6 minutes). A republish with other θ only is
+        # the same structure.
+        key = _structure_key(config)
+        if key == self._logged_key:
+            self.get_logger().debug(f"configuration from {source}: unchanged")
+            return
+        self._logged_key = key
         self._markers_reset = True
         self.get_logger().info(
             f"configuration from {source}: {len(config.modules)} modules, root {config.root}, "
@@ -180,6 +212,8 @@ class KinematicsNode(Node):
         self._marker_pub.publish(conversions.markers(self._config, self._tree, poses, stale, stamp, frame,
                                                      delete_all=self._markers_reset))
         self._markers_reset = False
+        if self._tf_pub is not None:
+            self._tf_pub.publish(TFMessage(transforms=conversions.tf_transforms(self._tree, poses, stamp, frame)))
 
 
 def main(args: list[str] | None = None) -> None:

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import math
 import threading
+import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -180,3 +182,98 @@ def test_node_refuses_bad_fleet_file(processes, tmp_path):
     assert proc.returncode == 2
     log = processes.log_text("kinematics")
     assert "bad_fleet.yaml" in log and "unknown module 3" in log and "Traceback" not in log
+
+
+def _tf_inbox(ros_node):
+    from tf2_msgs.msg import TFMessage
+
+    box: dict[str, object] = {}
+    ros_node.node.create_subscription(TFMessage, "/tf", lambda m: box.__setitem__("tf", m),
+                                      QoSProfile(depth=100, reliability=ReliabilityPolicy.RELIABLE))
+    return box
+
+
+def test_node_logs_configuration_changes_not_repetitions_and_broadcasts_tf(processes, ros_node):
+    """Bug 14.5: the planner republishes its configuration every second, and the node logged
+    each at INFO. Five identical republishes (and one with other θ only) log once; a change
+    logs again. /tf carries module_N in the base frame and its connectors module_N/P<k>."""
+    pytest.importorskip("tf2_msgs", reason="tf2_msgs comes with the ros2 tools (make tools)")
+    node = ros_node.node
+    tf = _tf_inbox(ros_node)
+    cfg_pub = node.create_publisher(FleetConfiguration, "/rhomorph/configuration", LATCHED)
+    pubs = {m: node.create_publisher(JointState, f"/rhomorph/module_{m}/joint_states", SENSOR) for m in (1, 2, 3)}
+    config = paper_l()
+    processes.start("kinematics", [executable("rhomorph_kinematics", "kinematics"), "--ros-args",
+                                   "-p", "rate_hz:=20.0"])
+    line = "configuration from /rhomorph/configuration"
+    cfg_pub.publish(configuration_to_msg(config))
+    wait_for(lambda: line in processes.log_text("kinematics"), 30.0, what="the first configuration log")
+    thetas = {1: D(100), 2: D(110), 3: D(120)}
+    for _ in range(5):
+        cfg_pub.publish(configuration_to_msg(config))
+        publish_thetas(pubs, thetas)
+        time.sleep(0.2)
+    cfg_pub.publish(configuration_to_msg(config.with_thetas({m: D(95) for m in (1, 2, 3)})))
+    # /tf: the module frames are the library's FK; mated connectors coincide, antiparallel
+    poses = KinematicTree.build(config).forward(thetas)
+
+    def tf_matches() -> bool:
+        publish_thetas(pubs, thetas)
+        msg = tf.get("tf")
+        if msg is None:
+            return False
+        by_child = {t.child_frame_id: t for t in msg.transforms}
+        if sorted(by_child) != sorted([f"module_{m}" for m in (1, 2, 3)]
+                                      + [f"module_{m}/P{k}" for m in (1, 2, 3) for k in range(4)]):
+            return False
+        for m in (1, 2, 3):
+            t = by_child[f"module_{m}"]
+            if t.header.frame_id != "rhomorph_base":
+                return False
+            f = poses.frames[m]
+            if not np.allclose([t.transform.translation.x, t.transform.translation.y], f[:2, 2] / 1000.0, atol=1e-6):
+                return False
+        return True
+
+    wait_for(tf_matches, 15.0, interval=0.05, what="/tf matching the library's FK")
+    by_child = {t.child_frame_id: t for t in tf["tf"].transforms}
+
+    def world(child: str) -> tuple[float, float, float]:
+        x = y = yaw = 0.0
+        chain = []
+        while child in by_child:
+            chain.append(by_child[child])
+            child = by_child[child].header.frame_id
+        for t in reversed(chain):
+            tx, ty = t.transform.translation.x, t.transform.translation.y
+            x, y = x + math.cos(yaw) * tx - math.sin(yaw) * ty, y + math.sin(yaw) * tx + math.cos(yaw) * ty
+            yaw += 2.0 * math.atan2(t.transform.rotation.z, t.transform.rotation.w)
+        return x, y, yaw
+
+    for a, ea, b, eb in [(1, 1, 2, 2), (1, 2, 3, 3)]:  # the L's latched connections
+        pa, pb = world(f"module_{a}/P{ea}"), world(f"module_{b}/P{eb}")
+        assert math.hypot(pa[0] - pb[0], pa[1] - pb[1]) < 1e-6, (a, b, pa, pb)
+        assert abs(math.remainder(pa[2] - pb[2] - math.pi, 2 * math.pi)) < 1e-6, (a, b, pa, pb)
+    assert processes.log_text("kinematics").count(line) == 1, processes.log_text("kinematics")
+    # a real change (M2–M3 latched) is logged
+    cfg_pub.publish(configuration_to_msg(config.with_thetas({m: D(120) for m in (1, 2, 3)})
+                                         .connect(Connection(2, 1, 3, 0))))
+    wait_for(lambda: processes.log_text("kinematics").count(line) == 2, 10.0, what="the change logged")
+    assert "1 loops" in processes.log_text("kinematics").split(line)[-1].splitlines()[0]
+
+
+def test_node_runs_without_tf2_msgs(processes, ros_node, tmp_path):
+    """Where tf2_msgs is absent (wheels without the ros2 tools), the node says so once and
+    publishes everything else."""
+    import os
+
+    env = {"PYTHONPATH": os.pathsep.join(p for p in os.environ.get("PYTHONPATH", "").split(os.pathsep)
+                                         if p and not (Path(p) / "tf2_msgs").exists())}
+    inbox = Inbox(ros_node)
+    cfg_pub = ros_node.node.create_publisher(FleetConfiguration, "/rhomorph/configuration", LATCHED)
+    cfg_pub.publish(configuration_to_msg(paper_l()))
+    processes.start("kinematics", [executable("rhomorph_kinematics", "kinematics")], env=env)
+    wait_for(lambda: inbox.get("/rhomorph/module_poses"), 30.0, what="poses without tf2_msgs")
+    text = processes.log_text("kinematics")
+    assert text.count("tf2_msgs is not installed: no /tf") == 1, text
+    assert "Traceback" not in text
