@@ -31,8 +31,12 @@ def assert_stopped(launch: Any) -> None:
     """The launch and every node it started are gone within the SIGINT deadline (how cleanly:
     test_sigint_stops_the_launch_cleanly_in_repeated_trials)."""
     launch.interrupt(whole_group=False)
-    assert len(re.findall(r"process started with pid", launch.text())) == len(
-        re.findall(r"process has (finished cleanly|died)", launch.text())), launch.text()[-4000:]
+    text = launch.text()
+    assert len(re.findall(r"process started with pid", text)) == len(
+        re.findall(r"process has (finished cleanly|died)", text)), text[-4000:]
+    # bug 14.6: the stop is not a lost link, and nothing logs through a dead rosout
+    stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
+    assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
 
 
 def assert_clean_stop(rc: int, text: str, nodes: int) -> None:

@@ -260,3 +260,6 @@ def test_launch_stops_on_sigint(graph3: Graph) -> None:
     text = graph3.launch.text()
     assert len(re.findall(r"process started with pid", text)) == 4, text[-4000:]
     assert len(re.findall(r"process has (finished cleanly|died)", text)) == 4, text[-4000:]
+    # bug 14.6: the stop is not a lost link, and nothing logs through a dead rosout
+    stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
+    assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]

@@ -81,6 +81,8 @@ class FleetProcess:
             link = GatewayLink(gw.name, port_candidates(gw, ports_file, ""),
                                link_config(params, gw.baud), logger=self.manager.get_logger())
             self.links[gw.name] = link
+            # the links stop the moment the context does (SIGINT), before the peer vanishes
+            self.manager.context.on_shutdown(link.stop_async)
             for mid in gw.modules:
                 drv = ModuleDriver(link, mid, calibration_overrides(self.config.calibration_of(mid), mid),
                                    context=context)

@@ -47,6 +47,7 @@ class LinkConfig:
     backoff_initial_s: float = 0.1
     backoff_max_s: float = 2.0
     telemetry_period_ms: int = 20
+    stop_grace_s: float = 0.2      # a loss followed by our own stop within this is the stop
 
 
 @dataclass
@@ -113,6 +114,12 @@ class GatewayLink:
     def start(self) -> None:
         """Start the I/O thread (it connects, and reconnects, on its own)."""
         self._thread.start()
+
+    def stop_async(self) -> None:
+        """Ask the I/O thread to stop, at once (safe on the rclpy context's shutdown, i.e. from
+        the SIGINT handler): a peer that goes away from now on is our stop, not a lost link."""
+        self._stop.set()
+        self._wake.set()
 
     def close(self, timeout: float = 2.0) -> None:
         """Stop the I/O thread and close the port; pending commands fail."""
@@ -417,7 +424,11 @@ class GatewayLink:
                         t_request if t_request is not None else math.nan, kind=type(body).__name__)
 
     def _disconnect(self, why: str) -> None:
-        if self.connected.is_set():
+        # Bug 14.6: at every stop the peer (the fake hardware of the same launch; a gateway
+        # whose USB goes with the same Ctrl-C) closes its end together with us, and "link lost
+        # ... reconnecting" was logged through an already invalid rosout. A loss our own stop
+        # follows within stop_grace_s is that stop: no warning, no reconnect.
+        if self.connected.is_set() and not self._stop.wait(self.config.stop_grace_s):
             self.stats.disconnects += 1
             self._log.warning(f"gateway {self.name}: link lost ({why}); reconnecting")
         self.connected.clear()
