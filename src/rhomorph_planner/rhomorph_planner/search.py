@@ -186,6 +186,11 @@ class Search:
         return self._result(outcome, [], None, False, bound, states, msg)
 
     def _exhausted(self, states: int, first_moves: int) -> SearchResult:
+        if self.generator.max_gap is not None:
+            # only local moves were tried: running out of them proves nothing
+            return self._result(TIMEOUT, [], None, False, 1, states,
+                                f"no sequence found among the local moves after {states} states "
+                                "(not a proof: longer-range moves were not tried)")
         if first_moves == 0:
             s = self.generator.stats
             return self._result(NO_LEGAL_MOVE, [], None, False, 0, 1,

@@ -165,3 +165,41 @@ def test_release_by_either_end_turns_no_legal_move_into_a_plan() -> None:
     assert step.child == 3 and step.releasing_module == 2
     assert reachable(config)[0] == 1
     assert reachable(config, generator=MoveGenerator(wide))[0] == 2
+
+
+def test_loops_never_open_every_release_is_a_bridge() -> None:
+    """The research finding (README): a move can only release a bridge (the morph back restores
+    every θ, so any other released pair would still coincide and re-latch), so a latched loop
+    never opens and the cycle count m − n + 1 never decreases along any move."""
+    import networkx as nx
+
+    def cycles(config) -> int:
+        return len(config.connections) - len(config.modules) + 1
+
+    mu, hand = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    first = Planner().plan(mu, hand[:1])      # M4.P0-M7.P1 latched by itself: a 4-loop
+    start = first.final
+    assert cycles(start) == 1
+    gen = MoveGenerator()
+    seen, frontier, moves = set(), [(start, first.final_parents)], 0
+    loop_releases = 0
+    while frontier and len(seen) < 6:
+        config, parents = frontier.pop()
+        for pair, step in gen.moves(config, parents):
+            moves += 1
+            g = config.graph()
+            bridges = {frozenset(b) for b in nx.bridges(nx.Graph(g))}
+            assert frozenset((pair.disconnect.module_a, pair.disconnect.module_b)) in bridges
+            assert cycles(step.after) >= cycles(config)
+            # the plain dry run refuses the same connect with any release inside a loop
+            for other in sorted(config.connections):
+                if frozenset((other.module_a, other.module_b)) in bridges:
+                    continue
+                loop_releases += 1
+                with pytest.raises(PlanningError):
+                    Planner().morphpivoting(0, config, parents, Pair(pair.connect, other))
+            key = (tuple(sorted(cells_of(step.after).items())), step.after.connections)
+            if key not in seen:
+                seen.add(key)
+                frontier.append((step.after, step.parents))
+    assert moves >= 6 and loop_releases >= 6
