@@ -34,15 +34,15 @@ ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
-from rhomorph_kinematics import lattice  # noqa: E402
-from rhomorph_kinematics.configuration import Configuration, Connection  # noqa: E402
+from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_planner.algorithm import Pair, Planner, tree_parents
+from rhomorph_planner.errors import PlanningError
+from rhomorph_planner.moves import MoveGenerator
+from rhomorph_planner.persistence import load_configuration
+from rhomorph_planner.search import FOUND, cells_of, plan_to_target, state_key
+from rhomorph_planner.target import EXACT, TRANSLATE, TargetShape, load_target
 
-from rhomorph_planner.algorithm import Pair, Planner, tree_parents  # noqa: E402
-from rhomorph_planner.errors import PlanningError  # noqa: E402
-from rhomorph_planner.moves import MoveGenerator  # noqa: E402
-from rhomorph_planner.persistence import load_configuration  # noqa: E402
-from rhomorph_planner.search import FOUND, cells_of, plan_to_target, state_key  # noqa: E402
-from rhomorph_planner.target import EXACT, TRANSLATE, TargetShape, load_target  # noqa: E402
+from rhomorph_kinematics import lattice
 
 CONFIG = ROOT / "src" / "rhomorph_bringup" / "config"
 

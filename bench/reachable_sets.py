@@ -19,12 +19,12 @@ ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
-from rhomorph_kinematics import lattice  # noqa: E402
-from rhomorph_kinematics.configuration import load_fleet_file  # noqa: E402
+from rhomorph_kinematics.configuration import load_fleet_file
+from rhomorph_planner.algorithm import Planner, PlannerSettings, tree_parents
+from rhomorph_planner.moves import MoveGenerator
+from rhomorph_planner.search import cells_of, state_key
 
-from rhomorph_planner.algorithm import Planner, PlannerSettings, tree_parents  # noqa: E402
-from rhomorph_planner.moves import MoveGenerator  # noqa: E402
-from rhomorph_planner.search import cells_of, state_key  # noqa: E402
+from rhomorph_kinematics import lattice
 
 
 def fleets() -> dict:

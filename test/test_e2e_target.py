@@ -11,10 +11,17 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from ros_testing import ProcessGroup, RosTestNode, wait_for
-from test_e2e_support import (CONFIG_DIR, Probe, camera_centres_mm, cells, settle,
-                              start_hardware, start_planner, write_fleet)
+from test_e2e_support import (
+    CONFIG_DIR,
+    Probe,
+    camera_centres_mm,
+    cells,
+    settle,
+    start_hardware,
+    start_planner,
+    write_fleet,
+)
 
 PLANNING, MORPH = 0, 1
 
@@ -142,6 +149,7 @@ def test_bad_and_unreachable_targets_abort_with_their_codes_and_move_nothing(
 def test_cancel_during_planning_and_during_execution(processes: ProcessGroup,
                                                      ros_node: RosTestNode, tmp_path: Path) -> None:
     from action_msgs.msg import GoalStatus
+
     from rhomorph_msgs.action import Reconfigure
 
     fleet = CONFIG_DIR / "mu_seven.yaml"

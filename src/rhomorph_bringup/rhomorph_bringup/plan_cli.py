@@ -16,7 +16,6 @@ import sys
 from pathlib import Path
 
 import yaml
-
 from rhomorph_planner.algorithm import PlannerSettings
 from rhomorph_planner.errors import PlannerError
 from rhomorph_planner.persistence import load_configuration

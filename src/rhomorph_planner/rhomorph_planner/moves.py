@@ -50,13 +50,13 @@ from dataclasses import dataclass, field
 
 import networkx as nx
 import numpy as np
-
-from rhomorph_kinematics import ik, lattice
-from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics.collision import overlapping_pairs
 from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_kinematics.constants import THETA_LATTICE, THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree
+
+from rhomorph_kinematics import errors as kerr
+from rhomorph_kinematics import ik, lattice
 
 from .algorithm import LATTICE_THETA, Pair, Planner, PlannerSettings, StepPlan, describe
 from .errors import ErrorCode, PlanningError

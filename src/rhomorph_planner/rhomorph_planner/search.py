@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import heapq
 import itertools
+import math
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -101,7 +102,7 @@ class Search:
                  progress: Callable[[int, int], None] | None = None,
                  progress_period_s: float = 0.2, generator: MoveGenerator | None = None,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        if not deadline_s > 0.0 or deadline_s != deadline_s:
+        if not deadline_s > 0.0 or math.isnan(deadline_s):
             raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
         if method not in ("auto", "bfs", "greedy"):
             raise TargetError(f"search method {method!r} is not auto, bfs or greedy")
@@ -141,8 +142,7 @@ class Search:
 
     def _moves(self, config: Configuration, parents: Parents, states: int):
         stop = self._check
-        for pair, step in self.generator.moves(config, parents, should_stop=lambda: stop(states)):
-            yield pair, step
+        yield from self.generator.moves(config, parents, should_stop=lambda: stop(states))
 
     # ------------------------------------------------------------------ run
     def run(self) -> SearchResult:
@@ -152,12 +152,9 @@ class Search:
             plan = Plan(initial=self.config, steps=(), initial_parents=self.parents)
             return self._result(FOUND, [], plan, True, 0, 1,
                                 "the fleet already forms the target: nothing to do")
-        try:
-            if self.method == "bfs":
-                return self._bfs()
-            return self._greedy()
-        except PlannerError:
-            raise
+        if self.method == "bfs":
+            return self._bfs()
+        return self._greedy()
 
     def _result(self, outcome: str, pairs: list[Pair], plan: Plan | None, proven: bool,
                 bound: int, states: int, message: str) -> SearchResult:

@@ -36,7 +36,6 @@ from pathlib import Path
 from typing import Any
 
 import yaml
-
 from rhomorph_kinematics.configuration import Configuration
 
 from .errors import ErrorCode, PlanningError
