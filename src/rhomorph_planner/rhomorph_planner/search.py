@@ -216,6 +216,12 @@ class Search:
         try:
             while frontier:
                 self.best_depth = depth
+                # every plan of `depth` steps was looked at: prove first the moves whose lattice
+                # landing already forms the target (the last layer then costs no expansion)
+                hit = self._goal_first(nodes, frontier)
+                if hit is not None:
+                    pairs = self._path(nodes, hit)
+                    return self._found(pairs, len(pairs), len(nodes), True)
                 nxt = []
                 for key in frontier:
                     config, parents, _, _ = nodes[key]
@@ -239,6 +245,28 @@ class Search:
             # every plan of `depth` steps or fewer was looked at and none ends in the target
             return self._stopped(stop.outcome, len(nodes), depth + 1)
         return self._exhausted(len(nodes), first_moves)
+
+    def _goal_first(self, nodes: dict, frontier: list[StateKey]) -> StateKey | None:
+        """A child of the frontier that forms the target, proven by the dry run, or None."""
+        gen = self.generator
+        for key in frontier:
+            config, parents, _, _ = nodes[key]
+            self._check(len(nodes))
+            tree = gen.planner._build(config, parents)
+            for pair in gen.candidates(config, tree):
+                if not self.target.matches(gen.predicted_cells(config, pair)):
+                    continue
+                gen.stats.candidates += 1
+                try:
+                    step = gen.planner.morphpivoting(0, config, parents, pair)
+                except PlanningError:
+                    continue
+                gen.stats.accepted += 1
+                if self.target.matches(cells_of(step.after)):
+                    k = state_key(step.after, step.parents)
+                    nodes.setdefault(k, (step.after, step.parents, key, pair))
+                    return k
+        return None
 
     def _greedy(self) -> SearchResult:
         """Lazy best-first: candidates are queued by the heuristic of the cells `predict` says

@@ -79,7 +79,8 @@ def test_mu_to_f_from_the_shape_is_one_subtree_pivot_shorter_than_the_hand_plan(
     # re-proven by the plain dry run, and it ends in the F
     plan = Planner().plan(config, res.pairs)
     assert sorted(cells_of(plan.final).values()) == sorted(target.cells)
-    assert res.code == ErrorCode.NONE and res.states_searched > 2
+    assert res.code == ErrorCode.NONE and res.states_searched >= 2
+    assert res.stats['candidates'] < 10  # the landing that forms the F is proven first
 
 
 def test_already_there_is_zero_steps() -> None:
@@ -103,7 +104,7 @@ def test_a_fleet_without_any_legal_move_says_so() -> None:
 
 def test_deadline_ends_the_search_with_a_lower_bound() -> None:
     config, _ = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
-    target = load_target(CONFIG_DIR / "mu_to_f_target.yaml")
+    target = parse_target({"rows": "#######", "placement": "rigid"})   # never reached
     ticks = itertools.count()
     res = Search(config, target, deadline_s=5.0, clock=lambda: float(next(ticks))).run()
     assert res.outcome == TIMEOUT and res.code == ErrorCode.PLANNING_TIMEOUT
@@ -112,7 +113,7 @@ def test_deadline_ends_the_search_with_a_lower_bound() -> None:
 
 def test_cancel_and_progress_callbacks() -> None:
     config, _ = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
-    target = load_target(CONFIG_DIR / "mu_to_f_target.yaml")
+    target = parse_target({"rows": "#######", "placement": "rigid"})   # never reached
     seen = []
     res = Search(config, target, cancel=lambda: len(seen) >= 3,
                  progress=lambda n, d: seen.append((n, d)), progress_period_s=0.0).run()
