@@ -18,7 +18,7 @@ import numpy as np
 from rhomorph_kinematics import collision, contacts, ik, lattice, mechanics
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
-from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.constants import THETA_LATTICE, THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree, connection_residual
 
 from .errors import ErrorCode, PlanningError
@@ -254,8 +254,10 @@ class Planner:
         sigma_before = tree_c.forward(goal_thetas).sigma
         sigma_after = tree_r.forward(goal_thetas).sigma
 
-        # Morph back: restore the θ of the modules that moved; prove that path too.
-        back = {m: start[m] for m in targets}
+        # Morph back: the modules that moved return to the lattice θ if they sit on lattice
+        # cells (bug 14.7: after a cancelled morph they hold another θ, and "restore the start"
+        # kept them off the lattice), else to their θ at the start; prove that path too.
+        back = {m: THETA_LATTICE if config.modules[m].cell is not None else start[m] for m in targets}
         back_thetas = dict(goal_thetas)
         back_thetas.update(back)
         self._check_range(index, "morph back", back_thetas)

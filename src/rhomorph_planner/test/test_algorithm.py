@@ -171,3 +171,12 @@ def test_the_dry_run_checks_the_cable_path_the_servos_drive() -> None:
         Planner(PlannerSettings(loop_tol_mm=2.0)).plan(config, pairs)
     assert err.value.code == ErrorCode.UNREACHABLE
     assert "step 2" in str(err.value) and "M4 P0 – M7 P1" in str(err.value) and "torn open" in str(err.value)
+
+
+def test_after_a_cancelled_morph_the_morph_back_returns_to_the_lattice_theta() -> None:
+    """Bug 14.7: a cancelled morph leaves the modules holding where they were (here 105°, on
+    their lattice cells); the next goal's morph back went to that held θ, not to the lattice θ,
+    so the fleet never came back onto the lattice."""
+    held = with_theta_deg(three(), m1=105.0, m2=105.0, m3=105.0)
+    (step,) = Planner().plan(held, [PAIR_A]).steps
+    assert {m: round(math.degrees(t), 6) for m, t in step.back_targets.items()} == {1: 90.0, 2: 90.0, 3: 90.0}
