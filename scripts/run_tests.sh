@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Run every test of every package and the workspace tests in one pytest session.
+# ruff + mypy (scripts/lint.sh), then every test of every package and the workspace tests in one
+# pytest session; fails if either fails.
 set -uo pipefail
 cd "$(dirname "$0")/.."
 . scripts/env.sh
@@ -7,7 +8,10 @@ dirs=()
 for d in src/*/test test; do
   [ -d "$d" ] && dirs+=("$d")
 done
+scripts/lint.sh
+lint_rc=$?
 python -m pytest "${dirs[@]}" "$@"
 rc=$?
 # pytest's 5 means "no test collected": that is a failure for us, not a pass.
+[ $rc = 0 ] && rc=$lint_rc
 exit $rc

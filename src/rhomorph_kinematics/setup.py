@@ -15,7 +15,8 @@ setup(
     zip_safe=True,
     maintainer="RhoMorph developers",
     maintainer_email="dev@rhomorph.invalid",
-    description="Kinematic model of RhoMorph modules: geometry, kinematic tree, loop constraints, morph IK, mechanics; and the kinematics node.",
+    description="Kinematic model of RhoMorph modules: geometry, kinematic tree, loop constraints, morph IK, "
+                "mechanics; and the kinematics node.",
     license="Apache-2.0",
     tests_require=["pytest"],
     entry_points={

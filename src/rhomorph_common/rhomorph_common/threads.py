@@ -1,6 +1,8 @@
-"""Threads serving rclpy entities (and received_monotonic, the reception time of a message). CommandThread: a fixed set of subscriptions (the drivers'
-commands, the planner's telemetry) from one static wait set. SpinThread: an executor in a
-background thread that can be stopped safely. PeriodicThread: a periodic callback that keeps
+"""Threads serving rclpy entities (and received_monotonic, the reception time of a message).
+
+CommandThread: a fixed set of subscriptions (the drivers' commands, the planner's telemetry)
+from one static wait set. SpinThread: an executor in a background thread that can be stopped
+safely. PeriodicThread: a periodic callback that keeps
 the executor asleep.
 
 Why not an rclpy executor: on every wake-up an executor rebuilds its wait set in Python from

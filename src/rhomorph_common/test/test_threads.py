@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import pytest
+from rclpy.context import Context
 
 
-def _wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
+def _wait(pred: Callable[[], object], timeout: float) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
         if pred():
@@ -17,7 +20,7 @@ def _wait(pred, timeout: float) -> bool:  # type: ignore[no-untyped-def]
     return pred()
 
 
-def _publish_numbers(pub, got: list, n: int) -> None:  # type: ignore[no-untyped-def, type-arg]
+def _publish_numbers(pub: Any, got: list[Any], n: int) -> None:
     """Once the thread's subscription is matched: publish Int32 0..n-1, wait for n callbacks."""
     from std_msgs.msg import Int32
 
@@ -29,7 +32,7 @@ def _publish_numbers(pub, got: list, n: int) -> None:  # type: ignore[no-untyped
 
 
 @pytest.fixture
-def ros_context():  # type: ignore[no-untyped-def]
+def ros_context() -> Iterator[Context]:
     import rclpy
 
     ctx = rclpy.Context()
@@ -58,7 +61,7 @@ def _fifo_permitted(priority: int) -> bool:
     return ok[0]
 
 
-def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_command_thread_runs_real_time_when_permitted_and_delivers_either_way(ros_context: Context) -> None:
     import os
 
     import rclpy
@@ -126,7 +129,7 @@ def test_command_thread_stays_normal_when_real_time_is_refused() -> None:
     assert scheduling.startswith("normal (SCHED_FIFO 7 refused") and "rtprio" in scheduling
 
 
-def test_command_thread_delivers_each_message_once_with_reception_time(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_command_thread_delivers_each_message_once_with_reception_time(ros_context: Context) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int32
@@ -164,7 +167,7 @@ def test_command_thread_delivers_each_message_once_with_reception_time(ros_conte
     node.destroy_node()
 
 
-def test_command_thread_stops_on_context_shutdown(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_command_thread_stops_on_context_shutdown(ros_context: Context) -> None:
     import rclpy
     from std_msgs.msg import Int32
 
@@ -181,7 +184,7 @@ def test_command_thread_stops_on_context_shutdown(ros_context) -> None:  # type:
     assert _wait(lambda: not commands._thread.is_alive(), 5.0)
 
 
-def test_command_thread_refuses_a_subscription_an_executor_would_also_take(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_command_thread_refuses_a_subscription_an_executor_would_also_take(ros_context: Context) -> None:
     import rclpy
     from std_msgs.msg import Int32
 
@@ -204,7 +207,7 @@ def test_received_monotonic_falls_back_to_now_without_a_reception_time() -> None
     assert 0.04 < time.monotonic() - t < 0.2
 
 
-def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_spin_thread_serves_callbacks_and_stops_before_the_executor_shuts_down(ros_context: Context) -> None:
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from std_msgs.msg import Int32
@@ -257,7 +260,7 @@ def test_periodic_thread_ticks_at_its_period_and_does_not_burst_after_a_stall() 
     assert periodic.ticks == len(times)
 
 
-def test_periodic_thread_survives_a_failing_tick_and_stops_with_its_context(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_periodic_thread_survives_a_failing_tick_and_stops_with_its_context(ros_context: Context) -> None:
     from rhomorph_common.threads import PeriodicThread
 
     calls: list[int] = []

@@ -506,7 +506,7 @@ def decode_radio(payload: bytes) -> tuple[MsgType, int, Body] | None:
 def max_command_frame_len() -> int:
     """Longest PC -> gateway frame on the wire (leading delimiter, encoded frame, trailing delimiter) [bytes]."""
     return 1 + max(len(encode_frame(0xFFFF, 0xFFFF, b)) for b in (
-        Ping(), ServoTarget(-(2 ** 31), 0xFFFF), MagnetCmd((MagnetAction.RELEASE,) * 4),  # type: ignore[arg-type]
+        Ping(), ServoTarget(-(2 ** 31), 0xFFFF), MagnetCmd((MagnetAction.RELEASE,) * 4),
         TelemetryRate(0xFFFF)))
 
 

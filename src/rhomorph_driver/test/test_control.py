@@ -60,9 +60,10 @@ def test_targets_outside_the_range_are_refused(theta: float) -> None:
         validate_theta_target(theta)
 
 
-def _closed_loop(targets: list[float], slack: float = 1500.0, seed: int = 3, cal: Calibration = Calibration(),
+def _closed_loop(targets: list[float], slack: float = 1500.0, seed: int = 3, cal: Calibration | None = None,
                  period: float = 0.02) -> list[tuple[float, float, float]]:
     """Drive a simulated module through `targets`; return (target, true θ, measured θ) at each settle."""
+    cal = cal or Calibration()
     mod = SimModule(1, D(90), cal, PhysicsParams(slack_counts=slack), random.Random(seed), servo_zero=12345.0)
     ctl = ThetaController()
     t = 0.0

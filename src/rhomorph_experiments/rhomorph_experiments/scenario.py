@@ -19,7 +19,8 @@ import math
 import sys
 import threading
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 from pathlib import Path
 
 import yaml
@@ -49,7 +50,7 @@ class FleetClient:
         self.modules = modules
         self.published: dict[str, int] = {}
         self._lock = threading.Lock()
-        self.telemetry: dict[int, object] = {}
+        self.telemetry: dict[int, Any] = {}
         self.latches: set[tuple[int, int, int, int]] | None = None
         self.servo = {m: self.node.create_publisher(ServoCommand, f"/rhomorph/module_{m}/servo_command",
                                                     COMMAND_QOS) for m in modules}
@@ -64,11 +65,11 @@ class FleetClient:
         with self._lock:
             self.telemetry[module] = msg
 
-    def _on_latches(self, msg: object) -> None:
+    def _on_latches(self, msg: Any) -> None:
         with self._lock:
-            self.latches = {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}  # type: ignore[attr-defined]
+            self.latches = {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}
 
-    def wait(self, pred, timeout_s: float, what: str, procs: ProcessGroup) -> None:  # type: ignore[no-untyped-def]
+    def wait(self, pred: Callable[[], object], timeout_s: float, what: str, procs: ProcessGroup) -> None:
         """Poll `pred` until true; ScenarioError after `timeout_s` or if a process died."""
         deadline = time.monotonic() + timeout_s
         while not pred():
@@ -95,7 +96,7 @@ class FleetClient:
         with self._lock:
             for m, tgt in targets.items():
                 tel = self.telemetry.get(m)
-                if tel is None or not abs(tel.target_theta - tgt) < 1e-6 or not tel.target_reached:  # type: ignore[attr-defined]
+                if tel is None or not abs(tel.target_theta - tgt) < 1e-6 or not tel.target_reached:
                     return False
         return True
 
@@ -122,7 +123,7 @@ class FleetClient:
                 if tel is None:
                     return False
                 for e, state in edges.items():
-                    if bool(tel.magnets[e]) != (state == "hold"):  # type: ignore[attr-defined]
+                    if bool(tel.magnets[e]) != (state == "hold"):
                         return False
         return True
 
@@ -136,7 +137,7 @@ class FleetClient:
         self._bg.close()
 
 
-def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log) -> None:  # type: ignore[no-untyped-def]
+def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log: Callable[[str], None]) -> None:
     """Execute the steps with a deadline on every wait."""
     for st in steps:
         if st.label:
@@ -166,7 +167,7 @@ def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log) 
 
 
 def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: float, seed: int,
-            log) -> Path:  # type: ignore[no-untyped-def]
+            log: Callable[[str], None]) -> Path:
     """One recorded run on fake hardware; returns the bag directory."""
     run_dir = out / name
     (run_dir / "logs").mkdir(parents=True, exist_ok=False)
@@ -205,7 +206,7 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
     return bag
 
 
-def run_reconfig(out: Path, log) -> Path:  # type: ignore[no-untyped-def]
+def run_reconfig(out: Path, log: Callable[[str], None]) -> Path:
     """μ -> F through the planner: the demo (`demo.run_demo`), recorded; returns the bag."""
     from rhomorph_planner.client import ClientError, format_result
 

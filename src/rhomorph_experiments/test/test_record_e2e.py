@@ -108,7 +108,7 @@ def test_sigkill_leaves_a_readable_bag_and_reindex_recovers_the_rest(processes: 
     bag = tmp_path / "bag"
     rec = _start_recorder(processes, ["--all", "--flush-interval", "0.2", "--max-bag-duration", "1",
                                       "-o", str(bag)])
-    pub = _publish(processes, modules=8, rate=50, duration=30)
+    _publish(processes, modules=8, rate=50, duration=30)
 
     def active_file_has_flushed_messages() -> bool:
         files = sorted(bag.glob("bag_*.mcap"), key=lambda p: int(p.stem.split("_")[-1]))

@@ -87,7 +87,7 @@ def configuration_from_lattice(
 ) -> Configuration:
     """Build a validated configuration at θ = 90° from cells (and every adjacent pair latched by default)."""
     orientations = orientations or {}
-    mods = {i: ModuleSpec(i, THETA_LATTICE, tuple(c), orientations.get(i, 0)) for i, c in cells.items()}
+    mods = {i: ModuleSpec(i, THETA_LATTICE, (c[0], c[1]), orientations.get(i, 0)) for i, c in cells.items()}
     conns = lattice_connections(mods) if connections is None else connections
     root = min(mods) if root is None else root
     return Configuration(mods, conns, root, root_edge, name=name).validate()

@@ -7,7 +7,6 @@ from numpy.testing import assert_allclose
 from rhomorph_msgs import msg as rm
 
 from rhomorph_kinematics import conversions as cv
-from rhomorph_kinematics.configuration import Connection
 from rhomorph_kinematics.errors import EdgeAlreadyLatchedError, InvalidRootError, ThetaOutOfRangeError, UnknownModuleError
 from rhomorph_kinematics.lattice import configuration_from_lattice
 from rhomorph_kinematics.tree import KinematicTree

@@ -123,7 +123,8 @@ def test_serial_chain_paper_fig_a():
         expected = expected @ edge_transform(2, th[m])
     assert_allclose(p.frames[3], expected, atol=1e-9)
     # end module's E1–E2 intersection (the point the paper measured) = V2 of M3
-    assert_allclose(p.vertices[3][2], (expected @ np.array([A_MM + 2 * A_MM * math.cos(th[3]), 2 * A_MM * math.sin(th[3]), 1]))[:2], atol=1e-9)
+    far = np.array([A_MM + 2 * A_MM * math.cos(th[3]), 2 * A_MM * math.sin(th[3]), 1])
+    assert_allclose(p.vertices[3][2], (expected @ far)[:2], atol=1e-9)
     assert t.order == [0, 1, 2, 3] and t.cut_connections == []
 
 

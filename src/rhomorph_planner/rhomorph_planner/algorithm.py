@@ -163,7 +163,8 @@ class Planner:
         tree = self.initialize_ktree(config, parents)
         initial_parents = tree_parents(tree)
         steps: list[StepPlan] = []
-        current, current_parents = config, initial_parents
+        current: Configuration = config
+        current_parents: Mapping[int, Connection | None] = initial_parents
         for index, pair in enumerate(pairs):
             step = self.morphpivoting(index, current, current_parents, pair)
             steps.append(step)

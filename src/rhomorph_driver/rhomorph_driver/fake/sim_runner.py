@@ -8,7 +8,6 @@ link tests and the benchmark.
 from __future__ import annotations
 
 import os
-import random
 import select
 import socket
 import threading
