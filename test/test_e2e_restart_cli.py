@@ -199,6 +199,11 @@ def test_bringup_starts_the_graph_and_stops_it_on_ctrl_c(tmp_path: Path,
         probe.wait_server(60.0)
         wait_for(lambda: len(probe.theta) == 3, 30.0, what="θ from the drivers")
         assert connections(probe.configuration) == A_START
+        # every node of the graph under /rhomorph (issue 14.7)
+        graph_nodes = {("fake_hardware", "/rhomorph"), ("fleet", "/rhomorph"), ("kinematics", "/rhomorph"),
+                       ("planner", "/rhomorph")}
+        wait_for(lambda: graph_nodes <= set(ros_node.node.get_node_names_and_namespaces()), 20.0,
+                 what=f"the nodes {sorted(graph_nodes)}")
         dry = probe.run(A, dry_run=True, timeout=30.0)
         assert dry.success and "nothing moved" in dry.error_msg
         os.killpg(proc.pid, signal.SIGINT)

@@ -25,8 +25,8 @@ def _declared_params() -> dict[tuple[str, str], set[str]]:
 
     return {("rhomorph_driver", "fake_hardware"): {p.name for p in SIM_PARAMS},
             ("rhomorph_driver", "fleet"): {p.name for p in LINK_PARAMS},
-            ("rhomorph_kinematics", "kinematics"): set(KinematicsNode.PARAMETERS),
-            ("rhomorph_planner", "planner"): set(PARAMS)}
+            ("rhomorph_kinematics", "kinematics"): {p.name for p in KinematicsNode.PARAMETERS},
+            ("rhomorph_planner", "planner"): {p.name for p in PARAMS}}
 
 
 def _calls(tree: ast.AST, name: str) -> list[ast.Call]:
@@ -45,27 +45,63 @@ def test_there_are_launch_files_and_they_are_installed() -> None:
         assert (share / f.name).read_text() == f.read_text()
 
 
-@pytest.mark.parametrize("path", FILES, ids=[f.name for f in FILES])
-def test_launch_file_nodes_arguments_and_parameters(path: Path) -> None:
+def _arguments(tree: ast.Module) -> list[tuple[str, ast.expr, ast.expr]]:
+    """(name, default, description) of the ARGUMENTS table."""
+    table = next(n.value for n in tree.body if isinstance(n, ast.Assign)
+                 and any(getattr(t, "id", "") == "ARGUMENTS" for t in n.targets))
+    assert isinstance(table, ast.Tuple)
+    out = []
+    for entry in table.elts:
+        assert isinstance(entry, ast.Tuple) and len(entry.elts) == 3, ast.dump(entry)
+        name, default, description = entry.elts
+        out.append((ast.literal_eval(name), default, description))
+    return out
+
+
+def test_the_launch_file_declares_every_argument_with_a_description_and_starts_the_graph() -> None:
+    path = LAUNCH_DIR / "fleet.launch.py"
     tree = ast.parse(path.read_text(), filename=str(path))
-    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description"
-               for n in tree.body)
-    declared_args = {ast.literal_eval(c.args[0]) for c in _calls(tree, "DeclareLaunchArgument")}
-    used_args = {ast.literal_eval(c.args[0]) for c in _calls(tree, "LaunchConfiguration")}
-    assert used_args <= declared_args, used_args - declared_args
+    assert any(isinstance(n, ast.FunctionDef) and n.name == "generate_launch_description" for n in tree.body)
+    args = _arguments(tree)
+    names = [a[0] for a in args]
+    assert names[0] == "use_fake_hardware" and {"fleet_file", "state_file", "ports_file"} <= set(names)
+    for name, default, description in args:
+        text = ast.unparse(description)
+        assert len(text) > 20, f"launch argument {name} has no real description: {text}"
+    use_fake_default = next(d for n, d, _ in args if n == "use_fake_hardware")
+    assert ast.literal_eval(use_fake_default) == "false"  # a real fleet unless asked
+    assert _calls(tree, "DeclareLaunchArgument") and _calls(tree, "OpaqueFunction")
+    # the nodes come from the graph description, not from a list of their own
+    node = _calls(tree, "Node")
+    assert len(node) == 1 and ast.unparse(_kw(node[0], "package")) == "n.package"  # type: ignore[arg-type]
+    assert "graph.nodes(fake)" in path.read_text() and "graph.parameters(" in path.read_text()
+    # the fake default fleet file exists in the share directory
+    share = INSTALL / "rhomorph_bringup" / "share" / "rhomorph_bringup"
+    assert (share / "config" / "mu_seven.yaml").exists()
+
+
+def test_fake_fleet_launch_is_the_launch_file_with_fake_hardware() -> None:
+    path = LAUNCH_DIR / "fake_fleet.launch.py"
+    tree = ast.parse(path.read_text(), filename=str(path))
+    include = _calls(tree, "IncludeLaunchDescription")
+    assert len(include) == 1 and not _calls(tree, "Node")
+    assert "fleet.launch.py" in path.read_text()
+    launch_args = ast.unparse(_kw(include[0], "launch_arguments"))  # type: ignore[arg-type]
+    assert "'use_fake_hardware': 'true'" in launch_args
+
+
+@pytest.mark.parametrize("fake", [True, False], ids=["fake", "real"])
+def test_graph_nodes_are_installed_and_get_only_parameters_they_declare(fake: bool) -> None:
+    from rhomorph_bringup import graph
+
     params = _declared_params()
-    nodes = _calls(tree, "Node")
-    assert nodes
+    nodes = graph.nodes(fake)
+    assert [n.name for n in nodes] == (["fake_hardware"] if fake else []) + ["fleet", "kinematics", "planner"]
     for node in nodes:
-        pkg, exe = (ast.literal_eval(_kw(node, k)) for k in ("package", "executable"))  # type: ignore[arg-type]
+        pkg, exe = node.package, node.executable
         assert (INSTALL / pkg / "lib" / pkg / exe).exists(), f"{pkg}/{exe} is not installed"
-        for d in ast.walk(_kw(node, "parameters") or ast.List(elts=[])):
-            if isinstance(d, ast.Dict):
-                keys = {ast.literal_eval(k) for k in d.keys if k is not None}
-                assert keys <= params[(pkg, exe)], (exe, keys - params[(pkg, exe)])
-    # a default fleet file given as share/config/<name> exists there
-    for c in _calls(tree, "DeclareLaunchArgument"):
-        default = _kw(c, "default_value")
-        if isinstance(default, ast.Call) and getattr(default.func, "attr", "") == "join":
-            parts = [ast.literal_eval(a) for a in default.args[1:]]
-            assert (INSTALL / "rhomorph_bringup" / "share" / "rhomorph_bringup" / Path(*parts)).exists()
+        keys = set(graph.parameters(node, "fleet.yaml", fake, "ports.json", "state.yaml"))
+        assert keys <= params[(pkg, exe)], (exe, keys - params[(pkg, exe)])
+    planner = graph.parameters(graph.PLANNER, "fleet.yaml", fake)
+    assert planner["latch_source"] == ("ground_truth" if fake else "fk")
+    assert ("ports_file" in graph.parameters(graph.FLEET, "f", fake, "p")) == fake

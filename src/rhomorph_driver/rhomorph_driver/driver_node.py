@@ -29,7 +29,7 @@ from . import protocol as p
 from .control import Calibration, ControllerConfig, ThetaController, validate_theta_target
 from .diagnostics import module_level
 from .errors import CommandRejectedError
-from .link import GatewayLink
+from .link import CommandOutcome, GatewayLink
 from .params import LINK_PARAMS, MODULE_PARAMS
 
 
@@ -166,8 +166,8 @@ class ModuleDriver(Node):
         self._speed = self.controller.speed_counts(max_speed, self._theta)
         self._link.send(self.module_id, p.ServoTarget(servo, self._speed), self._on_done, t_request=t_in)
 
-    def _on_done(self, ok: bool, why: str) -> None:
-        if not ok and not why.startswith("superseded"):
+    def _on_done(self, outcome: CommandOutcome, why: str) -> None:
+        if outcome not in (CommandOutcome.ACKNOWLEDGED, CommandOutcome.SUPERSEDED):
             with self._lock:
                 self.commands_failed += 1
                 self._last_failure = why

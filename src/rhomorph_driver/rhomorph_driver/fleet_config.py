@@ -130,6 +130,18 @@ def load_driver_config(path: str | Path) -> DriverFleetConfig:
     return parse_driver_config(data, str(path))
 
 
+def fleet_slack_counts(path: str | Path) -> dict[int, float]:
+    """Cable slack [servo counts] per module from the fleet file (rhomorph_kinematics reads it,
+    for the planner too); FleetConfigError on a bad value."""
+    from rhomorph_kinematics.configuration import load_slack_counts
+    from rhomorph_kinematics.errors import KinematicsError
+
+    try:
+        return load_slack_counts(path)
+    except KinematicsError as err:
+        raise FleetConfigError(str(err)) from err
+
+
 def read_ports_file(path: str | Path) -> dict[str, str]:
     """Gateway name -> port URL written by fake_hardware (JSON); empty if the file does not exist yet."""
     try:

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import gc
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
@@ -20,22 +21,25 @@ from .control import Calibration
 from .diagnostics import chunks
 from .driver_node import ModuleDriver
 from .errors import DriverError, FleetConfigError
-from .fleet_config import DriverFleetConfig, load_driver_config
+from .fleet_config import DriverFleetConfig, fleet_slack_counts, load_driver_config
 from .link import GatewayLink, LinkConfig
 from .params import LINK_PARAMS
 from .ports import port_candidates, wait_ports_file
 
 
-def link_config(params: dict[str, object], baud: int) -> LinkConfig:
-    return LinkConfig(baud=baud, hello_timeout_s=float(params["hello_timeout_s"]),  # type: ignore[arg-type]
-                      ack_timeout_s=float(params["ack_timeout_s"]),  # type: ignore[arg-type]
-                      command_timeout_s=float(params["command_timeout_s"]),  # type: ignore[arg-type]
-                      telemetry_period_ms=int(params["telemetry_period_ms"]))  # type: ignore[call-overload]
+def link_config(params: Mapping[str, Any], baud: int) -> LinkConfig:
+    """The link's timing from the LINK_PARAMS values."""
+    return LinkConfig(baud=baud, hello_timeout_s=float(params["hello_timeout_s"]),
+                      ack_timeout_s=float(params["ack_timeout_s"]),
+                      command_timeout_s=float(params["command_timeout_s"]),
+                      telemetry_period_ms=int(params["telemetry_period_ms"]))
 
 
-def calibration_overrides(cal: Calibration, module_id: int) -> list[Parameter]:
-    """The parameters that give a driver node its module id and the fleet file's calibration."""
-    return [Parameter("module_id", value=module_id),
+def calibration_overrides(cal: Calibration, module_id: int, slack_counts: float | None = None) -> list[Parameter]:
+    """The parameters that give a driver node its module id and the fleet file's calibration
+    (and its cable slack, the value the planner's morph timing uses too)."""
+    slack = [] if slack_counts is None else [Parameter("slack_counts", value=float(slack_counts))]
+    return slack + [Parameter("module_id", value=module_id),
             Parameter("zero_offset_count", value=cal.zero_offset_count),
             Parameter("direction", value=cal.direction),
             Parameter("counts_per_turn", value=cal.counts_per_turn)]
@@ -59,13 +63,14 @@ class FleetProcess:
     def __init__(self, context: rclpy.context.Context | None = None) -> None:
         self.manager = Node("fleet", namespace="/rhomorph", context=context)
         params = declare(self.manager, LINK_PARAMS)
-        self.command_rt_priority = int(params["command_rt_priority"])  # type: ignore[call-overload]
+        self.command_rt_priority = int(params["command_rt_priority"])
         fleet_file = str(params["fleet_file"])
         if not fleet_file:
             raise FleetConfigError("parameter fleet_file is required")
         self.config: DriverFleetConfig = load_driver_config(fleet_file)
+        slack = fleet_slack_counts(fleet_file)
         ports_file = str(params["ports_file"])
-        wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),  # type: ignore[arg-type]
+        wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),
                         self.manager.get_logger())
 
         self.links: dict[str, GatewayLink] = {}
@@ -84,7 +89,7 @@ class FleetProcess:
             # the links stop the moment the context does (SIGINT), before the peer vanishes
             self.manager.context.on_shutdown(link.stop_async)
             for mid in gw.modules:
-                drv = ModuleDriver(link, mid, calibration_overrides(self.config.calibration_of(mid), mid),
+                drv = ModuleDriver(link, mid, calibration_overrides(self.config.calibration_of(mid), mid, slack[mid]),
                                    context=context)
                 self.drivers[mid] = drv
             link.add_telemetry_callback(self._route)

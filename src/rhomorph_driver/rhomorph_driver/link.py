@@ -23,6 +23,7 @@ import traceback
 from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from enum import Enum
 from typing import Any
 
 import serial
@@ -30,8 +31,25 @@ import serial
 from . import protocol as p
 from .link_stats import LinkStatistics, latency_bin, quantiles
 
+class CommandOutcome(Enum):
+    """How a queued command ended (the reason string beside it is for people)."""
+
+    ACKNOWLEDGED = "acknowledged"
+    SUPERSEDED = "superseded"  # dropped unwritten: a newer command of the same kind replaced it
+    REFUSED = "refused"        # the gateway answered NACK (not one it retries)
+    TIMED_OUT = "timed out"    # no acknowledgement / not delivered before its deadline
+    CLOSED = "closed"          # the link closed with the command pending
+    LINK_DOWN = "link down"    # not queued while the link is down: it would be stale when back
+    NOT_REPLAYED = "not replayed"  # in flight when the link or the gateway reset: never resent
+
+    @property
+    def ok(self) -> bool:
+        """The module has the command."""
+        return self is CommandOutcome.ACKNOWLEDGED
+
+
 TelemetryCallback = Callable[[int, p.Telemetry, float], None]
-DoneCallback = Callable[[bool, str], None]
+DoneCallback = Callable[[CommandOutcome, str], None]
 
 
 @dataclass
@@ -77,6 +95,7 @@ class GatewayLink:
         self._tx_lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
+        self._write_failed = threading.Event()  # a write failed: the I/O thread reconnects
         self._serial: serial.SerialBase | None = None
         self._decoder = p.Decoder()
         self._corrupt_base = 0
@@ -132,7 +151,7 @@ class GatewayLink:
             self._inflight.clear()
             self._queue.clear()
         for c in pend:
-            self._finish(c, False, "link closed")
+            self._finish(c, CommandOutcome.CLOSED, "link closed")
 
     def add_telemetry_callback(self, cb: TelemetryCallback) -> None:
         """Call `cb(module_id, telemetry, monotonic_rx_time)` from the I/O thread for every new telemetry."""
@@ -159,10 +178,10 @@ class GatewayLink:
         `t_request` (time.monotonic() when the request arrived) makes the link record the
         request -> frame written latency in stats.latencies_s.
 
-        `on_done(ok, reason)` is called from the I/O thread once acked, refused or timed out.
-        With `supersede`, a not-yet-written command of the same kind for the module is dropped
-        (a SERVO_HOLD also drops a SERVO_TARGET not yet written). While the link is down, a
-        command that is not `is_safe` fails at once (on_done in the caller's thread).
+        `on_done(outcome, reason)` is called from the I/O thread once acked, refused, superseded or
+        timed out. With `supersede`, a not-yet-written command of the same kind for the module is
+        dropped (a SERVO_HOLD also drops a SERVO_TARGET not yet written). While the link is down, a
+        command that is not `is_safe` fails at once (LINK_DOWN, on_done in the caller's thread).
         """
         with self._lock:
             cmd = self._new_pending(module, body, on_done, t_request)
@@ -178,11 +197,11 @@ class GatewayLink:
                     # the newer frame carries the older request too: its latency counts from the older one
                     if old.t_request == old.t_request and not old.t_request >= cmd.t_request:
                         cmd.t_request = old.t_request
-                    self._finish(old, False, "superseded by a newer command")
+                    self._finish(old, CommandOutcome.SUPERSEDED, "superseded by a newer command")
             if down is None:
                 self._queue.append(cmd)
         if down is not None:
-            self._finish(down, False, f"link down ({self.last_error or 'not connected'}): "
+            self._finish(down, CommandOutcome.LINK_DOWN, f"link down ({self.last_error or 'not connected'}): "
                                       "not queued, it would be stale when the link is back")
             return seq
         self._pump()
@@ -193,8 +212,8 @@ class GatewayLink:
         done = threading.Event()
         result: list[tuple[bool, str]] = []
 
-        def cb(ok: bool, why: str) -> None:
-            result.append((ok, why))
+        def cb(outcome: CommandOutcome, why: str) -> None:
+            result.append((outcome.ok, why))
             done.set()
 
         self.send(module, body, cb, supersede=False)
@@ -251,14 +270,14 @@ class GatewayLink:
                 out.append(c)
         return out
 
-    def _finish(self, cmd: _Pending, ok: bool, why: str) -> None:
-        if ok:
+    def _finish(self, cmd: _Pending, outcome: CommandOutcome, why: str) -> None:
+        if outcome.ok:
             self.stats.commands_acked += 1
         else:
             self.stats.commands_failed += 1
         if cmd.on_done is not None:
             try:
-                cmd.on_done(ok, why)
+                cmd.on_done(outcome, why)
             except Exception:  # a user callback must not kill the link
                 self._log.error(f"command callback failed: {traceback.format_exc()}")
 
@@ -294,6 +313,7 @@ class GatewayLink:
                         self.stats.direct_latencies_s.append(lat)
         except (serial.SerialException, OSError) as err:
             self.last_error = f"write failed: {err}"
+            self._write_failed.set()  # the I/O thread reconnects
             self._wake.set()
 
     def _close_port(self) -> None:
@@ -401,13 +421,13 @@ class GatewayLink:
                 p.BROADCAST_MODULE, p.TelemetryRate(self.config.telemetry_period_ms), self._on_rate_done))
         for c in dropped:
             self.stats.commands_dropped_on_reset += 1
-            self._finish(c, False, "gateway reset while in flight: not replayed")
+            self._finish(c, CommandOutcome.NOT_REPLAYED, "gateway reset while in flight: not replayed")
         self.epoch += 1
         self.connected.set()
         self._pump()
 
-    def _on_rate_done(self, ok: bool, why: str) -> None:
-        if ok:
+    def _on_rate_done(self, outcome: CommandOutcome, why: str) -> None:
+        if outcome.ok:
             self.rate_confirmed = True
         else:
             self.rate_confirmed = False
@@ -444,7 +464,7 @@ class GatewayLink:
         for c in pend:
             if not self.is_safe(c.body) and c.kind != "TelemetryRate":
                 self.stats.commands_dropped_on_reset += 1
-                self._finish(c, False, f"link lost ({why}): not replayed after the reconnect")
+                self._finish(c, CommandOutcome.NOT_REPLAYED, f"link lost ({why}): not replayed after the reconnect")
 
     def _run(self) -> None:
         backoff = self.config.backoff_initial_s
@@ -465,7 +485,8 @@ class GatewayLink:
             except (serial.SerialException, OSError, TypeError, AttributeError) as err:
                 self._disconnect(f"read failed: {err}")
                 continue
-            if self.last_error.startswith("write failed"):
+            if self._write_failed.is_set():
+                self._write_failed.clear()
                 self._disconnect(self.last_error)
                 continue
             now = time.monotonic()
@@ -500,7 +521,7 @@ class GatewayLink:
                 self.stats.ack_duplicates += 1
                 return
             if isinstance(body, p.Ack):
-                self._finish(cmd, True, "acknowledged")
+                self._finish(cmd, CommandOutcome.ACKNOWLEDGED, "acknowledged")
                 return
             self.stats.nacks += 1
             if body.reason in (p.NackReason.RADIO_LOST, p.NackReason.QUEUE_FULL) and now < cmd.deadline:
@@ -508,7 +529,7 @@ class GatewayLink:
                 with self._lock:
                     self._queue.appendleft(cmd)
             else:
-                self._finish(cmd, False, f"gateway refused: {body.reason.name}")
+                self._finish(cmd, CommandOutcome.REFUSED, f"gateway refused: {body.reason.name}")
         elif isinstance(body, p.ModuleStatus):
             self.module_status[frame.module] = body
         elif isinstance(body, p.GatewayStatus):
@@ -527,7 +548,8 @@ class GatewayLink:
                     self.stats.command_resends += 1
                     self._queue.appendleft(c)
                 else:
-                    self._finish(c, False, f"not acknowledged within {self.config.command_timeout_s:.1f} s")
+                    self._finish(c, CommandOutcome.TIMED_OUT,
+                                 f"not acknowledged within {self.config.command_timeout_s:.1f} s")
 
     def _expire(self, now: float) -> None:
         up = self.connected.is_set()
@@ -537,7 +559,7 @@ class GatewayLink:
             for c in dead:
                 self._queue.remove(c)
         for c in dead:
-            self._finish(c, False, f"not delivered within {self.config.command_timeout_s:.1f} s "
+            self._finish(c, CommandOutcome.TIMED_OUT, f"not delivered within {self.config.command_timeout_s:.1f} s "
                                    f"({self.last_error or 'link busy'})")
 
     @property

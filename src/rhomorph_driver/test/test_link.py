@@ -62,7 +62,7 @@ def test_a_burst_of_commands_never_overruns_the_gateway(sim: SimRunner) -> None:
         assert link.wait_connected(5.0)
         for k in range(90):
             link.send(1 + k % 3, p.MagnetCmd((p.MagnetAction.HOLD,) * 4),
-                      lambda ok, why: (lock.acquire(), results.append(ok), lock.release()), supersede=False)
+                      lambda outcome, why: (lock.acquire(), results.append(outcome.ok), lock.release()), supersede=False)
             peak[0] = max(peak[0], link.inflight())
         wait_for(lambda: len(results) == 90, 10.0, what="90 outcomes")
         assert all(results)
@@ -246,17 +246,17 @@ def test_no_command_is_replayed_after_a_link_loss_only_a_hold_waits_for_the_link
         assert link.wait_connected(5.0)
         before = r.modules[2].servo_target
         link.send(2, p.ServoTarget(round(before) + 800, 0),
-                  lambda ok, why: outcomes.setdefault("inflight", (ok, why)))
+                  lambda o, why: outcomes.setdefault("inflight", (o.ok, why)))
         wait_for(lambda: link.inflight() >= 1, 2.0, what="the command in flight")
         r.unplug(0.5)
         wait_for(lambda: "inflight" in outcomes, 3.0, what="the in-flight command failing")
         assert outcomes["inflight"][0] is False and "link lost" in outcomes["inflight"][1]
         assert not link.connected.is_set()
-        link.send(1, p.ServoTarget(5000, 0), lambda ok, why: outcomes.setdefault("down", (ok, why)))
+        link.send(1, p.ServoTarget(5000, 0), lambda o, why: outcomes.setdefault("down", (o.ok, why)))
         assert outcomes["down"][0] is False and "link down" in outcomes["down"][1]  # at once
         with r.lock:
             r.modules[1].servo_target = r.modules[1].servo + 3000.0  # M1 moving on its own
-        link.send(1, p.ServoHold(), lambda ok, why: outcomes.setdefault("hold", (ok, why)))
+        link.send(1, p.ServoHold(), lambda o, why: outcomes.setdefault("hold", (o.ok, why)))
         r.dropout = set()
         wait_for(lambda: "hold" in outcomes, 10.0, what="the hold after the reconnect")
         assert outcomes["hold"] == (True, "acknowledged")

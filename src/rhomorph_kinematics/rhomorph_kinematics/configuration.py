@@ -282,7 +282,7 @@ class Configuration:
 
     def _replace(self, **changes: Any) -> Configuration:
         """Return a validated copy with fields replaced."""
-        fields_ = dict(
+        fields_: dict[str, Any] = dict(
             modules=self.modules, connections=self.connections, root=self.root,
             root_edge=self.root_edge, name=self.name, base_frame=self.base_frame,
         )
@@ -320,7 +320,8 @@ def _int_field(value: Any, where: str) -> int:
     return value
 
 
-_MODULE_KEYS = {"id", "cell", "orientation", "theta_deg"}
+_MODULE_KEYS = {"id", "cell", "orientation", "theta_deg", "slack_counts"}
+SLACK_COUNTS_RANGE = (0.0, 10000.0)  # servo counts: the drivers' slack_counts parameter range
 
 
 def _config_from_dict(data: Mapping[str, Any], source: str) -> Configuration:
@@ -452,6 +453,33 @@ def load_fleet_file(path: str | Path) -> Configuration:
         what = getattr(err, "problem", None) or " ".join(str(err).split())
         raise ConfigurationFileError(f"{p}: not valid YAML{where}: {what}") from err  # one line
     return Configuration.from_dict(data, source=str(p))
+
+
+def load_slack_counts(path: str | Path) -> dict[int, float]:
+    """Cable slack [servo counts] of every module of a fleet file: its `slack_counts`, else
+    DEFAULT_SLACK_COUNTS. The one value both the module's driver (its θ loop) and the
+    planner (morph timing) use; ConfigurationFileError names a bad entry."""
+    from .constants import DEFAULT_SLACK_COUNTS
+
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as err:
+        raise ConfigurationFileError(f"{p}: cannot read: {err}") from err
+    modules = data.get("modules") if isinstance(data, Mapping) else None
+    if not isinstance(modules, list):
+        raise ConfigurationFileError(f"{p}: 'modules' must be a list")
+    lo, hi = SLACK_COUNTS_RANGE
+    out: dict[int, float] = {}
+    for n, entry in enumerate(modules):
+        where = f"{p}: modules[{n}]"
+        if not isinstance(entry, Mapping) or "id" not in entry:
+            raise ConfigurationFileError(f"{where}: needs a mapping with an 'id'")
+        value = entry.get("slack_counts", DEFAULT_SLACK_COUNTS)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not lo <= value <= hi:
+            raise ConfigurationFileError(f"{where}.slack_counts: {value!r} is not a number in [{lo:g}, {hi:g}]")
+        out[_int_field(entry["id"], f"{where}.id")] = float(value)
+    return out
 
 
 def dump_fleet_file(config: Configuration, path: str | Path, extra: Mapping[str, Any] | None = None) -> None:

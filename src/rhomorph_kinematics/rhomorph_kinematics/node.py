@@ -14,13 +14,15 @@ from dataclasses import dataclass
 
 import rclpy
 from geometry_msgs.msg import PoseArray
-from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor, SetParametersResult
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rhomorph_common.params import ParamSpec, declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
+from rhomorph_common.shutdown import node_main
 from rclpy.subscription import Subscription
 from rhomorph_msgs.msg import FleetConfiguration
 from rhomorph_msgs.msg import KinematicTree as KinematicTreeMsg
@@ -54,28 +56,23 @@ def _structure_key(config: Configuration) -> tuple[object, ...]:
             tuple(sorted((m, s.cell, s.orientation) for m, s in config.modules.items())))
 
 
-def _float_param(desc: str, lo: float, hi: float) -> ParameterDescriptor:
-    """Descriptor of a bounded float parameter."""
-    return ParameterDescriptor(description=desc, floating_point_range=[FloatingPointRange(from_value=lo, to_value=hi)])
-
-
 class KinematicsNode(Node):
     """Thin wrapper around rhomorph_kinematics: converts messages and delegates."""
 
-    # name -> (default, descriptor): the one place parameters are declared
-    PARAMETERS = {
-        "rate_hz": (10.0, _float_param("publish rate of tree, poses and markers [Hz]", 0.1, 200.0)),
-        "stale_timeout_s": (1.0, _float_param("θ older than this is flagged stale [s]", 0.01, 3600.0)),
-        "fleet_file": ("", ParameterDescriptor(description="fleet YAML to start from before a configuration arrives (empty: none)")),
-        "base_frame": ("rhomorph_base", ParameterDescriptor(description="frame id of the published poses when the configuration names none")),
-        "publish_tf": (True, ParameterDescriptor(description="broadcast /tf (tf2_msgs/TFMessage): module_N in the base frame and its connectors module_N/P0..P3, as robot_state_publisher does")),
-    }
+    # the one place parameters are declared (rate_hz and stale_timeout_s can change at run time)
+    PARAMETERS = (
+        ParamSpec("rate_hz", 10.0, "publish rate of tree, poses and markers [Hz]", 0.1, 200.0, dynamic=True),
+        ParamSpec("stale_timeout_s", 1.0, "θ older than this is flagged stale [s]", 0.01, 3600.0, dynamic=True),
+        ParamSpec("fleet_file", "", "fleet YAML to start from before a configuration arrives (empty: none)"),
+        ParamSpec("base_frame", "rhomorph_base", "frame id of the published poses when the configuration names none"),
+        ParamSpec("publish_tf", True, "broadcast /tf (tf2_msgs/TFMessage): module_N in the base frame and its "
+                  "connectors module_N/P0..P3, as robot_state_publisher does"),
+    )
 
     def __init__(self) -> None:
         """Declare parameters, load the optional fleet file, create publishers and timer."""
-        super().__init__("kinematics")
-        for name, (default, desc) in self.PARAMETERS.items():
-            self.declare_parameter(name, default, desc)
+        super().__init__("kinematics", namespace="/rhomorph")
+        declare(self, self.PARAMETERS)
         self._rate_hz = float(self.get_parameter("rate_hz").value)
         self._stale_s = float(self.get_parameter("stale_timeout_s").value)
         self._base_frame = str(self.get_parameter("base_frame").value)
@@ -218,27 +215,24 @@ class KinematicsNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the kinematics node until SIGINT / shutdown; exit 2 on an invalid parameter or fleet file."""
-    rclpy.init(args=args)
-    executor = SingleThreadedExecutor()
     node: KinematicsNode | None = None
-    try:
+    with node_main(args):
+        executor = SingleThreadedExecutor()
         try:
-            node = KinematicsNode()
-        except InvalidParameterValueException as err:
-            rclpy.logging.get_logger("kinematics").fatal(f"invalid parameter: {err}")
-            raise SystemExit(2) from err
-        except KinematicsError as err:
-            rclpy.logging.get_logger("kinematics").fatal(f"fleet_file: {err}")
-            raise SystemExit(2) from err
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            try:
+                node = KinematicsNode()
+            except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+                rclpy.logging.get_logger("kinematics").fatal(f"invalid parameter: {err}")
+                raise SystemExit(2) from err
+            except KinematicsError as err:
+                rclpy.logging.get_logger("kinematics").fatal(f"fleet_file: {err}")
+                raise SystemExit(2) from err
+            executor.add_node(node)
+            executor.spin()
+        finally:
+            executor.shutdown()
+            if node is not None:
+                node.destroy_node()
 
 
 if __name__ == "__main__":

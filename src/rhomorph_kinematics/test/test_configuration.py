@@ -165,3 +165,21 @@ def test_bad_fleet_files(tmp_path, text, err, match):
 def test_missing_file():
     with pytest.raises(ConfigurationFileError, match="nope.yaml"):
         load_fleet_file("/nonexistent/nope.yaml")
+
+
+def test_slack_counts_per_module_from_the_fleet_file(tmp_path):
+    """One slack value per module, read by the drivers' θ loops and the planner's morph timing."""
+    from rhomorph_kinematics.configuration import load_fleet_file, load_slack_counts
+    from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS
+
+    doc = {"fleet": {"root": 1}, "connections": "lattice",
+           "modules": [{"id": 1, "cell": [0, 0]}, {"id": 2, "cell": [1, 0], "orientation": 1, "slack_counts": 1320}]}
+    path = tmp_path / "fleet.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    assert load_slack_counts(path) == {1: DEFAULT_SLACK_COUNTS, 2: 1320.0}
+    assert set(load_fleet_file(path).modules) == {1, 2}  # the kinematic model accepts the key
+    for bad in (-1, 10001, "much", True):
+        doc["modules"][1]["slack_counts"] = bad
+        path.write_text(yaml.safe_dump(doc))
+        with pytest.raises(ConfigurationFileError, match=r"modules\[1\]\.slack_counts"):
+            load_slack_counts(path)

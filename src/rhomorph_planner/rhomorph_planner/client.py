@@ -29,14 +29,13 @@ from rclpy.executors import SingleThreadedExecutor
 
 from rhomorph_msgs.action import Reconfigure
 
-from .conversions import pairs_to_goal, target_to_goal
+from .conversions import pairs_to_goal, phase_name, target_to_goal
 from .errors import ErrorCode, GoalFileError
 from .goalfile import load_goal
 from .target import TargetError, load_target
 
 EXIT_NO_SERVER = 100
 EXIT_NO_RESULT = 101
-PHASES = {0: "planning", 1: "morph", 2: "connect", 3: "disconnect", 4: "morph back", 5: "done"}
 
 
 class ClientError(RuntimeError):
@@ -174,7 +173,7 @@ def format_feedback(fb: Reconfigure.Feedback) -> str:
     """One status line: progress bar, step, phase, moving modules with measured/target θ [deg]."""
     parts = [f"{_bar(fb.progress)} {100.0 * fb.progress:5.1f}%",
              f"step {fb.step + 1}/{fb.steps_total}" if fb.steps_total else "step -",
-             f"{PHASES.get(fb.phase, fb.phase):<10}"]
+             f"{phase_name(fb.phase):<10}"]
     mods = []
     for m, t, th in zip(fb.module_ids, fb.target_theta, fb.measured_theta):
         meas = "?" if math.isnan(th) else f"{math.degrees(th):.1f}"

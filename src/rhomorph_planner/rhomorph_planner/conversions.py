@@ -11,8 +11,8 @@ from rhomorph_msgs.action import Reconfigure
 
 from .algorithm import Pair
 from .errors import ErrorCode, GoalFileError, PlanningError
+from .fleet_io import Feedback, Phase
 from .target import TargetShape, from_fields
-from .fleet_io import Feedback
 
 
 def connection_to_msg(c: Connection) -> rm.Connection:
@@ -173,9 +173,23 @@ def connections_from_msg(msg: rm.FleetConfiguration) -> frozenset[Connection]:
     return frozenset(out)
 
 
+# the executor's phases <-> the action's PHASE_* (the one place they meet)
+PHASE_TO_MSG: dict[Phase, int] = {
+    Phase.PLANNING: Reconfigure.Feedback.PHASE_PLANNING, Phase.MORPH: Reconfigure.Feedback.PHASE_MORPH,
+    Phase.CONNECT: Reconfigure.Feedback.PHASE_CONNECT, Phase.DISCONNECT: Reconfigure.Feedback.PHASE_DISCONNECT,
+    Phase.MORPH_BACK: Reconfigure.Feedback.PHASE_MORPH_BACK, Phase.DONE: Reconfigure.Feedback.PHASE_DONE}
+PHASE_FROM_MSG: dict[int, Phase] = {v: k for k, v in PHASE_TO_MSG.items()}
+
+
+def phase_name(msg_phase: int) -> str:
+    """'morph back' for PHASE_MORPH_BACK, ...; the number itself if unknown."""
+    phase = PHASE_FROM_MSG.get(msg_phase)
+    return phase.name.lower().replace("_", " ") if phase is not None else str(msg_phase)
+
+
 def feedback_to_msg(fb: Feedback) -> Reconfigure.Feedback:
     """Executor feedback -> action feedback."""
-    out = Reconfigure.Feedback(step=fb.step, steps_total=fb.steps_total, phase=int(fb.phase),
+    out = Reconfigure.Feedback(step=fb.step, steps_total=fb.steps_total, phase=PHASE_TO_MSG[fb.phase],
                                progress=float(fb.progress))
     if fb.pair_connect is not None and fb.pair_disconnect is not None:
         out.pair = pair_to_msg(Pair(fb.pair_connect, fb.pair_disconnect))

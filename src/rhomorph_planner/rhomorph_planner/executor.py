@@ -22,7 +22,8 @@ from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
 from .errors import ErrorCode, ExecutionError
-from .fleet_io import ExecutionResult, ExecutionSettings, Feedback, FleetIO, Magnet, Phase, ThetaReading
+from .fleet_io import (ExecutionResult, ExecutionSettings, Feedback, FleetIO, LatchConfirmation, LatchTopic, Magnet,
+                       Phase, ThetaReading)
 from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
 
 
@@ -35,8 +36,12 @@ class Executor:
     """Drive a Plan on the fleet; `run` returns an ExecutionResult and never raises."""
 
     def __init__(self, io: FleetIO, settings: ExecutionSettings | None = None,
-                 planner: Planner | None = None, wind_dir: dict[int, int] | None = None) -> None:
+                 planner: Planner | None = None, wind_dir: dict[int, int] | None = None,
+                 latches: LatchConfirmation | None = None) -> None:
+        """`latches`: what confirms a latch beyond FK (FkOnly on a real fleet); by default the
+        io's own latch reading, not required for readiness."""
         self.io = io
+        self.latches: LatchConfirmation = latches or LatchTopic(io.latched, required=False)
         # last commanded winding direction per module (+1 wind, -1 unwind): the caller keeps
         # it across goals, so the slack estimate follows the modules
         self.wind_dir = wind_dir if wind_dir is not None else {}
@@ -165,7 +170,7 @@ class Executor:
             return
         self._check_cancel(i, phase)  # a cancel that came in between phases: nothing starts
         start = {m: self._read(i, m).theta for m in targets}
-        slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm)
+        slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm_of(targets))
         # the latched loops while it moves: after a release, the released connection is open
         latched = step.released if phase == Phase.MORPH_BACK else self._current
         plan = lockstep_schedule(start, targets, speed, slack, loop_modules(latched))
@@ -203,12 +208,11 @@ class Executor:
                             {m: self._read(i, m).theta for m in targets}), force=True)
 
     def _wait_latch(self, index: int, c: Connection, present: bool, what: str) -> None:
-        """Wait for the latch source to show `c` latched (present) or gone; no source: pass."""
+        """Wait for the latch confirmation to show `c` latched (present) or gone."""
         s = self.settings
         deadline = self.io.now() + s.latch_timeout_s
         while True:
-            latched = self.io.latched()
-            if latched is None or (c in latched) == present:
+            if self.latches.shows(c, present):
                 return
             self._check_cancel(index, Phase.CONNECT if present else Phase.MORPH_BACK)
             if self.io.now() > deadline:
@@ -248,12 +252,12 @@ class Executor:
         s = self.settings
         deadline = self.io.now() + s.latch_timeout_s
         while True:
-            latched = self.io.latched()
-            if latched is None or latched == expected:
+            diff = self.latches.mismatch(expected)
+            if diff is None:
                 return
             if self.io.now() > deadline:
-                missing = ", ".join(describe(c) for c in sorted(expected - latched)) or "none"
-                extra = ", ".join(describe(c) for c in sorted(latched - expected)) or "none"
+                missing = ", ".join(describe(c) for c in sorted(diff[0])) or "none"
+                extra = ", ".join(describe(c) for c in sorted(diff[1])) or "none"
                 raise ExecutionError(f"step {index + 1}: latched connections differ from the plan "
                                      f"(missing: {missing}; unexpected: {extra})", index,
                                      ErrorCode.LATCH_NOT_CONFIRMED)
@@ -290,7 +294,7 @@ class Executor:
             now = self.io.now()
             missing = [m for m in modules if (r := self.io.theta(m)) is None
                        or now - r.stamp > s.silent_timeout_s]
-            no_latches = s.require_latch_source and self.io.latched() is None
+            no_latches = not self.latches.ready()
             # a command published before the driver's subscription is matched is lost: the
             # module would not move (seen on a loaded machine with 25 modules, where DDS
             # matches the 50 command topics seconds after the telemetry ones)
@@ -411,7 +415,7 @@ class Executor:
             config = self._current.with_thetas(self._measured_thetas())
         except kerr.KinematicsError:
             config = self._current
-        latched = self.io.latched()
+        latched = self.latches.reported()
         if latched is not None and latched != config.connections:
             try:
                 config = Configuration(config.modules, latched, config.root, config.root_edge,

@@ -7,7 +7,7 @@ simulated clock. Times in s (FleetIO.now clock), angles in rad.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Protocol
@@ -72,10 +72,73 @@ class FleetIO(Protocol):
         """Latest measured θ of a module, or None if nothing arrived yet."""
 
     def latched(self) -> frozenset[Connection] | None:
-        """Latched connections reported by a latch sensor (None: no such source)."""
+        """Latched connections reported by a latch sensor (None: none, or nothing reported yet);
+        the executor reads it through its LatchConfirmation."""
 
     def magnets(self, module: int) -> tuple[bool, ...] | None:
         """Holding state of P0..P3 in the module's latest telemetry (None: nothing reported)."""
+
+
+class LatchConfirmation(Protocol):
+    """What confirms a connection beyond FK of the measured θ (which the executor always checks
+    first): nothing more on a real fleet (FkOnly), a latch sensor on fake hardware (LatchTopic)."""
+
+    def ready(self) -> bool:
+        """Whether the source has reported at all (readiness before the first command waits for it)."""
+
+    def shows(self, connection: Connection, present: bool) -> bool:
+        """Whether the source agrees that `connection` is latched (present) or gone."""
+
+    def mismatch(self, expected: frozenset[Connection]) -> tuple[frozenset[Connection], frozenset[Connection]] | None:
+        """(missing, unexpected) connections against `expected`, or None when the source agrees."""
+
+    def reported(self) -> frozenset[Connection] | None:
+        """The connections the source reports, to rebuild the configuration after a stop (None: no report)."""
+
+
+@dataclass(frozen=True)
+class FkOnly:
+    """A real fleet: FK of the measured θ is the only evidence of a latch; nothing to wait for."""
+
+    def ready(self) -> bool:
+        return True
+
+    def shows(self, connection: Connection, present: bool) -> bool:
+        return True
+
+    def mismatch(self, expected: frozenset[Connection]) -> tuple[frozenset[Connection], frozenset[Connection]] | None:
+        return None
+
+    def reported(self) -> frozenset[Connection] | None:
+        return None
+
+
+class LatchTopic:
+    """FK plus a latch sensor read by `read()` (fake hardware: /rhomorph/ground_truth_latches).
+
+    `required`: readiness waits for the sensor's first report. Before that report the sensor
+    does not contradict anything (as before readiness existed: an FK-confirmed latch passes).
+    """
+
+    def __init__(self, read: Callable[[], frozenset[Connection] | None], required: bool = True) -> None:
+        self._read = read
+        self.required = required
+
+    def ready(self) -> bool:
+        return not self.required or self._read() is not None
+
+    def shows(self, connection: Connection, present: bool) -> bool:
+        latched = self._read()
+        return latched is None or (connection in latched) == present
+
+    def mismatch(self, expected: frozenset[Connection]) -> tuple[frozenset[Connection], frozenset[Connection]] | None:
+        latched = self._read()
+        if latched is None or latched == expected:
+            return None
+        return expected - latched, latched - expected
+
+    def reported(self) -> frozenset[Connection] | None:
+        return self._read()
 
 
 @dataclass(frozen=True)
@@ -85,6 +148,7 @@ class ExecutionSettings:
     max_speed: float = 0.5
     theta_tol: float = math.radians(0.5)
     slack_mm: float = DEFAULT_SLACK_COUNTS * CableModel().mm_per_count  # the drivers' default
+    module_slack_mm: Mapping[int, float] = field(default_factory=dict)  # per module (the fleet file's)
     deadline_factor: float = 1.5
     deadline_margin_s: float = 2.0
     silent_timeout_s: float = 1.5
@@ -93,7 +157,6 @@ class ExecutionSettings:
     # right after bringup may come before the planner's subscriptions are matched (DDS
     # discovery takes seconds on a loaded machine), which is not a module gone silent
     ready_timeout_s: float = 15.0
-    require_latch_source: bool = False  # readiness includes a first message of the latch source
     # after a fault or a cancel, before the result and the state file: wait this long for
     # telemetry of every module newer than the stop, with the modules standing still for
     # `still_s` (θ within theta_tol), then read the configuration from it and the latch source
@@ -107,6 +170,10 @@ class ExecutionSettings:
     magnet_settle_s: float = 0.005  # after the module reports the release: the field decays
     poll_s: float = 0.005
     feedback_period_s: float = 0.1
+
+    def slack_mm_of(self, modules: Iterable[int]) -> dict[int, float]:
+        """Cable slack [mm] of each module: the fleet file's value, else slack_mm."""
+        return {m: self.module_slack_mm.get(m, self.slack_mm) for m in modules}
 
 
 @dataclass(frozen=True)

@@ -11,23 +11,24 @@ import math
 import threading
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import rclpy
 from rclpy._rclpy_pybind11 import RCLError
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
 from rclpy.action import ActionServer, CancelResponse, GoalResponse
 from rclpy.action.server import ServerGoalHandle
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallbackGroup
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
+from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rhomorph_common.params import ParamSpec, declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
+from rhomorph_common.shutdown import node_main
 
 from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
-from rhomorph_kinematics.configuration import Configuration, Connection
-from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS
+from rhomorph_kinematics.configuration import Configuration, Connection, load_slack_counts
+from rhomorph_kinematics.errors import KinematicsError
 from rhomorph_kinematics.mechanics import CableModel
 from rhomorph_msgs import msg as rm
 from rhomorph_msgs.action import Reconfigure
@@ -35,7 +36,7 @@ from rhomorph_msgs.action import Reconfigure
 from . import conversions
 from .algorithm import Planner, PlannerSettings
 from .errors import ErrorCode, PlannerError, PlanningError
-from .fleet_io import ExecutionSettings, Feedback, Magnet, ThetaReading
+from .fleet_io import ExecutionSettings, Feedback, FkOnly, LatchConfirmation, LatchTopic, Magnet, ThetaReading
 from .round_executor import RoundExecutor
 from .rounds import describe_rounds, plan_rounds
 from .search import CANCELED, FOUND, Search, SearchResult
@@ -43,57 +44,46 @@ from .target import TargetShape
 from .persistence import load_configuration, save_configuration
 
 
-@dataclass(frozen=True)
-class Param:
-    """One declared parameter: default, description, numeric range (None = any)."""
+PARAMS: tuple[ParamSpec, ...] = (
+    # read at start (read-only): a goal's own limits come with the goal
+    ParamSpec("fleet_file", "", "fleet configuration YAML the planner starts from (required)"),
+    ParamSpec("state_file", "", "where the current configuration is persisted atomically; if it "
+              "exists at start the planner resumes from it ('' = no persistence)"),
+    ParamSpec("max_speed", 0.5, "default θ speed limit of a morph [rad/s]", 0.01, 5.0),
+    ParamSpec("max_speed_limit", 2.0, "largest max_speed a goal may ask for [rad/s]", 0.01, 10.0),
+    ParamSpec("theta_tol_deg", 0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
+    ParamSpec("deadline_factor", 1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
+    ParamSpec("deadline_margin_s", 2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
+    ParamSpec("silent_timeout_s", 1.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
+    ParamSpec("ready_timeout_s", 15.0, "before any motion, wait this long for fresh telemetry of "
+              "every module the goal involves (and the latch source), else "
+              "ERROR_NOT_READY [s]", 0.1, 300.0),
+    ParamSpec("reread_timeout_s", 10.0, "after a fault or cancel: wait this long for fresh telemetry "
+              "of every module, standing still, before the result and the state file are written "
+              "from it [s]", 0.1, 120.0),
+    ParamSpec("align_tol_mm", 5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
+    ParamSpec("align_tol_deg", 3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
+    ParamSpec("separation_mm", 15.0, "released edges must be this far apart after morph back [mm]",
+              0.5, 100.0),
+    ParamSpec("latch_timeout_s", 2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
+    ParamSpec("magnet_switch_s", 0.05, "wait after a release for modules that report no magnet "
+              "states [s]", 0.0, 5.0),
+    ParamSpec("magnet_settle_s", 0.005, "wait after a module reports a release (field decay) [s]",
+              0.0, 5.0),
+    ParamSpec("latch_source", "fk", "latch confirmation beyond FK of the measured θ: 'fk' (nothing "
+              "more: a real fleet) or 'ground_truth' (also /rhomorph/ground_truth_latches "
+              "of the fake hardware)"),
+    ParamSpec("collision_samples", 24, "samples per morph in the dry-run collision check", 2, 1000),
+    ParamSpec("planning_deadline_s", 30.0, "target-shape search budget when a goal gives 0 [s]",
+              0.1, 3600.0),
+    ParamSpec("planning_deadline_max_s", 600.0, "largest planning_deadline_s a goal may ask for [s]",
+              0.1, 3600.0),
+    ParamSpec("release_either_end", False, "let either end of a release de-energise its magnet "
+              "(the mate when the child is below the torque floor); off = the paper's release by the child"),
+    ParamSpec("publish_period_s", 1.0, "period of re-publishing /rhomorph/configuration [s]",
+              0.05, 60.0),
+)
 
-    default: Any
-    description: str
-    low: float | None = None
-    high: float | None = None
-
-
-PARAMS: dict[str, Param] = {
-    "fleet_file": Param("", "fleet configuration YAML the planner starts from (required)"),
-    "state_file": Param("", "where the current configuration is persisted atomically; if it "
-                        "exists at start the planner resumes from it ('' = no persistence)"),
-    "max_speed": Param(0.5, "default θ speed limit of a morph [rad/s]", 0.01, 5.0),
-    "max_speed_limit": Param(2.0, "largest max_speed a goal may ask for [rad/s]", 0.01, 10.0),
-    "theta_tol_deg": Param(0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
-    "deadline_factor": Param(1.5, "morph deadline = factor × planned duration + margin", 1.0, 10.0),
-    "deadline_margin_s": Param(2.0, "extra time allowed for a morph [s]", 0.1, 60.0),
-    "silent_timeout_s": Param(1.5, "a module without θ for this long is silent [s]", 0.05, 10.0),
-    "ready_timeout_s": Param(15.0, "before any motion, wait this long for fresh telemetry of "
-                             "every module the goal involves (and the latch source), else "
-                             "ERROR_NOT_READY [s]", 0.1, 300.0),
-    "reread_timeout_s": Param(10.0, "after a fault or cancel: wait this long for fresh telemetry "
-                              "of every module, standing still, before the result and the state "
-                              "file are written from it [s]", 0.1, 120.0),
-    "align_tol_mm": Param(5.0, "edge midpoint distance accepted for a connection [mm]", 0.1, 50.0),
-    "align_tol_deg": Param(3.0, "edge angle accepted for a connection [deg]", 0.1, 20.0),
-    "separation_mm": Param(15.0, "released edges must be this far apart after morph back [mm]",
-                           0.5, 100.0),
-    "latch_timeout_s": Param(2.0, "deadline for a latch / separation confirmation [s]", 0.1, 30.0),
-    "magnet_switch_s": Param(0.05, "wait after a release for modules that report no magnet "
-                             "states [s]", 0.0, 5.0),
-    "magnet_settle_s": Param(0.005, "wait after a module reports a release (field decay) [s]",
-                             0.0, 5.0),
-    "slack_counts": Param(DEFAULT_SLACK_COUNTS, "cable slack [servo counts] the drivers take up at a reversal "
-                          "(same as their slack_counts); morph speeds count it as travel",
-                          0.0, 20000.0),
-    "latch_source": Param("ground_truth", "latch confirmation: 'ground_truth' "
-                          "(/rhomorph/ground_truth_latches) or 'fk' (measured θ only)"),
-    "collision_samples": Param(24, "samples per morph in the dry-run collision check", 2, 1000),
-    "planning_deadline_s": Param(30.0, "target-shape search budget when a goal gives 0 [s]",
-                                 0.1, 3600.0),
-    "planning_deadline_max_s": Param(600.0, "largest planning_deadline_s a goal may ask for [s]",
-                                     0.1, 3600.0),
-    "release_either_end": Param(False, "let either end of a release de-energise its magnet "
-                                "(the mate when the child is below the torque floor); off = "
-                                "the paper's release by the child"),
-    "publish_period_s": Param(1.0, "period of re-publishing /rhomorph/configuration [s]",
-                              0.05, 60.0),
-}
 
 class ParameterError(ValueError):
     """A parameter value outside its declared range or meaning."""
@@ -103,7 +93,7 @@ class PlannerNode(Node):
     """Action server /rhomorph/reconfigure; owns, publishes and persists the configuration."""
 
     def __init__(self) -> None:
-        super().__init__("rhomorph_planner")
+        super().__init__("planner", namespace="/rhomorph")
         self._p = self._declare_parameters()
         self._lock = threading.Lock()
         self._busy = False
@@ -141,15 +131,20 @@ class PlannerNode(Node):
         self._tree_parents()
         if self._state_file is not None and not self._state_file.exists():
             save_configuration(self._state_file, self._config, self._parents)  # from now on
+        slack_file = fleet_file or state_file
+        try:
+            slack_counts = load_slack_counts(slack_file)
+        except KinematicsError as err:
+            raise ParameterError(f"fleet_file: {err}") from err
         self._exec_settings = ExecutionSettings(
             max_speed=float(self._p["max_speed"]),
             theta_tol=math.radians(float(self._p["theta_tol_deg"])),
-            slack_mm=float(self._p["slack_counts"]) * CableModel().mm_per_count,
+            # the fleet file's slack per module, the one the drivers' θ loops take up too
+            module_slack_mm={m: c * CableModel().mm_per_count for m, c in slack_counts.items()},
             deadline_factor=float(self._p["deadline_factor"]),
             deadline_margin_s=float(self._p["deadline_margin_s"]),
             silent_timeout_s=float(self._p["silent_timeout_s"]),
             ready_timeout_s=float(self._p["ready_timeout_s"]),
-            require_latch_source=self._p["latch_source"] == "ground_truth",
             reread_timeout_s=float(self._p["reread_timeout_s"]),
             align_tol_mm=float(self._p["align_tol_mm"]),
             align_tol_deg=float(self._p["align_tol_deg"]),
@@ -177,7 +172,9 @@ class PlannerNode(Node):
             self.stream_subscriptions.append(self.create_subscription(
                 rm.ModuleTelemetry, f"{ns}/telemetry", lambda msg, m=m: self._on_telemetry(m, msg),
                 SENSOR_QOS, callback_group=streams))
+        self._latch_confirmation: LatchConfirmation = FkOnly()
         if self._p["latch_source"] == "ground_truth":
+            self._latch_confirmation = LatchTopic(self.latched)
             self.stream_subscriptions.append(self.create_subscription(
                 rm.FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches,
                 SENSOR_QOS, callback_group=streams))
@@ -196,20 +193,10 @@ class PlannerNode(Node):
 
     # ---------------------------------------------------------------- parameters
     def _declare_parameters(self) -> dict[str, Any]:
-        values: dict[str, Any] = {}
-        for name, p in PARAMS.items():
-            desc = ParameterDescriptor(description=p.description)
-            if p.low is not None and isinstance(p.default, float):
-                desc.floating_point_range = [FloatingPointRange(from_value=float(p.low),
-                                                                to_value=float(p.high))]
-            elif p.low is not None and isinstance(p.default, int):
-                desc.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high),
-                                                   step=1)]
-            values[name] = self.declare_parameter(name, p.default, desc).value
-        for name, p in PARAMS.items():
-            v = values[name]
-            if p.low is not None and not (p.low <= float(v) <= float(p.high)):
-                raise ParameterError(f"parameter {name} = {v} outside [{p.low}, {p.high}]")
+        try:
+            values = declare(self, PARAMS)
+        except (InvalidParameterValueException, InvalidParameterTypeException) as err:
+            raise ParameterError(f"invalid parameter: {err}") from err
         if values["latch_source"] not in ("ground_truth", "fk"):
             raise ParameterError(f"parameter latch_source = {values['latch_source']!r} is not "
                                  "'ground_truth' or 'fk'")
@@ -441,7 +428,8 @@ class PlannerNode(Node):
             # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
             return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
-        result = RoundExecutor(self, self._exec_settings, self._planner, self._wind_dir).run_rounds(
+        result = RoundExecutor(self, self._exec_settings, self._planner, self._wind_dir,
+                               self._latch_confirmation).run_rounds(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
             cancel_requested=stop_requested, on_configuration=self._set_configuration)
         self._set_configuration(result.configuration, result.parents)
@@ -527,34 +515,31 @@ class PlannerNode(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Run the planner until SIGINT."""
-    rclpy.init(args=args)
     executor: MultiThreadedExecutor | None = None
     node: PlannerNode | None = None
-    try:
-        node = PlannerNode()
-        executor = MultiThreadedExecutor(num_threads=6)
-        executor.add_node(node)
-        streams = CommandThread(node.stream_subscriptions, node.context, name="telemetry",
-                                logger=node.get_logger())
-        streams.start()
+    with node_main(args):
         try:
-            executor.spin()
+            node = PlannerNode()
+            executor = MultiThreadedExecutor(num_threads=6)
+            executor.add_node(node)
+            streams = CommandThread(node.stream_subscriptions, node.context, name="telemetry",
+                                    logger=node.get_logger())
+            streams.start()
+            try:
+                executor.spin()
+            finally:
+                streams.stop()
+        except (ParameterError, PlannerError) as err:
+            if node is not None:
+                node.get_logger().fatal(str(err))
+            else:
+                rclpy.logging.get_logger("rhomorph_planner").fatal(str(err))
+            raise SystemExit(2) from err
         finally:
-            streams.stop()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (ParameterError, PlannerError) as err:
-        if node is not None:
-            node.get_logger().fatal(str(err))
-        else:
-            rclpy.logging.get_logger("rhomorph_planner").fatal(str(err))
-        raise SystemExit(2) from err
-    finally:
-        if executor is not None:
-            executor.shutdown()
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+            if executor is not None:
+                executor.shutdown()
+            if node is not None:
+                node.destroy_node()
 
 
 if __name__ == "__main__":

@@ -219,7 +219,7 @@ class RoundExecutor(Executor):
             if not t:
                 continue
             g_start = {m: start[m] for m in t}
-            slack = slack_to_take_up_mm(self.wind_dir, g_start, t, s.slack_mm)
+            slack = slack_to_take_up_mm(self.wind_dir, g_start, t, s.slack_mm_of(t))
             sched = lockstep_schedule(g_start, t, speed, slack, loops)
             speeds.update(sched.speeds)
             pending.extend((sched.delays[m], m) for m in t)

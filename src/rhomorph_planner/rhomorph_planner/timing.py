@@ -26,13 +26,14 @@ def _cable_speed_mm_s(max_speed: float) -> float:
 
 
 def slack_to_take_up_mm(last_dir: Mapping[int, int], start: Mapping[int, float],
-                        targets: Mapping[int, float], slack_mm: float) -> dict[int, float]:
+                        targets: Mapping[int, float], slack_mm: float | Mapping[int, float]) -> dict[int, float]:
     """Cable slack [mm of cable-equivalent servo travel] each module's servo must take up first.
 
     The drivers' own rule (rhomorph_kinematics.mechanics.slack_to_take_up) on the planner's record
     of each module's last commanded direction.
     """
-    return {m: slack_to_take_up(last_dir.get(m, 0), 1 if target > start[m] else -1, slack_mm)
+    per_module = slack_mm if isinstance(slack_mm, Mapping) else {m: slack_mm for m in targets}
+    return {m: slack_to_take_up(last_dir.get(m, 0), 1 if target > start[m] else -1, per_module[m])
             for m, target in targets.items()}
 
 

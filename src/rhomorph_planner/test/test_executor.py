@@ -10,7 +10,7 @@ from rhomorph_kinematics.configuration import Connection
 from rhomorph_planner.algorithm import Planner
 from rhomorph_planner.errors import ErrorCode
 from rhomorph_planner.executor import Executor
-from rhomorph_planner.fleet_io import ExecutionSettings, Magnet, ThetaReading
+from rhomorph_planner.fleet_io import ExecutionSettings, FkOnly, LatchTopic, Magnet, ThetaReading
 from rhomorph_planner.timing import physical_minimum_s, synchronised_speeds
 
 from planner_fleets import PAIR_A, demo, three
@@ -212,6 +212,19 @@ def test_a_latch_that_never_confirms_stops_before_any_release() -> None:
     assert result.steps_executed == 0
 
 
+
+def test_fk_only_confirmation_ignores_a_latch_sensor_and_needs_none() -> None:
+    """A real fleet (FkOnly): the aligned edges measured by FK are the confirmation; the same
+    sensor that stopped the run above is not consulted, and none is waited for."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = SimFleet(three().thetas())
+    fleet.latches = frozenset(three().connections)  # a sensor that never sees the new latch
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2),
+                      latches=FkOnly()).run(plan)
+    assert result.success, result.message
+    assert fleet.releases()
+    assert result.configuration.connections == plan.final.connections
+
 def test_a_stuck_module_times_out() -> None:
     plan = Planner().plan(three(), [PAIR_A])
     fleet = SimFleet(three().thetas())
@@ -395,7 +408,7 @@ def test_a_module_never_heard_aborts_not_ready_and_sends_nothing() -> None:
 def test_a_required_latch_source_that_never_spoke_aborts_not_ready() -> None:
     plan = Planner().plan(three(), [PAIR_A])
     fleet = SimFleet(three().thetas())  # latches None: the source has not published yet
-    result = Executor(fleet, ExecutionSettings(max_speed=0.5, ready_timeout_s=0.5,
-                                               require_latch_source=True)).run(plan)
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, ready_timeout_s=0.5),
+                      latches=LatchTopic(fleet.latched)).run(plan)
     assert result.code == ErrorCode.NOT_READY and "latch source" in result.message
     assert fleet.log == []

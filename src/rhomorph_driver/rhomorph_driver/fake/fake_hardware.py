@@ -19,11 +19,12 @@ import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Pose, PoseArray
 from rcl_interfaces.msg import SetParametersResult
-from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rhomorph_common.params import declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
+from rhomorph_common.shutdown import node_main
 from rhomorph_kinematics.configuration import load_fleet_file
 from rhomorph_kinematics.errors import KinematicsError
 
@@ -193,23 +194,20 @@ class FakeHardware(Node):
 
 def main(args: list[str] | None = None) -> None:
     """Entry point of `fake_hardware`."""
-    rclpy.init(args=args if args is not None else sys.argv)
     node: FakeHardware | None = None
-    executor = SingleThreadedExecutor()
     code = 0
-    try:
-        node = FakeHardware()
-        executor.add_node(node)
-        executor.spin()
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (DriverError, KinematicsError) as err:
-        rclpy.logging.get_logger("fake_hardware").fatal(f"{type(err).__name__}: {err}")
-        code = 1
-    finally:
-        executor.shutdown(timeout_sec=2.0)
-        if node is not None:
-            node.close()
-            node.destroy_node()
-        rclpy.try_shutdown()
+    with node_main(args):
+        executor = SingleThreadedExecutor()
+        try:
+            node = FakeHardware()
+            executor.add_node(node)
+            executor.spin()
+        except (DriverError, KinematicsError) as err:
+            rclpy.logging.get_logger("fake_hardware").fatal(f"{type(err).__name__}: {err}")
+            code = 1
+        finally:
+            executor.shutdown(timeout_sec=2.0)
+            if node is not None:
+                node.close()
+                node.destroy_node()
     sys.exit(code)
