@@ -24,27 +24,21 @@ FLEET = CONFIG_DIR / "three_module.yaml"
 def _parameters(ros_node: RosTestNode, node: str, names: list[str]) -> dict[str, object]:
     from rclpy.parameter_client import AsyncParameterClient
 
-    client = AsyncParameterClient(ros_node.node, node)
-    try:
-        assert client.wait_for_services(timeout_sec=30.0), f"no parameter services of {node}"
-        future = client.get_parameters(names)
-        wait_for(future.done, 10.0, what=f"{node}'s parameters")
-        return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
-    finally:
-        client.destroy()
+    client = AsyncParameterClient(ros_node.node, node)  # its service clients live with the test node
+    assert client.wait_for_services(timeout_sec=30.0), f"no parameter services of {node}"
+    future = client.get_parameters(names)
+    wait_for(future.done, 10.0, what=f"{node}'s parameters")
+    return {n: parameter_value_to_python(v) for n, v in zip(names, future.result().values)}
 
 
 def _set(ros_node: RosTestNode, node: str, params: list[Parameter]) -> list[object]:
     from rclpy.parameter_client import AsyncParameterClient
 
     client = AsyncParameterClient(ros_node.node, node)
-    try:
-        assert client.wait_for_services(timeout_sec=30.0), f"no parameter services of {node}"
-        future = client.set_parameters(params)
-        wait_for(future.done, 10.0, what=f"{node}'s answer")
-        return list(future.result().results)
-    finally:
-        client.destroy()
+    assert client.wait_for_services(timeout_sec=30.0), f"no parameter services of {node}"
+    future = client.set_parameters(params)
+    wait_for(future.done, 10.0, what=f"{node}'s answer")
+    return list(future.result().results)
 
 
 @pytest.mark.slow

@@ -14,8 +14,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-NAMESPACE = "/rhomorph"
-
 
 @dataclass(frozen=True)
 class GraphNode:

@@ -97,6 +97,28 @@ def telemetry_msg(module_id: int, tel: p.Telemetry, theta: float, sequence: int,
     return msg
 
 
+# the wire's FLAG_* -> ModuleTelemetry's FAULT_* (the one place they meet)
+FAULT_OF_FLAG: dict[int, int] = {p.FLAG_ENCODER: ModuleTelemetry.FAULT_ENCODER,
+                                 p.FLAG_SERVO_STALL: ModuleTelemetry.FAULT_SERVO_STALL,
+                                 p.FLAG_LOW_BATTERY: ModuleTelemetry.FAULT_LOW_BATTERY,
+                                 p.FLAG_BROWNOUT: ModuleTelemetry.FAULT_BROWNOUT,
+                                 p.FLAG_RADIO: ModuleTelemetry.FAULT_RADIO}
+_FLAG_MASK = sum(FAULT_OF_FLAG)
+_FAULTS = [sum(fault for flag, fault in FAULT_OF_FLAG.items() if bits & flag) for bits in range(_FLAG_MASK + 1)]
+
+
+def fault_flags(wire_flags: int) -> int:
+    """ModuleTelemetry.fault_flags for a telemetry frame's flags (unknown bits dropped; a table
+    lookup: it runs for every telemetry frame)."""
+    return _FAULTS[wire_flags & _FLAG_MASK]
+
+
+# MagnetCommand's KEEP/HOLD/RELEASE <-> the wire's MagnetAction (the one place they meet)
+MAGNET_FROM_MSG: dict[int, p.MagnetAction] = {MagnetCommand.KEEP: p.MagnetAction.KEEP,
+                                              MagnetCommand.HOLD: p.MagnetAction.HOLD,
+                                              MagnetCommand.RELEASE: p.MagnetAction.RELEASE}
+
+
 def magnet_actions(msg: MagnetCommand) -> tuple[p.MagnetAction, p.MagnetAction, p.MagnetAction, p.MagnetAction]:
     """Validated per-edge actions of a MagnetCommand; CommandRejectedError names the bad connector."""
     edges = list(msg.edges)
@@ -104,9 +126,9 @@ def magnet_actions(msg: MagnetCommand) -> tuple[p.MagnetAction, p.MagnetAction, 
         raise CommandRejectedError(f"magnet command needs 4 connector entries, got {len(edges)}")
     acts = []
     for k, v in enumerate(edges):
-        if v not in (MagnetCommand.KEEP, MagnetCommand.HOLD, MagnetCommand.RELEASE):
+        if v not in MAGNET_FROM_MSG:
             raise CommandRejectedError(f"connector P{k}: unknown magnet action {v} (KEEP=0, HOLD=1, RELEASE=2)")
-        acts.append(p.MagnetAction(v))
+        acts.append(MAGNET_FROM_MSG[v])
     return (acts[0], acts[1], acts[2], acts[3])
 
 

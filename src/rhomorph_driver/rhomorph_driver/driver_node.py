@@ -16,6 +16,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rhomorph_common import topics
 from rhomorph_common.params import declare
 from rhomorph_common.qos import COMMAND_QOS, SENSOR_QOS
 from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup, received_monotonic
@@ -51,7 +52,7 @@ class ModuleDriver(Node):
     def __init__(self, link: GatewayLink, module_id: int | None = None,
                  parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
                  context: rclpy.context.Context | None = None) -> None:
-        ns = f"/rhomorph/module_{module_id}" if module_id is not None else None
+        ns = topics.module_namespace(module_id) if module_id is not None else None
         super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
         self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
         prm = declare(self, MODULE_PARAMS)
@@ -99,15 +100,15 @@ class ModuleDriver(Node):
         # report incompatible QoS.
         pub_ev, sub_ev = (PublisherEventCallbacks(use_default_callbacks=False),
                           SubscriptionEventCallbacks(use_default_callbacks=False))
-        self._joint_pub = self.create_publisher(JointState, "joint_states", SENSOR_QOS, event_callbacks=pub_ev)
-        self._tel_pub = self.create_publisher(ModuleTelemetry, "telemetry", SENSOR_QOS, event_callbacks=pub_ev)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10, event_callbacks=pub_ev)
+        self._joint_pub = self.create_publisher(JointState, topics.JOINT_STATES, SENSOR_QOS, event_callbacks=pub_ev)
+        self._tel_pub = self.create_publisher(ModuleTelemetry, topics.TELEMETRY, SENSOR_QOS, event_callbacks=pub_ev)
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10, event_callbacks=pub_ev)
         # served by a CommandThread (see rhomorph_common.threads), not by the executor
         group = ThreadServedCallbackGroup()
         self.command_subscriptions = [
-            self.create_subscription(ServoCommand, "servo_command", self._on_servo, COMMAND_QOS,
+            self.create_subscription(ServoCommand, topics.SERVO_COMMAND, self._on_servo, COMMAND_QOS,
                                      event_callbacks=sub_ev, callback_group=group),
-            self.create_subscription(MagnetCommand, "magnet_command", self._on_magnet, COMMAND_QOS,
+            self.create_subscription(MagnetCommand, topics.MAGNET_COMMAND, self._on_magnet, COMMAND_QOS,
                                      event_callbacks=sub_ev, callback_group=group)]
         # published by a PeriodicThread (see fleet_process.spin), not an executor timer
         self.diagnostics_period_s = float(prm["diagnostics_period_s"])
@@ -213,7 +214,7 @@ class ModuleDriver(Node):
                 send = self.controller.update(theta, tel.servo_position, tel.servo_target, t_rx)
             target = self.controller.target
             reached = self.controller.reached
-            flags = tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0)
+            flags = cv.fault_flags(tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0))
             self._brownout = False
         if send is not None:
             self._link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
@@ -270,7 +271,7 @@ class ModuleDriver(Node):
             cmd_failed, last_failure = self.commands_failed, self._last_failure
         if stale and tel is not None:
             # keep consumers informed: last values, flagged stale
-            self._publish(tel, theta, target, reached, tel.flags | ModuleTelemetry.FAULT_STALE)
+            self._publish(tel, theta, target, reached, cv.fault_flags(tel.flags) | ModuleTelemetry.FAULT_STALE)
         values: dict[str, object] = {
             "theta_deg": f"{math.degrees(theta):.2f}" if math.isfinite(theta) else "nan",
             "target_deg": f"{math.degrees(target):.2f}" if math.isfinite(target) else "idle",

@@ -1,4 +1,7 @@
-"""Typed errors of the RhoMorph driver package (protocol, link, control, configuration)."""
+"""Typed errors of the RhoMorph driver package (protocol, control, configuration, fake hardware).
+
+The link raises nothing: it reconnects on its own, and each command ends with a
+link.CommandOutcome (acknowledged, superseded, refused, timed out, closed)."""
 from __future__ import annotations
 
 
@@ -8,18 +11,6 @@ class DriverError(Exception):
 
 class ProtocolError(DriverError):
     """A message cannot be encoded (field out of range, payload too long)."""
-
-
-class LinkError(DriverError):
-    """The serial link to a gateway failed (open, write, handshake)."""
-
-
-class HandshakeTimeoutError(LinkError):
-    """No HELLO banner from the gateway before the deadline."""
-
-
-class CommandTimeoutError(LinkError):
-    """A command was not acknowledged by the gateway before its deadline."""
 
 
 class CommandRejectedError(DriverError):

@@ -13,6 +13,7 @@ from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rhomorph_common import topics
 from rhomorph_common.params import declare
 from rhomorph_common.threads import CommandThread, PeriodicThread
 
@@ -61,7 +62,7 @@ class FleetProcess:
     """Every module of a fleet file: one GatewayLink per gateway and one ModuleDriver per module."""
 
     def __init__(self, context: rclpy.context.Context | None = None) -> None:
-        self.manager = Node("fleet", namespace="/rhomorph", context=context)
+        self.manager = Node("fleet", namespace=topics.NAMESPACE, context=context)
         params = declare(self.manager, LINK_PARAMS)
         self.command_rt_priority = int(params["command_rt_priority"])
         fleet_file = str(params["fleet_file"])
@@ -93,7 +94,7 @@ class FleetProcess:
                                    context=context)
                 self.drivers[mid] = drv
             link.add_telemetry_callback(self._route)
-        self._diag_pub = self.manager.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_pub = self.manager.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
         period = min((d.diagnostics_period_s for d in self.drivers.values()), default=0.5)
         # Every module once per period, DIAG_CHUNK modules per message spread over the period:
         # converting one array of 32 statuses held the GIL for milliseconds at a stretch, and a

@@ -127,3 +127,16 @@ def test_the_driver_publishes_the_same_messages_as_bytes_and_as_objects() -> Non
         listener.destroy_node()
     finally:
         ctx.try_shutdown()
+
+
+def test_wire_flags_map_to_their_telemetry_faults_one_by_one() -> None:
+    from rhomorph_msgs.msg import ModuleTelemetry
+
+    pairs = {p.FLAG_ENCODER: ModuleTelemetry.FAULT_ENCODER, p.FLAG_SERVO_STALL: ModuleTelemetry.FAULT_SERVO_STALL,
+             p.FLAG_LOW_BATTERY: ModuleTelemetry.FAULT_LOW_BATTERY, p.FLAG_BROWNOUT: ModuleTelemetry.FAULT_BROWNOUT,
+             p.FLAG_RADIO: ModuleTelemetry.FAULT_RADIO}
+    for flag, fault in pairs.items():
+        assert cv.fault_flags(flag) == fault
+    assert cv.fault_flags(p.FLAG_ENCODER | p.FLAG_BROWNOUT) == ModuleTelemetry.FAULT_ENCODER | ModuleTelemetry.FAULT_BROWNOUT
+    assert cv.fault_flags(0) == ModuleTelemetry.FAULT_NONE
+    assert cv.fault_flags(0x80) == 0  # a bit the protocol does not define is not a fault

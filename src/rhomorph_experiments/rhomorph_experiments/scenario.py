@@ -24,6 +24,7 @@ from typing import Any
 from pathlib import Path
 
 import yaml
+from rhomorph_common import topics
 from rhomorph_bringup.processes import ProcessError, ProcessGroup, find_executable
 from rhomorph_bringup.supervisor import GraphSpec, Supervisor
 
@@ -52,14 +53,14 @@ class FleetClient:
         self._lock = threading.Lock()
         self.telemetry: dict[int, Any] = {}
         self.latches: set[tuple[int, int, int, int]] | None = None
-        self.servo = {m: self.node.create_publisher(ServoCommand, f"/rhomorph/module_{m}/servo_command",
+        self.servo = {m: self.node.create_publisher(ServoCommand, topics.module_topic(m, topics.SERVO_COMMAND),
                                                     COMMAND_QOS) for m in modules}
-        self.magnet = {m: self.node.create_publisher(MagnetCommand, f"/rhomorph/module_{m}/magnet_command",
+        self.magnet = {m: self.node.create_publisher(MagnetCommand, topics.module_topic(m, topics.MAGNET_COMMAND),
                                                      COMMAND_QOS) for m in modules}
         for m in modules:
-            self.node.create_subscription(ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+            self.node.create_subscription(ModuleTelemetry, topics.module_topic(m, topics.TELEMETRY),
                                           lambda msg, m=m: self._on_tel(m, msg), qos)
-        self.node.create_subscription(FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches, latched)
+        self.node.create_subscription(FleetConfiguration, topics.GROUND_TRUTH_LATCHES, self._on_latches, latched)
 
     def _on_tel(self, module: int, msg: object) -> None:
         with self._lock:
@@ -184,9 +185,9 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
         sup.start()
         procs.start("record", [find_executable("rhomorph_experiments", "record"), "--regex", RECORD_REGEX, "-o", str(bag)])
         client = FleetClient(modules)
-        need = [f"/rhomorph/module_{m}/{t}" for m in modules
+        need = [topics.module_topic(m, t) for m in modules
                 for t in ("telemetry", "servo_command", "magnet_command")]
-        need += ["/rhomorph/ground_truth", "/rhomorph/ground_truth_latches"]
+        need += [topics.GROUND_TRUTH, topics.GROUND_TRUTH_LATCHES]
         client.wait(lambda: all(f"recording {t} " in procs.log_text("record") for t in need), 60.0,
                     "the recorder to subscribe to telemetry and ground truth", procs)
         client.wait(lambda: len(client.telemetry) == len(modules) and client.latches is not None, 30.0,
@@ -214,8 +215,8 @@ def run_reconfig(out: Path, log: Callable[[str], None]) -> Path:
 
     run_dir = out / "reconfig"
     cfg = config_dir()
-    need = ("/rhomorph/configuration", "/rhomorph/ground_truth", "/rhomorph/kinematic_tree",
-            "/rhomorph/reconfigure/_action/feedback", "/rhomorph/reconfigure/_action/status")
+    need = (topics.CONFIGURATION, topics.GROUND_TRUTH, topics.KINEMATIC_TREE,
+            f"{topics.RECONFIGURE}/_action/feedback", f"{topics.RECONFIGURE}/_action/status")
     try:
         # 1 s before the goal: the latched configuration and a few camera samples; 1.5 s after:
         # the planner re-publishes the final configuration

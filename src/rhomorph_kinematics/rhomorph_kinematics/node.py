@@ -20,6 +20,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from rhomorph_common import topics
 from rhomorph_common.params import ParamSpec, declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 from rhomorph_common.shutdown import node_main
@@ -71,7 +72,7 @@ class KinematicsNode(Node):
 
     def __init__(self) -> None:
         """Declare parameters, load the optional fleet file, create publishers and timer."""
-        super().__init__("kinematics", namespace="/rhomorph")
+        super().__init__("kinematics", namespace=topics.NAMESPACE)
         declare(self, self.PARAMETERS)
         self._rate_hz = float(self.get_parameter("rate_hz").value)
         self._stale_s = float(self.get_parameter("stale_timeout_s").value)
@@ -84,9 +85,9 @@ class KinematicsNode(Node):
         self._markers_reset = True
         self._logged_key: tuple[object, ...] | None = None
         self._bad_joint_msgs = 0
-        self._tree_pub = self.create_publisher(KinematicTreeMsg, "/rhomorph/kinematic_tree", SENSOR_QOS)
-        self._pose_pub = self.create_publisher(PoseArray, "/rhomorph/module_poses", SENSOR_QOS)
-        self._marker_pub = self.create_publisher(MarkerArray, "/rhomorph/markers", SENSOR_QOS)
+        self._tree_pub = self.create_publisher(KinematicTreeMsg, topics.KINEMATIC_TREE, SENSOR_QOS)
+        self._pose_pub = self.create_publisher(PoseArray, topics.MODULE_POSES, SENSOR_QOS)
+        self._marker_pub = self.create_publisher(MarkerArray, topics.MARKERS, SENSOR_QOS)
         self._tf_pub = None
         if bool(self.get_parameter("publish_tf").value):
             if TFMessage is None:
@@ -96,7 +97,7 @@ class KinematicsNode(Node):
                 # the QoS of tf2_ros' TransformBroadcaster
                 self._tf_pub = self.create_publisher(TFMessage, "/tf", QoSProfile(
                     depth=100, reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE))
-        self.create_subscription(FleetConfiguration, "/rhomorph/configuration", self._on_configuration, LATCHED_QOS)
+        self.create_subscription(FleetConfiguration, topics.CONFIGURATION, self._on_configuration, LATCHED_QOS)
         fleet_file = str(self.get_parameter("fleet_file").value)
         if fleet_file:
             # a bad file is a start-up error (fail fast, main() exits 2): raises KinematicsError
@@ -124,7 +125,7 @@ class KinematicsNode(Node):
         except KinematicsError as err:
             self.get_logger().error(f"configuration rejected, keeping the previous one: {err}")
             return
-        self._set_configuration(config, "/rhomorph/configuration")
+        self._set_configuration(config, topics.CONFIGURATION)
 
     def _set_configuration(self, config: Configuration, source: str) -> None:
         """Build the tree (all or nothing) and (un)subscribe module θ topics."""
@@ -138,7 +139,7 @@ class KinematicsNode(Node):
             if mid not in self._joint_subs:
                 self._thetas[mid] = _Theta(spec.theta, time.monotonic())
                 self._joint_subs[mid] = self.create_subscription(
-                    JointState, f"/rhomorph/module_{mid}/joint_states",
+                    JointState, topics.module_topic(mid, topics.JOINT_STATES),
                     lambda m, mid=mid: self._on_joint_state(mid, m), SENSOR_QOS)
         # The planner republishes its configuration every second: log a change, not a repetition
         # (bug 14.5: 348 identical INFO lines in 6 minutes). A republish with other θ only is

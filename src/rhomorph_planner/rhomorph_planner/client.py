@@ -23,6 +23,7 @@ from dataclasses import dataclass
 from typing import Any
 
 import rclpy
+from rhomorph_common import topics
 from rhomorph_common.background import BackgroundNode
 from rhomorph_planner.action_client import ThreadSafeActionClient
 from rclpy.executors import SingleThreadedExecutor
@@ -62,7 +63,7 @@ class ReconfigureClient:
                  context: rclpy.context.Context | None = None) -> None:
         self._bg = BackgroundNode(name, context=context, thread_name="reconfigure-client")
         self.context, self.node = self._bg.context, self._bg.node
-        self._client = ThreadSafeActionClient(self.node, Reconfigure, "/rhomorph/reconfigure")
+        self._client = ThreadSafeActionClient(self.node, Reconfigure, topics.RECONFIGURE)
         self._goal_handle = None
         self._send_future = None
         self.t_sent: float | None = None
@@ -99,7 +100,7 @@ class ReconfigureClient:
         executor.add_node(probe)
         try:
             for m in module_ids:
-                probe.create_subscription(ModuleTelemetry, f"/rhomorph/module_{m}/telemetry",
+                probe.create_subscription(ModuleTelemetry, topics.module_topic(m, topics.TELEMETRY),
                                           lambda msg, m=m: on_tel(msg, m), 10)
             deadline = time.monotonic() + timeout
             steady_since: float | None = None

@@ -11,7 +11,7 @@ from rhomorph_msgs.action import Reconfigure
 
 from .algorithm import Pair
 from .errors import ErrorCode, GoalFileError, PlanningError
-from .fleet_io import Feedback, Phase
+from .fleet_io import Feedback, Magnet, Phase
 from .target import TargetShape, from_fields
 
 
@@ -171,6 +171,16 @@ def connections_from_msg(msg: rm.FleetConfiguration) -> frozenset[Connection]:
         except kerr.KinematicsError:
             continue
     return frozenset(out)
+
+
+# the executor's magnet actions -> MagnetCommand's (the one place they meet)
+MAGNET_TO_MSG: dict[Magnet, int] = {Magnet.KEEP: rm.MagnetCommand.KEEP, Magnet.HOLD: rm.MagnetCommand.HOLD,
+                                    Magnet.RELEASE: rm.MagnetCommand.RELEASE}
+
+
+def magnet_msg(edges: Sequence[Magnet]) -> rm.MagnetCommand:
+    """A MagnetCommand (stamp unset) from the executor's action per connector P0..P3."""
+    return rm.MagnetCommand(edges=[MAGNET_TO_MSG[e] for e in edges])
 
 
 # the executor's phases <-> the action's PHASE_* (the one place they meet)

@@ -20,7 +20,7 @@ from .errors import ErrorCode
 
 
 class Phase(IntEnum):
-    """Mirror of the Reconfigure feedback PHASE_* constants."""
+    """The phases of a step (mapped to the action's PHASE_* in conversions, nowhere else)."""
 
     PLANNING = 0
     MORPH = 1
@@ -31,7 +31,7 @@ class Phase(IntEnum):
 
 
 class Magnet(IntEnum):
-    """Mirror of MagnetCommand KEEP / HOLD / RELEASE."""
+    """What a connector is told (mapped to MagnetCommand KEEP/HOLD/RELEASE in conversions)."""
 
     KEEP = 0
     HOLD = 1

@@ -22,8 +22,9 @@ from rclpy.callback_groups import MutuallyExclusiveCallbackGroup, ReentrantCallb
 from rclpy.executors import MultiThreadedExecutor
 from rclpy.node import Node
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+from rhomorph_common import topics
 from rhomorph_common.params import ParamSpec, declare
-from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
+from rhomorph_common.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
 from rhomorph_common.shutdown import node_main
 
 from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
@@ -93,7 +94,7 @@ class PlannerNode(Node):
     """Action server /rhomorph/reconfigure; owns, publishes and persists the configuration."""
 
     def __init__(self) -> None:
-        super().__init__("planner", namespace="/rhomorph")
+        super().__init__("planner", namespace=topics.NAMESPACE)
         self._p = self._declare_parameters()
         self._lock = threading.Lock()
         self._busy = False
@@ -165,26 +166,26 @@ class PlannerNode(Node):
         self._servo_pubs: dict[int, Any] = {}
         self._magnet_pubs: dict[int, Any] = {}
         for m in self._config.modules:
-            ns = f"/rhomorph/module_{m}"
-            self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, f"{ns}/servo_command", 10)
-            self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, f"{ns}/magnet_command",
-                                                         10)
+            self._servo_pubs[m] = self.create_publisher(rm.ServoCommand, topics.module_topic(m, topics.SERVO_COMMAND),
+                                                        COMMAND_QOS)
+            self._magnet_pubs[m] = self.create_publisher(rm.MagnetCommand, topics.module_topic(m, topics.MAGNET_COMMAND),
+                                                         COMMAND_QOS)
             self.stream_subscriptions.append(self.create_subscription(
-                rm.ModuleTelemetry, f"{ns}/telemetry", lambda msg, m=m: self._on_telemetry(m, msg),
+                rm.ModuleTelemetry, topics.module_topic(m, topics.TELEMETRY), lambda msg, m=m: self._on_telemetry(m, msg),
                 SENSOR_QOS, callback_group=streams))
         self._latch_confirmation: LatchConfirmation = FkOnly()
         if self._p["latch_source"] == "ground_truth":
             self._latch_confirmation = LatchTopic(self.latched)
             self.stream_subscriptions.append(self.create_subscription(
-                rm.FleetConfiguration, "/rhomorph/ground_truth_latches", self._on_latches,
+                rm.FleetConfiguration, topics.GROUND_TRUTH_LATCHES, self._on_latches,
                 SENSOR_QOS, callback_group=streams))
-        self._config_pub = self.create_publisher(rm.FleetConfiguration, "/rhomorph/configuration",
+        self._config_pub = self.create_publisher(rm.FleetConfiguration, topics.CONFIGURATION,
                                                  LATCHED_QOS)
         self._publish_configuration()
         self.create_timer(float(self._p["publish_period_s"]), self._publish_configuration,
                           callback_group=sensors)
         self._server = ActionServer(
-            self, Reconfigure, "/rhomorph/reconfigure", execute_callback=self.execute_callback,
+            self, Reconfigure, topics.RECONFIGURE, execute_callback=self.execute_callback,
             goal_callback=self.goal_callback, cancel_callback=self.cancel_callback,
             callback_group=self._action_group)
         self.get_logger().info(
@@ -308,7 +309,7 @@ class PlannerNode(Node):
 
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         """Publish a MagnetCommand (KEEP/HOLD/RELEASE per physical edge)."""
-        msg = rm.MagnetCommand(edges=[int(e) for e in edges])
+        msg = conversions.magnet_msg(edges)
         msg.header.stamp = self.get_clock().now().to_msg()
         try:
             self._magnet_pubs[module].publish(msg)

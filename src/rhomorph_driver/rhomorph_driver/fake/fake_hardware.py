@@ -22,6 +22,7 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
+from rhomorph_common import topics
 from rhomorph_common.params import declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
 from rhomorph_common.shutdown import node_main
@@ -43,7 +44,7 @@ class FakeHardware(Node):
     """The simulator node: parameters -> SimRunner; ground truth and status publishers."""
 
     def __init__(self) -> None:
-        super().__init__("fake_hardware", namespace="/rhomorph")
+        super().__init__("fake_hardware", namespace=topics.NAMESPACE)
         self.p = declare(self, SIM_PARAMS)
         if not self.p["fleet_file"]:
             raise SimulationError("parameter fleet_file is required")
@@ -73,9 +74,9 @@ class FakeHardware(Node):
                              on_latch_change=self._latch_wake.trigger)
         self._apply_faults(self.p)
         qos, latch_qos = SENSOR_QOS, LATCHED_QOS
-        self._gt_pub = self.create_publisher(PoseArray, "/rhomorph/ground_truth", qos)
-        self._latch_pub = self.create_publisher(FleetConfiguration, "/rhomorph/ground_truth_latches", latch_qos)
-        self._status_pub = self.create_publisher(DiagnosticArray, "/rhomorph/fake_hardware/status", qos)
+        self._gt_pub = self.create_publisher(PoseArray, topics.GROUND_TRUTH, qos)
+        self._latch_pub = self.create_publisher(FleetConfiguration, topics.GROUND_TRUTH_LATCHES, latch_qos)
+        self._status_pub = self.create_publisher(DiagnosticArray, topics.FAKE_HARDWARE_STATUS, qos)
         self._last_latches: frozenset[Any] | None = None
         self._last_latch_pub = 0.0
         self.create_timer(1.0 / self.p["ground_truth_rate_hz"], self._publish_truth)

@@ -13,15 +13,13 @@ from pathlib import Path
 import numpy as np
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
 
+from rhomorph_common.topics import CONFIGURATION, GROUND_TRUTH, GROUND_TRUTH_LATCHES, KINEMATIC_TREE
+
 from ..errors import BagReadError
 from ..msgdefs import typestore_from_schemas
 
 TELEMETRY_RE = re.compile(r"^/rhomorph/module_(\d+)/telemetry$")
 JOINT_RE = re.compile(r"^/rhomorph/module_(\d+)/joint_states$")
-GROUND_TRUTH = "/rhomorph/ground_truth"
-GROUND_TRUTH_LATCHES = "/rhomorph/ground_truth_latches"
-CONFIGURATION = "/rhomorph/configuration"
-KINEMATIC_TREE = "/rhomorph/kinematic_tree"
 
 
 @dataclass
