@@ -18,7 +18,9 @@ before rclpy.init ends the main before the node starts). Use:
                 ...cleanup...     # a second SIGINT cannot interrupt it
 
 `node_main` returns normally (exit 0) on ExternalShutdownException or an error raised
-because the context went away under a shutdown; any other error passes through.
+because the context went away under a shutdown; any other error passes through. On leaving
+it ignores SIGINT and SIGTERM: the second signal of a pair may arrive while the interpreter
+finalises, when Python has put the default handlers back (which end the process with -2).
 """
 from __future__ import annotations
 
@@ -70,3 +72,8 @@ def node_main(args: Sequence[str] | None = None) -> Iterator[None]:
         # the context shut down under the node's start-up or spin: rclpy calls fail from then on
     finally:
         rclpy.try_shutdown()
+        # The main is done: a signal from now on (the second of a pair) must not kill the
+        # interpreter while it finalises; Python restores the default handlers at exit (a
+        # SIGINT then ends the process with -2) unless the handler is SIG_IGN.
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)

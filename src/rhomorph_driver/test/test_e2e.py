@@ -285,8 +285,11 @@ def test_bad_commands_are_refused_and_nothing_is_sent(rig: Rig) -> None:
 
 
 def test_dropout_module_goes_stale_others_stay_ok(rig: Rig) -> None:
-    rig.start({"dropout_modules": "[3]", "dropout_after_s": 3.0})
+    # module 3 goes silent once the drivers have heard it (a dropout timed from the simulator's
+    # start came before a fleet that took longer than that to start on a loaded machine)
+    rig.start()
     rig.wait_telemetry()
+    rig.set_sim(dropout_modules=[3])
     wait_for(lambda: (d := rig.diag_of(3)) is not None and d[0] == DiagnosticStatusLevels.STALE, 15.0,
              what="module 3 STALE")
     wait_for(lambda: (t := rig.last_tel(3)) is not None and t.fault_flags & ModuleTelemetry.FAULT_STALE, 5.0,

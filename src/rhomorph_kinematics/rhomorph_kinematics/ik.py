@@ -105,7 +105,8 @@ class _Problem:
         dir_b = u[ib] * self.db * np.where(self.ob, w[ib], 1.0)
         return float(np.max(np.abs(mid_a - mid_b))), float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b))))))
 
-    def jacobian(self, theta_all: npt.NDArray[np.float64], r0: npt.NDArray[np.float64], cols: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
+    def jacobian(self, theta_all: npt.NDArray[np.float64], r0: npt.NDArray[np.float64],
+                 cols: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
         """Return dr/dθ for the variable columns `cols` (indices into var_idx): forward differences, one batch."""
         h = 1e-7
         batch = np.repeat(theta_all[None, :], cols.size, axis=0)

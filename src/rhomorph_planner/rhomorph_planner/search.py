@@ -10,7 +10,8 @@ same only if cells, orientations, latches and parents all agree. Every step cost
   deadline ends it, every depth completed is a proven lower bound.
 - `greedy` (larger fleets): best-first on the number of target cells left empty, ties by
   depth, over the local moves only (connect edges at most GREEDY_MAX_GAP apart: every
-  3-module pivot, subtree pivot and 4- or 5-module loop; not a long chain closing a wide gap); returns the first plan found within the deadline, with its length and the lower
+  3-module pivot, subtree pivot and 4- or 5-module loop; not a long chain closing a wide gap);
+  returns the first plan found within the deadline, with its length and the lower
   bound (1 unless the start already is the target: a move can carry a whole subtree, so
   no count of misplaced cells bounds the number of moves).
 
