@@ -8,9 +8,7 @@ import random
 import re
 import struct
 import sys
-from pathlib import Path
 
-import pytest
 
 from ros_testing import WORKSPACE
 

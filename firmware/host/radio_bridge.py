@@ -138,7 +138,7 @@ class RadioBridge:
         while not self._stop.is_set():
             try:
                 cli, _ = self._srv.accept()
-            except (socket.timeout, OSError):
+            except (TimeoutError, OSError):
                 continue
             cli.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
             cli.settimeout(0.2)
@@ -147,7 +147,7 @@ class RadioBridge:
                 while not self._stop.is_set():
                     try:
                         data = cli.recv(4096)
-                    except socket.timeout:
+                    except TimeoutError:
                         continue
                     except OSError:
                         break
