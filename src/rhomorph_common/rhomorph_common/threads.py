@@ -49,6 +49,9 @@ def received_monotonic(info: object) -> float:
     return now_mono - (now_ns - received) * 1e-9
 
 
+_WAIT_NS = 200_000_000  # the command thread re-checks its stop flag at least this often [ns]
+
+
 class ThreadServedCallbackGroup(CallbackGroup):
     """Callback group whose entities executors skip: a CommandThread serves them."""
 
@@ -140,7 +143,10 @@ class CommandThread:
                     wait_set.add_subscription(sub.handle)
                 wait_set.add_guard_condition(self._wake.handle)
                 try:
-                    wait_set.wait(-1)
+                    # a bounded wait: should the wake-up on stop be lost (a guard condition
+                    # triggered as its context shut down), the thread still ends, and with it
+                    # its hold on the subscriptions' handles, which destroy_node waits for
+                    wait_set.wait(_WAIT_NS)
                 except Exception as err:  # noqa: BLE001 - context shut down under us
                     if not self._stop.is_set():
                         self._log.error(f"command wait failed: {err}")
