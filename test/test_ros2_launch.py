@@ -115,13 +115,7 @@ def test_fleet_launch_on_tcp_hardware_confirms_latches_from_fk(
 # loaded machine a node can also miss launch's SIGINT grace period and die by SIGTERM. Until
 # that lands these trials are expected to fail (not strict: on a quiet machine the launch-only
 # stop is often clean already); the marker goes with the fix.
-_BUG_14_1 = pytest.mark.xfail(strict=False, reason="bug 14.1 (h15): nodes do not survive Ctrl-C of "
-                              "ros2 launch cleanly (double SIGINT, KeyboardInterrupt in cleanup)")
-
-
-@pytest.mark.parametrize("whole_group", [pytest.param(True, marks=_BUG_14_1),
-                                         pytest.param(False, marks=_BUG_14_1)],
-                         ids=["terminal-ctrl-c", "sigint-to-launch"])
+@pytest.mark.parametrize("whole_group", [True, False], ids=["terminal-ctrl-c", "sigint-to-launch"])
 def test_sigint_stops_the_launch_cleanly_in_repeated_trials(ros2_tools: Any, tmp_path: Path,
                                                             whole_group: bool) -> None:
     """Ctrl-C in a terminal reaches the whole process group (every node gets SIGINT from the
@@ -133,7 +127,7 @@ def test_sigint_stops_the_launch_cleanly_in_repeated_trials(ros2_tools: Any, tmp
             "ports_file": tmp_path / f"ports{trial}.json", "servo_speed_counts_s": f"{SERVO_SPEED}"},
             name=f"launch{trial}")
         try:
-            launch.wait_log(r"θ is fresh again", 30.0)
+            launch.wait_log(r"hearing every module.s telemetry", 30.0)  # the graph is up and heard
             rc = launch.interrupt(whole_group=whole_group)
         finally:
             launch.kill()
