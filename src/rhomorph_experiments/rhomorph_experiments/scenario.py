@@ -19,6 +19,7 @@ import math
 import sys
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 from pathlib import Path
@@ -28,6 +29,7 @@ from rhomorph_common import topics
 from rhomorph_bringup.processes import ProcessError, ProcessGroup, find_executable
 from rhomorph_bringup.supervisor import GraphSpec, Supervisor
 
+from .analysis.holds import STEADY_DEG, STEADY_SETTLE_S
 from .errors import ExperimentsError, ScenarioError
 from .scenarios import CHAIN_FLEET, CHAIN_SWINGS, DOCKING_FLEET, Step, chain_steps, docking_steps
 
@@ -52,6 +54,8 @@ class FleetClient:
         self.published: dict[str, int] = {}
         self._lock = threading.Lock()
         self.telemetry: dict[int, Any] = {}
+        # (receive time [s, monotonic], θ [rad]) per module, for the steadiness check
+        self._history: dict[int, deque[tuple[float, float]]] = {m: deque(maxlen=400) for m in modules}
         self.latches: set[tuple[int, int, int, int]] | None = None
         self.servo = {m: self.node.create_publisher(ServoCommand, topics.module_topic(m, topics.SERVO_COMMAND),
                                                     COMMAND_QOS) for m in modules}
@@ -62,9 +66,23 @@ class FleetClient:
                                           lambda msg, m=m: self._on_tel(m, msg), qos)
         self.node.create_subscription(FleetConfiguration, topics.GROUND_TRUTH_LATCHES, self._on_latches, latched)
 
-    def _on_tel(self, module: int, msg: object) -> None:
+    def _on_tel(self, module: int, msg: Any) -> None:
         with self._lock:
             self.telemetry[module] = msg
+            self._history[module].append((time.monotonic(), float(msg.theta)))
+
+    def steady(self, modules: list[int], window_s: float, span_rad: float) -> bool:
+        """Every module's θ stayed within span_rad over the last window_s (samples on both ends)."""
+        now = time.monotonic()
+        with self._lock:
+            for m in modules:
+                hist = self._history.get(m)
+                if not hist or hist[0][0] > now - window_s:
+                    return False            # not heard for the whole window yet
+                recent = [th for t, th in hist if t >= now - window_s]
+                if len(recent) < 2 or max(recent) - min(recent) > span_rad:
+                    return False
+        return True
 
     def _on_latches(self, msg: Any) -> None:
         with self._lock:
@@ -152,6 +170,13 @@ def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log: 
             client.send_magnets(st.magnets)
             client.wait(lambda: client.magnets_are(st.magnets), 10.0, f"magnets {st.magnets}", procs)
         elif st.kind == "hold":
+            # "Reached" is the driver's tolerance; a module still settles around its target for
+            # a while after it (most after a reversal, which takes up the cable slack), longer on a
+            # loaded machine. A hold is meant to observe a steady configuration, so it starts
+            # only once every module is steady by the analysis' own rule (find_holds).
+            window_s = STEADY_SETTLE_S + 0.1
+            client.wait(lambda: client.steady(client.modules, window_s, math.radians(STEADY_DEG)),
+                        20.0, f"θ steady within {STEADY_DEG}° over {window_s:.1f} s", procs)
             end = time.monotonic() + st.seconds
             while time.monotonic() < end:
                 procs.check_alive()

@@ -65,6 +65,9 @@ def test_chain_swings_accuracy_and_cable(tmp_path: Path) -> None:
         assert (ana / name).read_bytes()[:8] == PNG
     rows = _rows(ana / "accuracy.csv")
     assert len(rows) == 5                                     # one row per commanded swing
+    # every hold observed steady for most of its 2 s (the camera runs at 10 Hz): a hold that
+    # started while a module still settled around its target gave 6 samples, or none under load
+    assert all(int(r["samples"]) >= 10 for r in rows), [r["samples"] for r in rows]
     from rhomorph_experiments.scenarios import CHAIN_SWINGS
     for row, sw in zip(rows, CHAIN_SWINGS):
         for m, deg in sw.items():

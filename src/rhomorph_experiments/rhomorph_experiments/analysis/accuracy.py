@@ -18,7 +18,7 @@ from rhomorph_kinematics.tree import KinematicTree
 from ..errors import AnalysisError
 from .bagdata import ConfigSample, GroundTruthSample, TelemetrySeries
 from .geometry import local_vertices, to_base
-from .holds import find_holds, theta_at
+from .holds import STEADY_DEG, STEADY_SETTLE_S, find_holds, theta_at
 
 
 @dataclass
@@ -62,7 +62,7 @@ def _true_theta(latches: list[ConfigSample], module: int, start_ns: int, end_ns:
 
 def chain_accuracy(config: Configuration, telemetry: dict[int, TelemetrySeries],
                    ground_truth: list[GroundTruthSample], latches: list[ConfigSample] | None = None,
-                   end_module: int | None = None, settle_s: float = 0.5, steady_deg: float = 0.3,
+                   end_module: int | None = None, settle_s: float = STEADY_SETTLE_S, steady_deg: float = STEADY_DEG,
                    min_samples: int = 3) -> AccuracyResult:
     """Compare FK and camera positions of the end module's V2 over every steady hold."""
     if not ground_truth:

@@ -8,6 +8,9 @@ import numpy as np
 from ..errors import AnalysisError
 from .bagdata import TelemetrySeries
 
+STEADY_SETTLE_S = 0.5   # a sample counts as steady when θ stayed put this long before it ...
+STEADY_DEG = 0.3        # ... within this span (every module)
+
 
 @dataclass
 class Hold:
@@ -42,7 +45,7 @@ def is_steady(series: TelemetrySeries, t_ns: int, settle_ns: int, steady_rad: fl
 
 
 def find_holds(telemetry: dict[int, TelemetrySeries], modules: list[int], times: list[int],
-               settle_s: float = 0.5, steady_deg: float = 0.3, group_deg: float = 1.0,
+               settle_s: float = STEADY_SETTLE_S, steady_deg: float = STEADY_DEG, group_deg: float = 1.0,
                max_gap_s: float = 1.0) -> list[Hold]:
     """Group the sample `times` at which all `modules` are steady into holds of one configuration.
 
