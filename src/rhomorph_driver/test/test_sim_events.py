@@ -38,8 +38,9 @@ def _count_builds(monkeypatch: pytest.MonkeyPatch) -> list[int]:
 
 
 def test_world_steps_reuse_the_kinematic_tree_unless_the_topology_is_new(monkeypatch: pytest.MonkeyPatch) -> None:
+    cfg = load_fleet_file(DATA / "l_three.yaml")  # loading validates the geometry with a tree of its own
     builds = _count_builds(monkeypatch)
-    w = World(load_fleet_file(DATA / "l_three.yaml"))
+    w = World(cfg)
     mags = {m: [True] * 4 for m in (1, 2, 3)}
     assert builds[0] == 1
     for k in range(40):  # θ moving, nothing latches or releases: FK only, no rebuild
