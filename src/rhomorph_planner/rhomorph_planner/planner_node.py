@@ -45,6 +45,9 @@ from .target import TargetShape
 from .persistence import load_configuration, save_configuration
 
 
+# a servo target the module's telemetry does not show after this long is published again [s]
+SERVO_RESEND_S = 0.25
+
 PARAMS: tuple[ParamSpec, ...] = (
     # read at start (read-only): a goal's own limits come with the goal
     ParamSpec("fleet_file", "", "fleet configuration YAML the planner starts from (required)"),
@@ -99,6 +102,8 @@ class PlannerNode(Node):
         self._lock = threading.Lock()
         self._busy = False
         self._thetas: dict[int, ThetaReading] = {}
+        # servo targets not yet shown in the module's telemetry: module -> (command, last sent [s])
+        self._unacked_servo: dict[int, tuple[rm.ServoCommand, float]] = {}
         self._magnets: dict[int, tuple[bool, ...]] = {}
         self._news = threading.Event()  # set by every fresh telemetry / latch message
         self._saved = False  # the current configuration is in the state file
@@ -223,6 +228,7 @@ class PlannerNode(Node):
                 if not self._unheard:
                     self.get_logger().info(f"hearing every module's telemetry "
                                            f"{time.monotonic() - self._t_start:.2f} s after start")
+            resend = self._servo_resend_due(module, msg) if fresh else None
             if fresh:
                 self._sequence[module] = msg.sequence
                 self._thetas[module] = ThetaReading(theta, time.monotonic())
@@ -231,6 +237,32 @@ class PlannerNode(Node):
                 self._news.set()
             elif prev is not None:
                 self._thetas[module] = ThetaReading(theta, prev.stamp)
+        if resend is not None:
+            self._publish_servo(module, resend)
+
+    def _servo_resend_due(self, module: int, msg: rm.ModuleTelemetry) -> rm.ServoCommand | None:
+        """The servo target to publish again, if the module's telemetry still does not show it.
+
+        A reliable publisher can count a subscription as matched before that subscription has
+        matched the publisher; a sample written in between is dropped and only comes back with
+        the writer's next heartbeat (seconds under load). The target is absolute and still the
+        latest one (a hold or a newer target replaces it), so publishing it again is safe.
+        Called with the lock held.
+        """
+        pending = self._unacked_servo.get(module)
+        if pending is None:
+            return None
+        cmd, sent = pending
+        if abs(float(msg.target_theta) - cmd.target_theta) < 1e-6:
+            del self._unacked_servo[module]
+            return None
+        now = time.monotonic()
+        if now - sent < SERVO_RESEND_S:
+            return None
+        self._unacked_servo[module] = (cmd, now)
+        self.get_logger().warn(f"M{module}: servo target {math.degrees(cmd.target_theta):.1f}° not in "
+                               f"its telemetry after {now - sent:.2f} s: published again")
+        return cmd
 
     def _on_latches(self, msg: rm.FleetConfiguration) -> None:
         latched = conversions.connections_from_msg(msg)
@@ -292,6 +324,11 @@ class PlannerNode(Node):
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         """Publish a ServoCommand (θ target [rad], speed limit [rad/s])."""
         msg = rm.ServoCommand(target_theta=float(target_theta), max_speed=float(max_speed))
+        with self._lock:
+            self._unacked_servo[module] = (msg, time.monotonic())
+        self._publish_servo(module, msg)
+
+    def _publish_servo(self, module: int, msg: rm.ServoCommand) -> None:
         msg.header.stamp = self.get_clock().now().to_msg()
         try:
             self._servo_pubs[module].publish(msg)
@@ -301,6 +338,8 @@ class PlannerNode(Node):
     def send_hold(self, module: int) -> None:
         """Publish a ServoCommand MODE_HOLD ("stop where you are"; no target)."""
         msg = rm.ServoCommand(mode=rm.ServoCommand.MODE_HOLD)
+        with self._lock:
+            self._unacked_servo.pop(module, None)  # a hold ends any target: never re-send it
         msg.header.stamp = self.get_clock().now().to_msg()
         try:
             self._servo_pubs[module].publish(msg)
