@@ -253,10 +253,15 @@ def test_periodic_thread_ticks_at_its_period_and_does_not_burst_after_a_stall() 
     periodic.stop()
     assert not periodic._thread.is_alive()
     gaps = [b - a for a, b in zip(times, times[1:])]
-    assert all(0.035 < g < 0.2 for g in gaps[:4]), gaps[:4]  # on period before the stall
+    # on period before the stall (a mean: one late wake-up on a loaded machine shortens the next
+    # gap, because the thread stays on its grid)
+    assert 0.035 < sum(gaps[:4]) / 4 < 0.2, gaps[:4]
     assert gaps[4] >= 0.25
-    # after the overrun: back on period at once, no catch-up burst of the 5 missed ticks
-    assert all(g > 0.035 for g in gaps[5:]), gaps[5:]
+    # after the overrun: back on period at once, no catch-up burst of the 5 missed ticks (a
+    # burst would put them all within a few ms of the first tick after the stall)
+    after = times[5]
+    assert sum(1 for t in times[5:] if t - after < 0.06) <= 2, gaps[5:]
+    assert (times[-1] - after) / (len(times) - 6) > 0.035, gaps[5:]
     assert periodic.ticks == len(times)
 
 
