@@ -54,13 +54,13 @@ class Executor:
         self.reread_note = ""  # why the configuration after a stop is not fully re-read
 
     # ---------------------------------------------------------------- entry point
-    def run(self, plan: Plan, max_speed: float | None = None,
-            on_feedback: Callable[[Feedback], None] | None = None,
-            cancel_requested: Callable[[], bool] | None = None,
-            on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
-            | None = None) -> ExecutionResult:
-        """Execute every step; faults and cancel end in a safe stop with their code."""
-        speed = max_speed if max_speed and max_speed > 0 else self.settings.max_speed
+    def _begin(self, initial: Configuration, parents: Mapping[int, Connection | None],
+               max_speed: float | None,
+               on_feedback: Callable[[Feedback], None] | None,
+               cancel_requested: Callable[[], bool] | None,
+               on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
+               | None) -> float:
+        """Reset the per-goal state (both `run` and the round executor's `run_rounds`); the speed."""
         self._feedback_cb = on_feedback or (lambda fb: None)
         self._cancel = cancel_requested or (lambda: False)
         self._on_config = on_configuration or (lambda c, p: None)
@@ -70,8 +70,18 @@ class Executor:
         self.reread_note = ""
         self._timings: list[tuple[int, str, float]] = []
         self._t_mark = self.io.now()
-        self._current = plan.initial
-        self._parents: Mapping[int, Connection | None] = plan.initial_parents
+        self._current = initial
+        self._parents: Mapping[int, Connection | None] = parents
+        return max_speed if max_speed and max_speed > 0 else self.settings.max_speed
+
+    def run(self, plan: Plan, max_speed: float | None = None,
+            on_feedback: Callable[[Feedback], None] | None = None,
+            cancel_requested: Callable[[], bool] | None = None,
+            on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
+            | None = None) -> ExecutionResult:
+        """Execute every step; faults and cancel end in a safe stop with their code."""
+        speed = self._begin(plan.initial, plan.initial_parents, max_speed, on_feedback,
+                            cancel_requested, on_configuration)
         total = len(plan.steps)
         done = 0
         try:

@@ -56,18 +56,8 @@ class RoundExecutor(Executor):
                    on_configuration: Callable[[Configuration, Mapping[int, Connection | None]], None]
                    | None = None) -> RoundsResult:
         """Execute every round; faults and cancel end in a safe stop of the whole round."""
-        speed = max_speed if max_speed and max_speed > 0 else self.settings.max_speed
-        self._feedback_cb = on_feedback or (lambda fb: None)
-        self._cancel = cancel_requested or (lambda: False)
-        self._on_config = on_configuration or (lambda c, p: None)
-        self._released = []
-        self._moving = set()
-        self._commanded = False
-        self.reread_note = ""
-        self._timings = []
-        self._t_mark = self.io.now()
-        self._current = plan.initial
-        self._parents = plan.initial_parents
+        speed = self._begin(plan.initial, plan.initial_parents, max_speed, on_feedback,
+                            cancel_requested, on_configuration)
         total, n_rounds = plan.steps_total, len(plan.rounds)
         self._rounds_total = n_rounds
         self._round: RoundPlan | None = None
