@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import cmath
 import math
-from collections.abc import Iterable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,20 +142,7 @@ _FEASIBLE = 1e-8  # |r| [mm] counted as on the constraint manifold
 def _bounded_step(jac: npt.NDArray[np.float64], r: npt.NDArray[np.float64], e: npt.NDArray[np.float64],
                   cur: npt.NDArray[np.float64], fixed: npt.NDArray[np.bool_], bounded: bool) -> npt.NDArray[np.float64]:
     """Return _step's d, fixing (at the bound) every variable the step would push out of range."""
-    fixed = fixed.copy()
-    to_bound = np.zeros_like(cur)
-    d = _step(jac, r, e, to_bound, fixed)
-    if bounded:
-        for _guard in range(cur.size):
-            nxt = cur + d
-            out = ((nxt < THETA_MIN - 1e-12) | (nxt > THETA_MAX + 1e-12)) & ~fixed
-            if not out.any():
-                break
-            fixed |= out
-            to_bound = np.where(fixed, np.clip(nxt, THETA_MIN, THETA_MAX) - cur, 0.0)
-            d = _step(jac, r, e, to_bound, fixed)
-    return d
-
+    return _bounded(lambda f, to_bound: _step(jac, r, e, to_bound, f), cur, bounded, fixed)
 
 
 # -- the exact model: r(θ) as sums of complex exponentials -------------------------------------
@@ -356,11 +343,14 @@ def _newton_free(model: _Model, x: npt.NDArray[np.float64], x0: npt.NDArray[np.f
     return p - z @ (z.T @ g)
 
 
-def _bounded(step: object, x: npt.NDArray[np.float64], bounded: bool) -> npt.NDArray[np.float64]:
-    """Return step(fixed, d_fixed), fixing at the bound every variable it would push out of range."""
-    fixed = np.zeros(x.size, dtype=bool)
+def _bounded(step: Callable[[npt.NDArray[np.bool_], npt.NDArray[np.float64]], npt.NDArray[np.float64]],
+             x: npt.NDArray[np.float64], bounded: bool,
+             fixed: npt.NDArray[np.bool_] | None = None) -> npt.NDArray[np.float64]:
+    """Return step(fixed, d_fixed), fixing at the bound every variable it would push out of range
+    (besides those already `fixed`, whose d_fixed stays 0)."""
+    fixed = np.zeros(x.size, dtype=bool) if fixed is None else fixed.copy()
     d_fixed = np.zeros_like(x)
-    d = step(fixed, d_fixed)  # type: ignore[operator]
+    d = step(fixed, d_fixed)
     if bounded:
         for _guard in range(x.size):
             nxt = x + d
@@ -369,7 +359,7 @@ def _bounded(step: object, x: npt.NDArray[np.float64], bounded: bool) -> npt.NDA
                 break
             fixed |= out
             d_fixed = np.where(fixed, np.clip(nxt, THETA_MIN, THETA_MAX) - x, 0.0)
-            d = step(fixed, d_fixed)  # type: ignore[operator]
+            d = step(fixed, d_fixed)
     return d
 
 
