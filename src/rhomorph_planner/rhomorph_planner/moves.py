@@ -47,6 +47,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import networkx as nx
 import numpy as np
@@ -66,6 +67,20 @@ _ADJ_REACH = math.sin(max(THETA_MAX, math.pi - THETA_MIN) / 2.0)       # sin 67.
 _EPS = 1e-9
 
 Parents = Mapping[int, Connection | None]
+Cell = tuple[int, int]
+IkKey = tuple[object, ...]
+
+
+class _IkRefusal(NamedTuple):
+    """The morph IK refused a local neighbourhood: the dry run's code and message."""
+
+    code: ErrorCode
+    text: str
+
+
+# the morph IK's answer for a local neighbourhood: ((cell relative to the connect's first
+# module, θ [rad]) of every module it moves, ...), or its refusal
+IkAnswer = tuple[tuple[Cell, float], ...] | _IkRefusal
 
 
 @dataclass
@@ -91,6 +106,16 @@ def lattice_state(config: Configuration) -> bool:
                for s in config.modules.values())
 
 
+def lattice_cells(config: Configuration) -> dict[int, Cell]:
+    """id -> cell of a lattice state (raises ValueError if a module has none)."""
+    out = {}
+    for m, s in config.modules.items():
+        if s.cell is None:
+            raise ValueError(f"M{m} is not on a lattice cell")
+        out[m] = s.cell
+    return out
+
+
 def _side_mid(cell: tuple[int, int], side: int) -> tuple[float, float]:
     """Midpoint of a cell side in units of the edge length 2a."""
     dx, dy = ((0.0, -0.5), (0.5, 0.0), (0.0, 0.5), (-0.5, 0.0))[side]
@@ -104,7 +129,7 @@ class _CachingPlanner(Planner):
         super().__init__(settings)
         self.stats = stats
         self.max_entries = max_entries
-        self._ik: dict[tuple, tuple[str, object]] = {}
+        self._ik: dict[IkKey, IkAnswer] = {}
 
     def _solve_morph(self, index: int, config: Configuration, tree: KinematicTree,
                      connect: Connection) -> dict[int, float]:
@@ -113,41 +138,33 @@ class _CachingPlanner(Planner):
             return super()._solve_morph(index, config, tree, connect)
         variables, constraints = _ik_scope(tree, connect)
         key, cells = _local_key(config, tree, variables, constraints, connect)
+        base = cells[connect.module_a]
         hit = self._ik.get(key)
         if hit is None:
             self.stats.ik_solved += 1
+            value: IkAnswer
             try:
                 sol = ik.solve_morph(config, connect, thetas=config.thetas(), tree=tree,
                                      allow_overlap=True)
-                base = config.modules[connect.module_a].cell
-                assert base is not None
-                value: tuple[str, object] = ("ok", tuple(sorted(
+                value = tuple(sorted(
                     ((cells[m][0] - base[0], cells[m][1] - base[1]), float(sol.thetas[m]))
-                    for m in sol.moved)))
+                    for m in sol.moved))
             except kerr.UnreachableError as err:
-                value = ("unreachable", (getattr(err, "reason", ""), str(err)))
+                code = {ik.RANGE_LIMITS: ErrorCode.THETA_OUT_OF_RANGE, ik.OVERLAP: ErrorCode.COLLISION
+                        }.get(getattr(err, "reason", ""), ErrorCode.UNREACHABLE)
+                value = _IkRefusal(code, str(err))
             except kerr.ThetaOutOfRangeError as err:
-                value = ("range", ("", str(err)))
+                value = _IkRefusal(ErrorCode.THETA_OUT_OF_RANGE, str(err))
             if len(self._ik) < self.max_entries:
                 self._ik[key] = value
             hit = value
         else:
             self.stats.ik_cached += 1
-        kind, payload = hit
-        where = f"step {index + 1}"
-        if kind != "ok":
-            reason, text = payload  # type: ignore[misc]
-            code = {ik.RANGE_LIMITS: ErrorCode.THETA_OUT_OF_RANGE, ik.OVERLAP: ErrorCode.COLLISION
-                    }.get(reason, ErrorCode.UNREACHABLE)
-            if kind == "range":
-                code = ErrorCode.THETA_OUT_OF_RANGE
-            raise PlanningError(f"{where}: morph IK cannot bring {describe(connect)} together: "
-                                f"{text} (same local morph as before)", index, code)
-        base = config.modules[connect.module_a].cell
-        assert base is not None
-        by_cell = {(s.cell[0] - base[0], s.cell[1] - base[1]): m  # type: ignore[index]
-                   for m, s in config.modules.items()}
-        targets = {by_cell[rel]: th for rel, th in payload}  # type: ignore[union-attr]
+        if isinstance(hit, _IkRefusal):
+            raise PlanningError(f"step {index + 1}: morph IK cannot bring {describe(connect)} "
+                                f"together: {hit.text} (same local morph as before)", index, hit.code)
+        by_cell = {(c[0] - base[0], c[1] - base[1]): m for m, c in cells.items()}
+        targets = {by_cell[rel]: th for rel, th in hit}
         self._check_overlap(index, config, tree, connect, targets)
         return targets
 
@@ -193,15 +210,13 @@ def _ik_scope(tree: KinematicTree, connect: Connection) -> tuple[set[int], list[
 
 def _local_key(config: Configuration, tree: KinematicTree, variables: set[int],
                constraints: list[Connection], connect: Connection,
-               ) -> tuple[tuple, dict[int, tuple[int, int]]]:
+               ) -> tuple[IkKey, dict[int, Cell]]:
     """Translation-normalised description of everything the morph IK depends on."""
-    cells = {m: config.modules[m].cell for m in config.modules}
+    cells = lattice_cells(config)
     base = cells[connect.module_a]
-    assert base is not None
 
-    def rel(m: int) -> tuple[int, int]:
+    def rel(m: int) -> Cell:
         c = cells[m]
-        assert c is not None
         return c[0] - base[0], c[1] - base[1]
 
     def end(m: int, e: int) -> tuple[tuple[int, int], int]:
@@ -215,7 +230,7 @@ def _local_key(config: Configuration, tree: KinematicTree, variables: set[int],
     loops = tuple(sorted(tuple(sorted((end(c.module_a, c.edge_a), end(c.module_b, c.edge_b))))
                          for c in constraints[1:]))
     con = (end(connect.module_a, connect.edge_a), end(connect.module_b, connect.edge_b))
-    return (mods, links, loops, con), cells  # type: ignore[return-value]
+    return (mods, links, loops, con), cells
 
 
 def _subtree(tree: KinematicTree, top: int) -> set[int]:
@@ -318,10 +333,10 @@ class MoveGenerator:
 
     def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
         """Cells after `pair` as `predict` lands it (for a pair of the last `candidates`)."""
-        cells = {m: s.cell for m, s in config.modules.items()}
+        cells = lattice_cells(config)
         for m, (cell, _) in self._predictions[pair].items():
             cells[m] = cell
-        return cells  # type: ignore[return-value]
+        return cells
 
     def _edge_pairs(self, config: Configuration, free: list[tuple[int, int]],
                     on_lattice: bool) -> Iterator[tuple[tuple[int, int], tuple[int, int]]]:
@@ -334,9 +349,9 @@ class MoveGenerator:
             return
         mids = {}
         grid: dict[tuple[int, int], list[int]] = {}
+        cells = lattice_cells(config)
         for n, (m, e) in enumerate(free):
-            spec = config.modules[m]
-            mid = _side_mid(spec.cell, lattice.side_of(e, spec.orientation))  # type: ignore[arg-type]
+            mid = _side_mid(cells[m], lattice.side_of(e, config.modules[m].orientation))
             mids[n] = mid
             grid.setdefault((math.floor(mid[0]), math.floor(mid[1])), []).append(n)
         reach = int(math.ceil(self.max_gap))
@@ -380,8 +395,9 @@ class MoveGenerator:
                 reach += 1.0
         if turn > bends * _BEND_MAX + _EPS:
             return False
-        ma = _side_mid(spec_a.cell, side_a)  # type: ignore[arg-type]
-        mb = _side_mid(spec_b.cell, side_b)  # type: ignore[arg-type]
+        assert spec_a.cell is not None and spec_b.cell is not None  # a lattice state
+        ma = _side_mid(spec_a.cell, side_a)
+        mb = _side_mid(spec_b.cell, side_b)
         return math.hypot(ma[0] - mb[0], ma[1] - mb[1]) <= reach + _EPS
 
     # ------------------------------------------------------------------ moves

@@ -25,12 +25,13 @@ import heapq
 import itertools
 import math
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from typing import Any, NamedTuple
 
 from rhomorph_kinematics.configuration import Configuration, Connection
 
-from .algorithm import Pair, Plan, Planner, PlannerSettings, tree_parents
+from .algorithm import Pair, Plan, Planner, PlannerSettings, StepPlan, tree_parents
 from .errors import ErrorCode, PlannerError, PlanningError
 from .moves import MoveGenerator, lattice_state
 from .target import TargetError, TargetShape
@@ -45,7 +46,18 @@ _CODES = {FOUND: ErrorCode.NONE, NO_SEQUENCE: ErrorCode.NO_SEQUENCE,
           CANCELED: ErrorCode.CANCELED}
 
 Parents = Mapping[int, Connection | None]
-StateKey = tuple
+Cell = tuple[int, int]
+StateKey = tuple[tuple[tuple[int, Cell | None, int], ...], frozenset[Connection],
+                 tuple[tuple[int, Connection], ...]]
+
+
+class _Node(NamedTuple):
+    """A search state and how it was reached (None for the start)."""
+
+    config: Configuration
+    parents: Parents
+    prev: StateKey | None
+    pair: Pair | None
 
 
 @dataclass
@@ -141,7 +153,8 @@ class Search:
             self._last_progress = now
             self.progress(states, self.best_depth)
 
-    def _moves(self, config: Configuration, parents: Parents, states: int):
+    def _moves(self, config: Configuration, parents: Parents,
+               states: int) -> Iterator[tuple[Pair, StepPlan]]:
         stop = self._check
         yield from self.generator.moves(config, parents, should_stop=lambda: stop(states))
 
@@ -199,18 +212,18 @@ class Search:
                             "searched and none forms the target")
 
     @staticmethod
-    def _path(nodes: dict, key: StateKey) -> list[Pair]:
-        out = []
+    def _path(nodes: dict[StateKey, _Node], key: StateKey) -> list[Pair]:
+        out: list[Pair] = []
         while True:
             _, _, prev, pair = nodes[key]
-            if prev is None:
+            if prev is None or pair is None:
                 return list(reversed(out))
             out.append(pair)
             key = prev
 
     def _bfs(self) -> SearchResult:
         start = state_key(self.config, self.parents)
-        nodes: dict[StateKey, tuple] = {start: (self.config, self.parents, None, None)}
+        nodes: dict[StateKey, _Node] = {start: _Node(self.config, self.parents, None, None)}
         frontier = [start]
         depth = 0
         first_moves = -1
@@ -233,7 +246,7 @@ class Search:
                         k = state_key(step.after, step.parents)
                         if k in nodes:
                             continue
-                        nodes[k] = (step.after, step.parents, key, pair)
+                        nodes[k] = _Node(step.after, step.parents, key, pair)
                         if self.target.matches(cells_of(step.after)):
                             pairs = self._path(nodes, k)
                             return self._found(pairs, len(pairs), len(nodes), True)
@@ -247,7 +260,7 @@ class Search:
             return self._stopped(stop.outcome, len(nodes), depth + 1)
         return self._exhausted(len(nodes), first_moves)
 
-    def _goal_first(self, nodes: dict, frontier: list[StateKey]) -> StateKey | None:
+    def _goal_first(self, nodes: dict[StateKey, _Node], frontier: list[StateKey]) -> StateKey | None:
         """A child of the frontier that forms the target, proven by the dry run, or None."""
         gen = self.generator
         for key in frontier:
@@ -265,7 +278,7 @@ class Search:
                 gen.stats.accepted += 1
                 if self.target.matches(cells_of(step.after)):
                     k = state_key(step.after, step.parents)
-                    nodes.setdefault(k, (step.after, step.parents, key, pair))
+                    nodes.setdefault(k, _Node(step.after, step.parents, key, pair))
                     return k
         return None
 
@@ -274,7 +287,7 @@ class Search:
         they land on, and proven by the dry run only when they come out of the queue."""
         gen = self.generator
         start = state_key(self.config, self.parents)
-        nodes: dict[StateKey, tuple] = {start: (self.config, self.parents, None, None)}
+        nodes: dict[StateKey, _Node] = {start: _Node(self.config, self.parents, None, None)}
         anchor = self.config.modules[self.config.root].cell
         assert anchor is not None
         every = self.target.placements(anchor)
@@ -282,7 +295,7 @@ class Search:
         every.sort(key=lambda p: TargetShape.distance_to(start_cells, [p]))
         placements = every[:GREEDY_PLACEMENTS]
         tie = itertools.count()
-        heap: list[tuple] = []
+        heap: list[tuple[int, int, int, StateKey, Pair]] = []
         first_moves = -1
 
         def expand(key: StateKey, g: int) -> int:
@@ -315,7 +328,7 @@ class Search:
                 k = state_key(step.after, step.parents)
                 if k in nodes:
                     continue
-                nodes[k] = (step.after, step.parents, parent_key, pair)
+                nodes[k] = _Node(step.after, step.parents, parent_key, pair)
                 self.best_depth = max(self.best_depth, g)
                 if self.target.matches(cells_of(step.after)):
                     pairs = self._path(nodes, k)
@@ -327,9 +340,9 @@ class Search:
         return self._exhausted(len(nodes), first_moves)
 
 
-def plan_to_target(config: Configuration, target: TargetShape, **kwargs: object) -> SearchResult:
+def plan_to_target(config: Configuration, target: TargetShape, **kwargs: Any) -> SearchResult:
     """Search from `config` to `target` (keyword arguments as `Search`)."""
-    return Search(config, target, **kwargs).run()  # type: ignore[arg-type]
+    return Search(config, target, **kwargs).run()
 
 
 def reachable(config: Configuration, parents: Parents | None = None, *,
@@ -337,16 +350,15 @@ def reachable(config: Configuration, parents: Parents | None = None, *,
               deadline_s: float = 600.0) -> tuple[int, dict[int, int], bool]:
     """Size of the reachable set: (states, states per depth, complete) by plain BFS over moves."""
     gen = generator or MoveGenerator()
-    parents = dict(parents) if parents else tree_parents(Planner().initialize_ktree(config))
-    start = state_key(config, parents)
-    seen = {start}
-    frontier = [(config, parents)]
+    start_parents: Parents = dict(parents) if parents else tree_parents(Planner().initialize_ktree(config))
+    seen = {state_key(config, start_parents)}
+    frontier: list[tuple[Configuration, Parents]] = [(config, start_parents)]
     per_depth = {0: 1}
     t0 = time.monotonic()
     depth = 0
     while frontier:
         depth += 1
-        nxt = []
+        nxt: list[tuple[Configuration, Parents]] = []
         for c, p in frontier:
             if len(seen) >= max_states or time.monotonic() - t0 > deadline_s:
                 return len(seen), per_depth, False

@@ -48,6 +48,9 @@ MAX_CELLS = 10_000
 _KEYS = {"placement", "cells", "rows", "origin", "pins"}
 
 Cell = tuple[int, int]
+Pins = tuple[tuple[int, Cell], ...]
+# one placement of a shape on the lattice: (cells, pins, offset), see TargetShape.placements
+Placement = tuple[frozenset[Cell], Pins, Cell]
 
 
 class TargetError(PlanningError):
@@ -93,7 +96,7 @@ class TargetShape:
     cells: frozenset[Cell]
     placement: int = TRANSLATE
     pins: Mapping[int, Cell] = field(default_factory=dict)
-    _variants: tuple = field(default=(), compare=False, repr=False)
+    _variants: tuple[tuple[frozenset[Cell], Pins], ...] = field(default=(), compare=False, repr=False)
 
     def __post_init__(self) -> None:
         if self.placement not in PLACEMENT_NAMES:
@@ -192,7 +195,7 @@ class TargetShape:
                 best = min(best, d)
         return best
 
-    def placements(self, anchor: Cell) -> list[tuple[frozenset[Cell], tuple, Cell]]:
+    def placements(self, anchor: Cell) -> list[Placement]:
         """Every placement (shape, pins, offset; absolute lattice cells) with a cell on `anchor`
         (the root's cell, which no move changes); the exact target's own cells if EXACT."""
         if self.placement == EXACT:
@@ -201,7 +204,7 @@ class TargetShape:
                 for vshape, vpins in self._variants for x, y in vshape]
 
     @staticmethod
-    def distance_to(cells: Mapping[int, Cell], placements: Iterable[tuple[frozenset[Cell], tuple, Cell]]
+    def distance_to(cells: Mapping[int, Cell], placements: Iterable[Placement]
                     ) -> int:
         """Heuristic (not a bound): fewest target cells left empty (+ pins off) over placements."""
         occupied = set(cells.values())
