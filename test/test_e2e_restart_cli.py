@@ -102,6 +102,34 @@ def test_a_fleet_file_with_two_modules_in_one_place_is_refused_by_every_node(
     assert not state.exists()  # nothing persisted
 
 
+def test_a_fleet_file_with_module_id_0_is_refused_by_every_node(processes: ProcessGroup,
+                                                                tmp_path: Path) -> None:
+    """Module id 0 is the gateway's own address (docs/protocol.md), 0xFFFF the broadcast: a fleet
+    file that gives a module either was accepted by every node (and M0 commanded the gateway).
+    Every node that reads the file refuses it with the one-line message naming file, entry, field."""
+    bad = tmp_path / "id0.yaml"
+    bad.write_text(yaml.safe_dump({
+        "fleet": {"name": "bad", "root": 0},
+        "modules": [{"id": 0, "cell": [0, 0]}, {"id": 2, "cell": [1, 0]}], "connections": "lattice",
+        "gateways": [{"name": "gw0", "port": "/dev/null", "modules": [0, 2]}]}, sort_keys=False))
+    state = tmp_path / "state.yaml"
+    procs = {
+        "planner": [executable("rhomorph_planner", "planner"), "--ros-args", "-p",
+                    f"fleet_file:={bad}", "-p", f"state_file:={state}"],
+        "kinematics": [executable("rhomorph_kinematics", "kinematics"), "--ros-args", "-p",
+                       f"fleet_file:={bad}"],
+        "fake_hardware": [executable("rhomorph_driver", "fake_hardware"), "--ros-args", "-p",
+                          f"fleet_file:={bad}", "-p", f"ports_file:={tmp_path / 'ports.json'}"],
+        "fleet": [executable("rhomorph_driver", "fleet"), "--ros-args", "-p", f"fleet_file:={bad}"],
+    }
+    started = {name: processes.start(name, argv) for name, argv in procs.items()}
+    for name, proc in started.items():
+        assert proc.wait(timeout=60) != 0, name
+        log = processes.log_text(name)
+        assert f"{bad}: modules[0].id: 0 is not a module id 1..65534" in log, (name, log)
+    assert not state.exists()
+
+
 def _client(args: list[str], **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
     return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
@@ -284,6 +312,8 @@ BAD_FLEETS = {
                  "connections: lattice\n", ["module 1", "30.000°", "outside"]),
     "missing_id": ("modules: [{cell: [0, 0]}, {id: 2, cell: [1, 0]}]\nconnections: lattice\n",
                    ["modules[0]", "'id'"]),
+    "module_id_0": ("modules: [{id: 0, cell: [0, 0]}, {id: 2, cell: [1, 0]}]\nconnections: lattice\n",
+                    ["modules[0].id", "0 is not a module id 1..65534", "gateway"]),
     "yaml_syntax": ("modules: [{id: 1, cell: [0, 0]\n", ["not valid YAML"]),
     "no_gateway": ("modules: [{id: 1, cell: [0, 0]}, {id: 2, cell: [1, 0]}]\nconnections: lattice\n"
                    "gateways: [{name: gw0, port: /dev/null, modules: [1]}]\n",

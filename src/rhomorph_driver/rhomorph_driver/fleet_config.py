@@ -11,6 +11,8 @@ from pathlib import Path
 from typing import Any
 
 import yaml
+from rhomorph_kinematics.configuration import check_fleet_module_id
+from rhomorph_kinematics.errors import ConfigurationFileError
 
 from .control import Calibration
 from .errors import CalibrationError, FleetConfigError
@@ -62,10 +64,13 @@ def parse_driver_config(data: dict[str, Any], source: str = "<dict>") -> DriverF
     if not isinstance(modules, list) or not modules:
         raise FleetConfigError(f"{source}: `modules` must be a non-empty list")
     ids: list[int] = []
-    for m in modules:
+    for n, m in enumerate(modules):
         if not isinstance(m, dict) or "id" not in m:
             raise FleetConfigError(f"{source}: module entry {m!r} has no id")
-        ids.append(_int(m["id"], f"{source}: module id"))
+        try:  # the same check (and message) as the kinematics' reading of the file
+            ids.append(check_fleet_module_id(m["id"], f"{source}: modules[{n}].id"))
+        except ConfigurationFileError as err:
+            raise FleetConfigError(str(err)) from err
     if len(set(ids)) != len(ids):
         raise FleetConfigError(f"{source}: duplicate module ids in {ids}")
     gws_raw = data.get("gateways")

@@ -34,6 +34,9 @@ def test_file_parses_with_calibration() -> None:
     (lambda d: d.update(calibration={1: {"zero": 3}}), "unknown keys"),
     (lambda d: d.update(calibration={9: {}}), "unknown module 9"),
     (lambda d: d.pop("gateways"), "gateways"),
+    (lambda d: d["modules"][1].update(id=0), r"<dict>: modules\[1\]\.id: 0 is not a module id 1\.\.65534"),
+    (lambda d: d["modules"][0].update(id=65535), r"modules\[0\]\.id: 65535 is not a module id"),
+    (lambda d: d["modules"][0].update(id=True), r"modules\[0\]\.id: True is not an integer"),
 ])
 def test_bad_sections_are_refused_with_the_reason(mutate, match: str) -> None:  # type: ignore[no-untyped-def]
     d = _base()

@@ -14,7 +14,7 @@ from typing import Any
 import networkx as nx
 import yaml
 
-from .constants import NUM_EDGES, THETA_LATTICE, THETA_MAX, THETA_MIN
+from .constants import MODULE_ID_MAX, MODULE_ID_MIN, NUM_EDGES, THETA_LATTICE, THETA_MAX, THETA_MIN
 from .errors import (
     ConfigurationFileError,
     DisconnectedConfigurationError,
@@ -320,6 +320,18 @@ def _int_field(value: Any, where: str) -> int:
     return value
 
 
+def check_fleet_module_id(value: Any, where: str) -> int:
+    """A module id from a fleet file: an int MODULE_ID_MIN..MODULE_ID_MAX (0 is the gateway's
+    address and 0xFFFF the broadcast in docs/protocol.md, so no module may have them);
+    ConfigurationFileError names `where` (file, entry, field)."""
+    mid = _int_field(value, where)
+    if not MODULE_ID_MIN <= mid <= MODULE_ID_MAX:
+        raise ConfigurationFileError(
+            f"{where}: {mid} is not a module id {MODULE_ID_MIN}..{MODULE_ID_MAX} "
+            "(0 is the gateway, 65535 the broadcast address)")
+    return mid
+
+
 _MODULE_KEYS = {"id", "cell", "orientation", "theta_deg", "slack_counts"}
 SLACK_COUNTS_RANGE = (0.0, 10000.0)  # servo counts: the drivers' slack_counts parameter range
 
@@ -345,7 +357,7 @@ def _config_from_dict(data: Mapping[str, Any], source: str) -> Configuration:
             unknown = set(entry) - _MODULE_KEYS
             if unknown:
                 raise ConfigurationFileError(f"{where}: unknown keys {sorted(unknown)}")
-            mid = _int_field(entry["id"], f"{where}.id")
+            mid = check_fleet_module_id(entry["id"], f"{where}.id")
             if mid in specs:
                 raise ConfigurationFileError(f"{where}: module id {mid} appears twice")
             theta_deg = entry.get("theta_deg", 90.0)

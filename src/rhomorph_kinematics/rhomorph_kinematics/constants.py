@@ -36,3 +36,7 @@ DEFAULT_SLACK_COUNTS: Final[float] = 1500.0
 """Cable slack: the servo's forward/reverse stroke offset [servo counts] (paper, Discussion)."""
 NUM_EDGES: Final[int] = 4
 """Edges per module."""
+MODULE_ID_MIN: Final[int] = 1
+"""Lowest module id a fleet may use (docs/protocol.md: 0 addresses the gateway itself)."""
+MODULE_ID_MAX: Final[int] = 0xFFFE
+"""Highest module id a fleet may use (the msgs' uint16; 0xFFFF is the protocol's broadcast)."""

@@ -136,6 +136,11 @@ def test_dump_load_round_trip(tmp_path):
     ("modules: []", ConfigurationFileError, "modules"),
     ("modules: [{id: 1, colour: red}]", ConfigurationFileError, "colour"),
     ("modules: [{id: 1}, {id: 1}]", ConfigurationFileError, "appears twice"),
+    # issue 17 (rest): 0 addresses the gateway, 0xFFFF is the broadcast (docs/protocol.md)
+    ("modules: [{id: 1}, {id: 0}]", ConfigurationFileError, r"modules\[1\]\.id: 0 is not a module id 1\.\.65534"),
+    ("modules: [{id: 65535}]", ConfigurationFileError, r"modules\[0\]\.id: 65535 is not a module id"),
+    ("modules: [{id: 70000}]", ConfigurationFileError, r"modules\[0\]\.id: 70000 is not a module id"),
+    ("modules: [{id: -1}]", ConfigurationFileError, r"modules\[0\]\.id: -1 is not a module id"),
     ("modules: [{id: 1, theta_deg: 10}]", ThetaOutOfRangeError, "module 1"),
     ("modules: [{id: 1}, {id: 2}]\nconnections: [[1, 1, 3, 3]]", UnknownModuleError, "unknown module 3"),
     ("modules: [{id: 1}, {id: 2}]\nconnections: [[1, 1, 2]]", ConfigurationFileError, r"connections\[0\]"),
