@@ -1,8 +1,11 @@
 """A rosbag2 bag writer (v9 metadata, MCAP storage) that splits files and survives a kill.
 
-Files are `<bag>/<bag>_<i>.mcap`. Each finished file is closed with its full MCAP summary
-and metadata.yaml is rewritten after every split, so completed files are whole and listed
-even if the process dies later; the active file is salvageable by `recovery.reindex`.
+Files are `<bag>/<bag>_<i>.mcap`. Each finished file is closed with its full MCAP summary;
+the active one is a valid summary-less MCAP after every flush (`FlushingMcapWriter`).
+metadata.yaml is written when the bag opens and rewritten atomically whenever it would
+change what a reader sees: a new topic (before its first message reaches the disk), every
+flushed chunk (counts, times), every split and the close. So a SIGKILLed bag opens as it is
+with every flushed message; `recovery.reindex` is for the rest (a torn last write).
 """
 from __future__ import annotations
 
@@ -58,6 +61,8 @@ class BagWriter:
         self._file: FlushingMcapWriter | None = None
         self._schemas_in_file: set[str] = set()
         self._closed = False
+        self._flushes_seen = 0
+        self._flushed = FileInfo(path="")   # the active file as of its last flush
 
     def __enter__(self) -> BagWriter:
         """Open the bag."""
@@ -80,11 +85,28 @@ class BagWriter:
         except FileExistsError:
             raise BagWriteError(f"{self.path} exists already, not overwriting") from None
         self._start_file()
+        self._write_metadata()
+
+    def _write_metadata(self) -> None:
+        """Rewrite metadata.yaml (atomically) from what is on disk now: the active file as of
+        its last flush, never the messages still pending in memory."""
+        files = [*self.files[:-1], self._flushed] if self._file is not None else self.files
+        write_metadata(self.path, metadata_dict(self.topics, files, self.custom_data))
+
+    def _after_write(self) -> None:
+        """Rewrite metadata.yaml if the active file flushed a chunk since the last look."""
+        if self._file is not None and self._file.flushes != self._flushes_seen:
+            self._flushes_seen = self._file.flushes
+            cur = self.files[-1]   # a flush writes everything written so far
+            self._flushed = FileInfo(cur.path, cur.start_ns, cur.end_ns, dict(cur.counts))
+            self._write_metadata()
 
     def _start_file(self) -> None:
         name = f"{self.path.name}_{len(self.files)}.mcap"
         self._file = FlushingMcapWriter(self.path / name, self.flush_interval_s)
+        self._flushes_seen = 0
         self.files.append(FileInfo(path=name))
+        self._flushed = FileInfo(path=name)
         self._schemas_in_file = set()
         for conn, topic in zip(self._connections, self.topics):
             self._add_to_file(conn, topic)
@@ -113,6 +135,7 @@ class BagWriter:
         self.topics.append(info)
         self._by_topic[topic] = conn
         self._add_to_file(conn, info)
+        self._write_metadata()  # listed before any of its messages can be on disk
         return conn
 
     def connection(self, topic: str) -> Connection:
@@ -134,20 +157,28 @@ class BagWriter:
             raise BagWriteError(f"{self.path}: bag is not open")
         if self._needs_split(timestamp):
             self._finish_file()
-            # Until the next split or close, metadata.yaml lists the finished files only.
-            write_metadata(self.path, metadata_dict(self.topics, self.files, self.custom_data))
             self._start_file()
+            self._write_metadata()
         assert self._file is not None
-        self._file.write(conn, timestamp, data)
         cur = self.files[-1]
+        # counted first: a chunk this write flushes must be in the metadata written after it
         cur.counts[conn.topic] = cur.counts.get(conn.topic, 0) + 1
         cur.start_ns = min(cur.start_ns, timestamp)
         cur.end_ns = max(cur.end_ns, timestamp)
+        self._file.write(conn, timestamp, data)
+        self._after_write()
 
     def tick(self) -> None:
         """Flush the pending chunk if it is older than the flush interval (call when idle)."""
         if self._file is not None:
             self._file.tick()
+            self._after_write()
+
+    def flush(self) -> None:
+        """Flush the pending chunk now (and metadata.yaml with it)."""
+        if self._file is not None and self._file.chunk.msgs:
+            self._file.close_chunk()
+            self._after_write()
 
     def _finish_file(self) -> None:
         assert self._file is not None

@@ -1,13 +1,15 @@
 """MCAP files of a rosbag2 bag: a flushing writer on top of rosbags' and a salvaging scanner.
 
 rosbags' McapWriter keeps the current chunk (up to 1 MiB) in memory and writes the index
-and footer only at close. Here every closed chunk is flushed to the OS at once and a chunk
-is also closed when it is older than `flush_interval_s`, so a killed recorder leaves at most
-that much unwritten. `scan_mcap` reads a file record by record and stops at the first
-incomplete one, which is how a truncated (killed) file is salvaged.
+and footer only at close. Here every closed chunk is flushed to the OS at once, followed by
+a summary-less footer, and a chunk is also closed when it is older than `flush_interval_s`:
+a killed recorder leaves a file that reads as it is, missing at most that much.
+`scan_mcap` reads a file record by record and stops at the first incomplete one, which is
+how a torn (killed mid-write, cut) file is salvaged.
 """
 from __future__ import annotations
 
+import os
 import struct
 import time
 from collections import defaultdict
@@ -27,20 +29,53 @@ OP_DATA_END = 0x0F
 FOOTER_LEN = 37
 
 
+# What follows the data after every flush: a Data End record (no CRC) and a Footer whose
+# summary_start is 0 ("no summary"), then the closing magic. Readers that find no summary scan
+# the records (rosbags' meta_scan/messages_scan, mcap's NonSeekingReader fallback).
+TRAILER = (bytes([OP_DATA_END]) + struct.pack("<QI", 4, 0)
+           + bytes([OP_FOOTER]) + struct.pack("<QQQI", 20, 0, 0, 0) + MAGIC)
+
+
+class _Staged(BytesIO):
+    """An in-memory stand-in for the file that reports file offsets (base + position)."""
+
+    def __init__(self, base: int) -> None:
+        super().__init__()
+        self.base = base
+
+    def tell(self) -> int:
+        """The file offset this buffer's end will have once it is written at `base`."""
+        return self.base + super().tell()
+
+    def close(self) -> None:
+        """Keep the bytes (McapWriter.close closes its file at the end)."""
+
+
 class FlushingMcapWriter(McapWriter):
-    """rosbags' MCAP writer on an explicit file path; closed chunks are flushed immediately."""
+    """rosbags' MCAP writer on an explicit file path that keeps the file readable as it grows.
+
+    Every closed chunk goes to the OS at once, with a trailer (Data End, a summary-less Footer,
+    the magic) behind it; the next chunk overwrites the trailer and brings its own. So after a
+    SIGKILL the file is a valid MCAP without a summary (readers scan it), up to the last
+    flushed chunk; only a kill inside that one write(2) leaves a torn end (`record --reindex`).
+    A chunk is closed at `max_chunk_bytes` or when older than `flush_interval_s`. At close the
+    usual summary (indexes, statistics, rosbag2 metadata record) replaces the trailer.
+    """
 
     def __init__(self, file_path: Path, flush_interval_s: float = 0.5,
                  max_chunk_bytes: int = 1 << 20) -> None:
         """Create `file_path` (must not exist) and write the MCAP header; times in seconds."""
         # Mirrors McapWriter.__init__, which derives the file name from the bag directory.
         self.path = file_path
-        self.bio = file_path.open("xb")
-        self.bio.write(MAGIC)
+        self._fd = os.open(file_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
+        self._data_end = 0            # file offset where the trailer starts
+        head = _Staged(0)
+        head.write(MAGIC)
         rec = BytesIO()
         write_string(rec, "ros2")
         write_string(rec, f"rosbags-{version('rosbags')}")
-        write_record(self.bio, OP_HEADER, rec)
+        write_record(head, OP_HEADER, rec)
+        self.bio = head
         self.schemas = []
         self.channels = []
         self.chunks = []
@@ -52,13 +87,25 @@ class FlushingMcapWriter(McapWriter):
         self.channel_stats = {}
         self.flush_interval_s = flush_interval_s
         self.max_chunk_bytes = max_chunk_bytes
+        self.flushes = 0              # chunks handed to the OS so far
         self._chunk_opened = time.monotonic()
-        self.bio.flush()
+        self._commit(head.getvalue(), trailer=True)
+
+    def _commit(self, data: bytes, trailer: bool) -> None:
+        """Write `data` at the trailer's place (plus a new trailer) in one pwrite."""
+        out = memoryview(data + TRAILER if trailer else data)
+        offset = self._data_end
+        while out:
+            n = os.pwrite(self._fd, out, offset)
+            out, offset = out[n:], offset + n
+        self._data_end += len(data)
 
     def close_chunk(self) -> None:
-        """Write the pending chunk and its message indexes, then hand them to the OS."""
+        """Write the pending chunk and its message indexes with a trailer, then hand them to the OS."""
+        self.bio = _Staged(self._data_end)
         super().close_chunk()
-        self.bio.flush()
+        self._commit(self.bio.getvalue(), trailer=True)
+        self.flushes += 1
         self._chunk_opened = time.monotonic()
 
     def write(self, connection: Connection, timestamp: int, data: bytes | memoryview) -> None:
@@ -68,6 +115,8 @@ class FlushingMcapWriter(McapWriter):
         super().write(connection, timestamp, data)
         if self.chunk.bio.tell() >= self.max_chunk_bytes:
             self.close_chunk()
+        else:
+            self.tick()
 
     def tick(self) -> None:
         """Close the pending chunk if it holds messages older than the flush interval."""
@@ -76,7 +125,21 @@ class FlushingMcapWriter(McapWriter):
 
     def size_bytes(self) -> int:
         """Bytes written so far plus the pending chunk."""
-        return self.bio.tell() + self.chunk.bio.tell()
+        return self._data_end + self.chunk.bio.tell()
+
+    def close(self, version: int, metadata: str) -> None:
+        """Flush the pending chunk, replace the trailer by the full summary and close the file."""
+        if self.chunk.bio.tell():
+            self.close_chunk()
+        self.bio = _Staged(self._data_end)
+        super().close(version, metadata)   # writes the summary into the staged buffer
+        self._commit(self.bio.getvalue(), trailer=False)
+        os.ftruncate(self._fd, self._data_end)
+        os.close(self._fd)
+
+    def abort(self) -> None:
+        """Close without a summary (the file keeps its summary-less trailer)."""
+        os.close(self._fd)
 
 
 @dataclass
@@ -106,6 +169,7 @@ class ScanResult:
 
     path: Path
     complete: bool                     # footer present and valid
+    indexed: bool = False              # ... and it points at a summary (a closed file)
     schemas: dict[int, ScannedSchema] = field(default_factory=dict)
     channels: dict[int, ScannedChannel] = field(default_factory=dict)
     messages: list[tuple[int, int, bytes]] = field(default_factory=list)  # (channel id, log time ns, data)
@@ -172,7 +236,8 @@ def scan_mcap(path: Path) -> ScanResult:
     # The footer record (op, length, 20-byte body) plus the closing magic is the last 37 bytes.
     complete = len(raw) >= len(MAGIC) + FOOTER_LEN and raw.endswith(MAGIC) \
         and raw[-FOOTER_LEN] == OP_FOOTER
-    res = ScanResult(path=path, complete=complete)
+    indexed = complete and struct.unpack_from("<Q", raw, len(raw) - FOOTER_LEN + 9)[0] != 0
+    res = ScanResult(path=path, complete=complete, indexed=indexed)
     buf = memoryview(raw)
     pos = len(MAGIC)
     while pos + 9 <= len(buf):

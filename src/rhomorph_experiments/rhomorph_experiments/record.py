@@ -144,7 +144,12 @@ def reindex_main(bag: Path) -> int:
 
     meta, reports = reindex(bag)
     for r in reports:
-        state = "whole" if r.was_complete else f"salvaged ({r.dropped_bytes} partial bytes dropped)"
+        if r.was_complete:
+            state = "whole"
+        elif r.was_readable:
+            state = "indexed (it was readable without its summary)"
+        else:
+            state = f"salvaged ({r.dropped_bytes} partial bytes dropped)"
         print(f"{bag / r.path}: {r.messages} messages, {state}")
     print(f"wrote {meta}")
     return 0

@@ -1,8 +1,9 @@
-"""Reindex a bag directory: salvage truncated MCAP files and rebuild metadata.yaml.
+"""Reindex a bag directory: salvage torn MCAP files, index summary-less ones, rebuild metadata.yaml.
 
-After a SIGKILL the active file has no summary or footer and its last record may be cut
-short. Every complete record up to there is read back and rewritten into a whole MCAP
-file (same schemas, channels and message bytes); finished files are kept as they are.
+After a SIGKILL the recorder's active file is a valid MCAP without a summary (it reads as it
+is); only a kill inside a write leaves its last record cut short, with no footer. Either way
+every complete record is read back and rewritten into a whole, indexed MCAP file (same
+schemas, channels and message bytes); finished (indexed) files are kept as they are.
 """
 from __future__ import annotations
 
@@ -25,9 +26,10 @@ class FileReport:
     """What reindexing did to one file."""
 
     path: str
-    was_complete: bool
+    was_complete: bool            # closed with its summary: left as it was
     messages: int
     dropped_bytes: int            # partial record bytes cut off the end
+    was_readable: bool = True     # a valid MCAP as it was (summary-less), only indexed now
 
 
 def _file_index(path: Path) -> tuple[int, str]:
@@ -88,7 +90,7 @@ def reindex(bag_dir: Path | str) -> tuple[Path, list[FileReport]]:
             info = topics_by_name.get(ch.topic) or TopicInfo(ch.topic, msgtype, store.hash_rihs01(msgtype), qos)
             topics_by_name.setdefault(ch.topic, info)
             per_channel[cid] = info
-        if not scan.complete:
+        if not scan.indexed:
             _rewrite(scan, per_channel)
         fi = FileInfo(path=path.name)
         for cid, t_ns, _ in scan.messages:
@@ -96,7 +98,8 @@ def reindex(bag_dir: Path | str) -> tuple[Path, list[FileReport]]:
             fi.counts[name] = fi.counts.get(name, 0) + 1
             fi.start_ns, fi.end_ns = min(fi.start_ns, t_ns), max(fi.end_ns, t_ns)
         infos.append(fi)
-        reports.append(FileReport(path.name, scan.complete, len(scan.messages), scan.truncated_bytes))
+        reports.append(FileReport(path.name, scan.indexed, len(scan.messages), scan.truncated_bytes,
+                                  scan.complete))
     custom = {"recovered_by": "rhomorph_experiments record --reindex"}
     meta = write_metadata(bag_dir, metadata_dict(list(topics_by_name.values()), infos, custom))
     return meta, reports

@@ -96,38 +96,62 @@ def test_split_by_duration(tmp_path: Path, defs: MessageDefinitions) -> None:
     assert _read_all(tmp_path / "bag")["/rhomorph/module_1/telemetry"] == list(range(1000))
 
 
-def test_copy_of_a_live_bag_is_reindexed(tmp_path: Path, defs: MessageDefinitions) -> None:
-    """A copy taken mid-write is what a SIGKILL leaves: finished files whole, the active one cut."""
+def test_copy_of_a_live_bag_reads_as_it_is_and_reindex_indexes_it(tmp_path: Path,
+                                                                   defs: MessageDefinitions) -> None:
+    """A copy taken mid-write is what a SIGKILL leaves: finished files whole, the active one a
+    summary-less MCAP up to its last flush, metadata.yaml listing all of them (issue 17.7)."""
+    from mcap.reader import make_reader
+
     live = tmp_path / "live"
     snap = tmp_path / "killed"
-    bag = BagWriter(live, SplitPolicy(max_bytes=64_000), flush_interval_s=0.05)
+    bag = BagWriter(live, SplitPolicy(max_bytes=64_000), flush_interval_s=60)
     bag.open()
 
     def snapshot(k: int) -> None:
         if k == 700:
-            bag._file.close_chunk()  # what the flush interval does on a running recorder
+            bag.flush()  # what the flush interval does on a running recorder
             shutil.copytree(live, snap)
     _write(bag, defs, 1000, on_step=snapshot)
     bag.close()
-    # before reindexing, metadata.yaml lists the finished files only, and they read back
     meta = yaml.safe_load((snap / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    listed = meta["relative_file_paths"]
-    present = sorted(p.name for p in snap.glob("*.mcap"))
-    assert len(listed) == len(present) - 1 and set(listed) < set(present)
-    active = snap / (set(present) - set(listed)).pop()
-    assert not scan_mcap(active).complete
-    with Reader(snap) as reader:  # readable as it is: the finished files, without the active one
-        assert reader.message_count == sum(f["message_count"] for f in meta["files"])
-        assert 0 < reader.message_count < 1402
-        assert sum(1 for _ in reader.messages()) == reader.message_count
+    present = sorted((p.name for p in snap.glob("*.mcap")), key=lambda n: int(n[5:-5]))
+    assert meta["relative_file_paths"] == present and len(present) >= 3
+    assert meta["message_count"] == 1402              # exactly what is on disk, nothing pending
+    active = snap / present[-1]
+    scan = scan_mcap(active)
+    assert scan.complete and not scan.indexed and scan.messages
+    # as it is: rosbags (the analyses' reader) and the mcap library read every flushed message
+    assert _read_all(snap) == {f"/rhomorph/module_{i}/telemetry": list(range(701)) for i in (1, 2)}
+    with Reader(snap) as reader:
+        assert reader.message_count == 1402 == sum(1 for _ in reader.messages())
+    n = 0
+    for f in present:
+        with (snap / f).open("rb") as fh:
+            n += sum(1 for _ in make_reader(fh).iter_messages())
+    assert n == 1402
     meta_path, reports = reindex(snap)
     assert [r.was_complete for r in reports] == [True] * (len(present) - 1) + [False]
-    seqs = _read_all(snap)
-    assert seqs["/rhomorph/module_1/telemetry"] == list(range(701))
-    assert seqs["/rhomorph/module_2/telemetry"] == list(range(701))
-    assert scan_mcap(active).complete
+    assert reports[-1].was_readable and reports[-1].dropped_bytes == 0
+    assert _read_all(snap)["/rhomorph/module_2/telemetry"] == list(range(701))
+    assert scan_mcap(active).indexed
     meta = yaml.safe_load(meta_path.read_text())["rosbag2_bagfile_information"]
     assert meta["message_count"] == 1402 and meta["version"] == 9
+
+
+def test_a_bag_reads_from_its_first_moment(tmp_path: Path, defs: MessageDefinitions) -> None:
+    """Opened, a topic registered, messages pending but never flushed: an empty, valid bag."""
+    bag = BagWriter(tmp_path / "bag", flush_interval_s=60)
+    bag.open()
+    with Reader(tmp_path / "bag") as reader:
+        assert reader.message_count == 0 and not reader.connections
+    _write(bag, defs, 5, modules=1)
+    with Reader(tmp_path / "bag") as reader:        # listed, nothing on disk yet
+        assert [c.topic for c in reader.connections] == ["/rhomorph/module_1/telemetry"]
+        assert sum(1 for _ in reader.messages()) == 0 == reader.message_count
+    bag.flush()
+    assert _read_all(tmp_path / "bag") == {"/rhomorph/module_1/telemetry": list(range(5))}
+    bag.close()
+    assert scan_mcap(tmp_path / "bag" / "bag_0.mcap").indexed
 
 
 def test_reindex_cut_mid_record(tmp_path: Path, defs: MessageDefinitions) -> None:

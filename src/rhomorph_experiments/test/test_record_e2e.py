@@ -103,8 +103,8 @@ def test_sigterm_regex_latched_topic_and_duration_split(processes: ProcessGroup,
     assert all(scan_mcap(f).complete for f in files)
 
 
-def test_sigkill_leaves_a_readable_bag_and_reindex_recovers_the_rest(processes: ProcessGroup,
-                                                                      tmp_path: Path) -> None:
+def test_sigkill_leaves_a_bag_that_reads_as_it_is_and_reindex_indexes_it(processes: ProcessGroup,
+                                                                           tmp_path: Path) -> None:
     bag = tmp_path / "bag"
     rec = _start_recorder(processes, ["--all", "--flush-interval", "0.2", "--max-bag-duration", "1",
                                       "-o", str(bag)])
@@ -119,24 +119,26 @@ def test_sigkill_leaves_a_readable_bag_and_reindex_recovers_the_rest(processes: 
     assert rec.returncode == -signal.SIGKILL
     processes.stop("publisher")
     files = sorted(bag.glob("bag_*.mcap"), key=lambda p: int(p.stem.split("_")[-1]))
-    # as the kill left it: metadata.yaml lists the finished files and they read back
+    # as the kill left it: metadata.yaml lists every file, the active one summary-less, all readable
     meta = yaml.safe_load((bag / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
-    assert meta["relative_file_paths"] == [f.name for f in files[:-1]]
-    with Reader(bag) as reader:
-        before = sum(1 for _ in reader.messages())
-    assert before == meta["message_count"] > 0
-    assert not scan_mcap(files[-1]).complete
-    # recovery
+    assert meta["relative_file_paths"] == [f.name for f in files]
+    active = scan_mcap(files[-1])
+    assert active.complete and not active.indexed
+    before_meta, before = _decode_all(bag)
+    n_before = sum(len(v) for v in before.values())
+    assert n_before >= before_meta["message_count"] > 0
+    for topic, seq in before.items():                  # each topic: an unbroken prefix of what was sent
+        assert [m.sequence for m in seq] == list(range(len(seq))), topic
+    # --reindex indexes the active file; nothing is added or lost
     out = subprocess.run([executable(PKG, "record"), "--reindex", str(bag)], capture_output=True,
                          text=True, timeout=60, check=False)
     assert out.returncode == 0, out.stderr
-    assert "salvaged" in out.stdout and "metadata.yaml" in out.stdout
+    assert "indexed (it was readable without its summary)" in out.stdout and "metadata.yaml" in out.stdout
     meta, msgs = _decode_all(bag)
-    after = sum(len(v) for v in msgs.values())
-    assert after > before
-    assert meta["relative_file_paths"] == [f.name for f in files]
-    for topic, seq in msgs.items():                    # each topic: an unbroken prefix of what was sent
-        assert [m.sequence for m in seq] == list(range(len(seq))), topic
+    assert scan_mcap(files[-1]).indexed
+    assert {t: [m.sequence for m in v] for t, v in msgs.items()} == \
+        {t: [m.sequence for m in v] for t, v in before.items()}
+    assert meta["message_count"] == n_before
     counts = {len(v) for v in msgs.values()}
     assert max(counts) - min(counts) <= 2              # all topics cut at (nearly) the same instant
 
