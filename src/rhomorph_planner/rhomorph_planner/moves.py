@@ -59,6 +59,7 @@ from rhomorph_kinematics.tree import KinematicTree
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import ik, lattice
 
+from .closure import Signature, can_close, canonical
 from .algorithm import LATTICE_THETA, Pair, Planner, PlannerSettings, StepPlan, describe
 from .errors import ErrorCode, PlanningError
 
@@ -90,6 +91,9 @@ class MoveStats:
     states_expanded: int = 0
     edge_pairs: int = 0          # free edge pairs looked at
     after_lattice_filter: int = 0  # connect candidates that passed rotation + reach
+    closure_rejected: int = 0    # of those, proven unable to close in the θ box (closure.py)
+    closure_proofs: int = 0      # closure proofs run (distinct chain signatures)
+    closure_cached: int = 0      # closure answers taken from the memo
     candidates: int = 0          # (connect, disconnect) pairs given to the dry run
     ik_solved: int = 0           # IK runs (cache misses)
     ik_cached: int = 0           # IK answers taken from the cache
@@ -233,6 +237,19 @@ def _local_key(config: Configuration, tree: KinematicTree, variables: set[int],
     return (mods, links, loops, con), cells
 
 
+def chain_signature(tree: KinematicTree, path: list[int], ea: int, eb: int) -> Signature:
+    """(entry, exit) physical edges of every module of the tree path from the connect's first
+    module (entered through ea) to its second (left through eb): closure.Signature."""
+    ins, outs = [ea], []
+    for u, v in zip(path, path[1:]):
+        link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
+        assert link is not None
+        outs.append(link.edge_of(u))
+        ins.append(link.edge_of(v))
+    outs.append(eb)
+    return tuple(zip(ins, outs))
+
+
 def _subtree(tree: KinematicTree, top: int) -> set[int]:
     """`top` and every module below it in the tree."""
     out, stack = set(), [top]
@@ -280,16 +297,36 @@ class MoveGenerator:
     # on large fleets (incomplete: a long chain can close a wider gap).
     max_gap: float | None = None
     stats: MoveStats = field(default_factory=MoveStats)
+    # the chain-closure proof before the IK (closure.can_close); off only to test it against
+    # the generator without it
+    closure_filter: bool = True
 
     def __post_init__(self) -> None:
         self.planner = _CachingPlanner(self.settings, self.stats, self.max_cache_entries)
+        self._tol_mm = self.planner.settings.contact_tol_mm
+        self._tol_deg = self.planner.settings.contact_tol_deg
+        self._closure: dict[Signature, bool] = {}
+
+    def _can_close(self, signature: Signature) -> bool:
+        """closure.can_close with the dry run's contact tolerances, memoised per generator."""
+        key = canonical(signature)
+        hit = self._closure.get(key)
+        if hit is None:
+            self.stats.closure_proofs += 1
+            hit = self._closure[key] = can_close(key, self._tol_mm, self._tol_deg)
+        else:
+            self.stats.closure_cached += 1
+        return hit
 
     # ------------------------------------------------------------------ candidates
-    def candidates(self, config: Configuration, tree: KinematicTree) -> list[Pair]:
+    def candidates(self, config: Configuration, tree: KinematicTree,
+                   landing: Callable[[dict[int, Cell]], bool] | None = None) -> list[Pair]:
         """(connect, disconnect) pairs that pass the lattice-level necessary conditions.
 
         On a configuration that is not on the lattice (θ ≠ 90° somewhere) only the graph
-        conditions apply (every free edge pair × every bridge between them)."""
+        conditions apply (every free edge pair × every bridge between them). `landing`, when
+        given, keeps only the pairs whose predicted cells it accepts (the goal test of the
+        search's last layer), before the dearer closure proof."""
         on_lattice = lattice_state(config)
         latched = {end for c in config.connections for end in c.ends()}
         free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
@@ -313,6 +350,7 @@ class MoveGenerator:
                 continue
             self.stats.after_lattice_filter += 1
             connect = Connection(a, ea, b, eb)
+            mine: list[Pair] = []
             for u, v in zip(path, path[1:]):
                 if frozenset((u, v)) not in bridge_set:
                     continue
@@ -328,7 +366,14 @@ class MoveGenerator:
                            for cell, _ in landed.values()):
                         continue
                     self._predictions[pair] = landed
-                out.append(pair)
+                    if landing is not None and not landing(self.predicted_cells(config, pair)):
+                        continue
+                mine.append(pair)
+            # the closure proof last: it is the dearest of the necessary conditions
+            if mine and self.closure_filter and not self._can_close(chain_signature(tree, path, ea, eb)):
+                self.stats.closure_rejected += 1
+                continue
+            out.extend(mine)
         return out
 
     def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
@@ -376,18 +421,9 @@ class MoveGenerator:
         side_b = lattice.side_of(eb, spec_b.orientation)
         quarter = (side_a - side_b - 2) % 4
         turn = min(quarter, 4 - quarter) * (math.pi / 2.0)
-        # path edges of each module: the connect edge at the ends, the tree links between
-        edges: dict[int, list[int]] = {m: [] for m in path}
-        edges[a].append(ea)
-        edges[b].append(eb)
-        for u, v in zip(path, path[1:]):
-            link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
-            assert link is not None
-            edges[u].append(link.edge_of(u))
-            edges[v].append(link.edge_of(v))
+        edges = chain_signature(tree, path, ea, eb)
         bends, reach = 0, 0.0
-        for m in path:
-            e1, e2 = edges[m]
+        for e1, e2 in edges:
             if (e1 - e2) % 2 == 1:
                 bends += 1
                 reach += _ADJ_REACH

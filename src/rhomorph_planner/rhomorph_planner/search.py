@@ -267,9 +267,7 @@ class Search:
             config, parents, _, _ = nodes[key]
             self._check(len(nodes))
             tree = gen.planner._build(config, parents)
-            for pair in gen.candidates(config, tree):
-                if not self.target.matches(gen.predicted_cells(config, pair)):
-                    continue
+            for pair in gen.candidates(config, tree, landing=self.target.matches):
                 gen.stats.candidates += 1
                 try:
                     step = gen.planner.morphpivoting(0, config, parents, pair)
