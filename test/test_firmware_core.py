@@ -162,9 +162,25 @@ def test_hello_on_reset_and_on_ping() -> None:
     out = rig.gw.take()
     assert out[0] == 0, "a delimiter precedes the first frame"
     (f,) = rig.dec.feed(out)
-    assert f.seq == 0 and f.body == p.Hello(1, p.HelloReason.RESET, "RMGW1.0", 1200, 3, (3, 1, 2))
+    assert f.seq == 0 and f.body == p.Hello(1, p.HelloReason.RESET, "RMGW1.1", 1200, 3, (3, 1, 2), "gw0", 0)
     (f,) = rig.send(0x4242, 0, p.Ping())
-    assert f.seq == 0x4242 and f.body.reason == p.HelloReason.PING
+    assert f.seq == 0x4242 and f.body.reason == p.HelloReason.PING and f.body.gateway_id == "gw0"
+
+
+def test_hello_identity_block_is_the_gateway_id_and_session_it_was_given() -> None:
+    """Issue 14.2: the PC proves its peer from HELLO's identity block (docs/protocol.md §5)."""
+    from rhomorph_driver.peer import PeerExpectation, refusal
+
+    for gid in ("lab-gw-A", "x" * 16):
+        gw = rmcore.Gateway([4, 5], 0, gateway_id=gid, session=0xDEADBEEF)
+        (f,) = p.Decoder().feed(gw.take())
+        assert (f.body.gateway_id, f.body.session) == (gid, 0xDEADBEEF)
+        assert refusal(f.body, PeerExpectation(gid, 0xDEADBEEF, (4, 5))) == ""
+        assert "session 0xdeadbeef, not the expected" in refusal(f.body, PeerExpectation(gid, 1, (4, 5)))
+    old = rmcore.Gateway([4, 5], 0, gateway_id=None)   # as firmware 1.0: no identity block
+    (f,) = p.Decoder().feed(old.take())
+    assert f.body.gateway_id is None and f.body.session == 0
+    assert "no identity block" in refusal(f.body, PeerExpectation("gw0", 0, (4, 5)))
 
 
 def test_window_ack_nack_and_queue_full() -> None:

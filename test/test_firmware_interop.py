@@ -98,7 +98,7 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
 
     # connect: HELLO from the firmware, then telemetry of every module
     wait_for(lambda: all(last(m) is not None for m in (1, 2, 3)), 30.0, what="telemetry of modules 1-3")
-    assert "firmware RMGW1.0" in processes.log_text("fleet")
+    assert "firmware RMGW1.1" in processes.log_text("fleet")
     assert "reset, HELLO sent" in processes.log_text("gateway_host")
     # the sequence numbers come from the module firmware; the θ from its AS5600 counts
     t1 = last(1)

@@ -36,7 +36,8 @@ def test_avr_gateway_binary_in_simavr_talks_to_the_link(processes: ProcessGroup,
     try:
         assert link.wait_connected(15.0), link.last_error
         # the gateway's EEPROM is empty: it serves its compiled-in default modules
-        assert link.hello is not None and link.hello.firmware_id == "RMGW1.0"
+        assert link.hello is not None and link.hello.firmware_id == "RMGW1.1"
+        assert (link.hello.gateway_id, link.hello.session) == ("gw0", 0)  # unconfigured EEPROM: gw0, real: 0
         assert link.hello.modules == (1, 2, 3) and link.hello.window == 3
         wait_for(lambda: link.rate_confirmed, 10.0, what="TELEMETRY_RATE acknowledged")
         wait_for(lambda: len(tel[1]) > 20 and len(tel[2]) > 20, 20.0, what="telemetry of modules 1, 2")
@@ -85,7 +86,7 @@ def test_avr_gateway_binary_in_simavr_talks_to_the_link(processes: ProcessGroup,
 
 def test_avr_gateway_reads_its_eeprom_configuration(processes: ProcessGroup, tmp_path: Path) -> None:
     """tools/eeprom_image.py's image in the simulated EEPROM: the gateway serves those modules
-    on that RF channel."""
+    on that RF channel, and announces the gateway id of the image (version 2) in HELLO."""
     import sys
 
     sys.path.insert(0, str(FIRMWARE / "tools"))
@@ -93,7 +94,8 @@ def test_avr_gateway_reads_its_eeprom_configuration(processes: ProcessGroup, tmp
 
     r = subprocess.run(["make", "-s", "-C", str(FIRMWARE), "avr", "host"], capture_output=True, text=True)
     assert r.returncode == 0, r.stdout + r.stderr
-    ee = eeprom_image.image(80, [7, 4, 300])
+    ee = eeprom_image.image(80, [7, 4, 300], "lab-gw-A")
+    assert ee[:3] == b"RM\x02" and ee[-16:] == b"lab-gw-A".ljust(16, b"\0")
     assert eeprom_image.intel_hex(ee).splitlines()[-1] == ":00000001FF"
     ports = tmp_path / "ports.json"
     processes.start("simavr", [str(FIRMWARE / "build" / "host" / "simavr_gateway"),
@@ -107,6 +109,7 @@ def test_avr_gateway_reads_its_eeprom_configuration(processes: ProcessGroup, tmp
     try:
         assert link.wait_connected(15.0), link.last_error
         assert link.hello is not None and link.hello.modules == (7, 4, 300)
+        assert (link.hello.gateway_id, link.hello.session) == ("lab-gw-A", 0)
         wait_for(lambda: 300 in got, 10.0, what="telemetry of module 300")
         assert set(got) == {300}
     finally:

@@ -27,7 +27,8 @@ int main(void)
     sei();
     uint16_t ids[RM_GW_MAX_MODULES];
     uint8_t channel = RM_RF_CHANNEL_DEFAULT;
-    uint8_t n = hal_config(&channel, ids, RM_GW_MAX_MODULES);
+    static char gateway_id[RM_GW_ID_LEN] = RM_GW_DEFAULT_ID;   /* EEPROM v2 overrides it */
+    uint8_t n = hal_config(&channel, ids, RM_GW_MAX_MODULES, gateway_id);
     if (n == 0) {
         static const uint16_t dflt[] = RM_GW_DEFAULT_IDS;
         for (n = 0; n < sizeof dflt / sizeof dflt[0] && n < RM_GW_MAX_MODULES; n++)
@@ -35,7 +36,7 @@ int main(void)
     }
     nrf_init(channel, 0);
     wdt_enable(WDTO_250MS);
-    rm_gw_init(&gw, ids, n, hal_millis(), serial_write, 0);
+    rm_gw_init(&gw, ids, n, gateway_id, 0, hal_millis(), serial_write, 0);   /* session 0: real */
     for (;;) {
         wdt_reset();
         uint32_t now = hal_millis();

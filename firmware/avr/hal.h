@@ -35,6 +35,6 @@ int8_t twi_read(uint8_t addr, uint8_t reg, uint8_t *p, uint8_t n);   /* 0 ok, -1
 uint16_t hal_adc_mv(uint8_t channel);
 
 /* EEPROM configuration (layout in firmware/README.md) */
-uint8_t hal_config(uint8_t *channel, uint16_t *ids, uint8_t max_ids);
+uint8_t hal_config(uint8_t *channel, uint16_t *ids, uint8_t max_ids, char *gateway_id);
 
 #endif

@@ -7,7 +7,9 @@
 #include <util/delay.h>
 #include <string.h>
 #include "hal.h"
+#include "rm_proto.h"
 #include "rm_pins.h"
+
 
 /* ---------------------------------------------------------------- time: Timer0 CTC, 1 kHz */
 static volatile uint32_t ms;
@@ -305,17 +307,20 @@ uint16_t hal_adc_mv(uint8_t channel)
 }
 
 /* ---------------------------------------------------------------- EEPROM configuration */
-uint8_t hal_config(uint8_t *channel, uint16_t *ids, uint8_t max_ids)
+uint8_t hal_config(uint8_t *channel, uint16_t *ids, uint8_t max_ids, char *gateway_id)
 {
-    /* 'R' 'M' version=1 channel n ids[n] (u16 LE); anything else: not configured */
+    /* 'R' 'M' version (1 or 2) channel n ids[n] (u16 LE), then in version 2 the gateway id
+     * (16 bytes, NUL padded; firmware/README.md); anything else: not configured */
+    uint8_t version = eeprom_read_byte((const uint8_t *)2);
     if (eeprom_read_byte((const uint8_t *)0) != 'R' || eeprom_read_byte((const uint8_t *)1) != 'M'
-        || eeprom_read_byte((const uint8_t *)2) != 1)
+        || (version != 1 && version != 2))
         return 0;
     *channel = eeprom_read_byte((const uint8_t *)3);
-    uint8_t n = eeprom_read_byte((const uint8_t *)4);
-    if (n > max_ids)
-        n = max_ids;
+    uint8_t stored = eeprom_read_byte((const uint8_t *)4);
+    uint8_t n = stored > max_ids ? max_ids : stored;
     for (uint8_t i = 0; i < n; i++)
         ids[i] = eeprom_read_word((const uint16_t *)(uintptr_t)(5 + 2 * i));
+    if (gateway_id && version == 2)
+        eeprom_read_block(gateway_id, (const void *)(uintptr_t)(5 + 2 * stored), RM_GW_ID_LEN);
     return n;
 }

@@ -99,7 +99,7 @@ int main(void)
     sei();
     uint16_t id = RM_MODULE_ID;
     uint8_t channel = RM_RF_CHANNEL_DEFAULT;
-    hal_config(&channel, &id, 1);
+    hal_config(&channel, &id, 1, 0);
     nrf_init(channel, 1);
     wdt_enable(WDTO_250MS);
     uint32_t now = hal_millis();

@@ -20,7 +20,7 @@ int rm_gw_module_index(const rm_gateway_t *g, uint16_t id)
 static void emit(rm_gateway_t *g, uint8_t type, uint16_t seq, uint16_t module, const uint8_t *p,
                  uint8_t len)
 {
-    uint8_t out[2 + RM_HEADER_LEN + 14 + 2 * RM_GW_MAX_MODULES + RM_CRC_LEN + 2];
+    uint8_t out[2 + RM_HEADER_LEN + 14 + 2 * RM_GW_MAX_MODULES + RM_HELLO_IDENTITY_LEN + RM_CRC_LEN + 2];
     uint16_t n = 0;
     if (g->lead) {
         out[n++] = 0;           /* a delimiter opens every batch (§2) */
@@ -44,7 +44,7 @@ static void nack(rm_gateway_t *g, uint16_t seq, uint16_t module, uint8_t reason)
 
 static void hello(rm_gateway_t *g, uint8_t reason, uint16_t seq)
 {
-    uint8_t p[14 + 2 * RM_GW_MAX_MODULES];
+    uint8_t p[14 + 2 * RM_GW_MAX_MODULES + RM_HELLO_IDENTITY_LEN];
     memset(p, 0, sizeof p);
     p[0] = RM_PROTOCOL_VERSION;
     p[1] = reason;
@@ -54,13 +54,22 @@ static void hello(rm_gateway_t *g, uint8_t reason, uint16_t seq)
     p[13] = g->n_modules;
     for (uint8_t i = 0; i < g->n_modules; i++)
         rm_put16(p + 14 + 2 * i, g->mod[i].id);
-    emit(g, RM_HELLO, seq, RM_MODULE_GATEWAY, p, (uint8_t)(14 + 2 * g->n_modules));
+    uint8_t len = (uint8_t)(14 + 2 * g->n_modules);
+    if (g->gateway_id[0]) {    /* the identity block: the PC proves its peer by it (§5) */
+        memcpy(p + len, g->gateway_id, RM_GW_ID_LEN);
+        rm_put32(p + len + RM_GW_ID_LEN, g->session);
+        len = (uint8_t)(len + RM_HELLO_IDENTITY_LEN);
+    }
+    emit(g, RM_HELLO, seq, RM_MODULE_GATEWAY, p, len);
 }
 
-void rm_gw_init(rm_gateway_t *g, const uint16_t *ids, uint8_t n, uint32_t now_ms,
-                rm_write_fn write, void *ctx)
+void rm_gw_init(rm_gateway_t *g, const uint16_t *ids, uint8_t n, const char *gateway_id,
+                uint32_t session, uint32_t now_ms, rm_write_fn write, void *ctx)
 {
     memset(g, 0, sizeof *g);
+    for (uint8_t i = 0; gateway_id && i < RM_GW_ID_LEN && gateway_id[i]; i++)
+        g->gateway_id[i] = gateway_id[i];   /* NUL padded (memset), not terminated at 16 */
+    g->session = session;
     rm_dec_init(&g->dec, GW_ACCEPT);
     if (n > RM_GW_MAX_MODULES)
         n = RM_GW_MAX_MODULES;

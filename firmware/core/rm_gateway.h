@@ -54,13 +54,17 @@ typedef struct {
     uint16_t rx_overflow;      /* bytes lost by the UART ring (the HAL counts them here) */
     uint16_t bad_ack_payloads; /* ACK payloads that were not a valid TELEMETRY */
     uint16_t queue_full;
+    char gateway_id[RM_GW_ID_LEN]; /* HELLO's identity block; gateway_id[0] == 0: none (older firmware) */
+    uint32_t session;          /* 0 on a real gateway; the host build takes a launch's token */
     rm_write_fn write;
     void *ctx;
 } rm_gateway_t;
 
-/* Reset (the Nano's boot): forget everything, send 0x00 + HELLO (reason reset, seq 0). */
-void rm_gw_init(rm_gateway_t *g, const uint16_t *ids, uint8_t n, uint32_t now_ms,
-                rm_write_fn write, void *ctx);
+/* Reset (the Nano's boot): forget everything, send 0x00 + HELLO (reason reset, seq 0).
+ * gateway_id (at most RM_GW_ID_LEN chars; NULL or "": a HELLO without the identity block, as
+ * older firmware sends) and session (0 on real hardware) go into every HELLO (§3, §5). */
+void rm_gw_init(rm_gateway_t *g, const uint16_t *ids, uint8_t n, const char *gateway_id,
+                uint32_t session, uint32_t now_ms, rm_write_fn write, void *ctx);
 /* One byte from the PC. */
 void rm_gw_rx_byte(rm_gateway_t *g, uint8_t byte, uint32_t now_ms);
 /* Periodic work (GATEWAY_STATUS); call every loop. */

@@ -119,7 +119,8 @@ int rm_payload_ok(uint8_t type, uint16_t module, const uint8_t *p, uint8_t len)
     case RM_NACK:
         return len == 1 && (type == RM_ACK || (p[0] >= 1 && p[0] <= 6));
     case RM_HELLO:
-        return len >= 14 && len == 14u + 2u * p[13];
+        /* without or with the identity block (gateway_id[16], session:u32), §3 */
+        return len >= 14 && (len == 14u + 2u * p[13] || len == 14u + 2u * p[13] + RM_HELLO_IDENTITY_LEN);
     case RM_GATEWAY_STATUS:
         return len == (module == RM_MODULE_GATEWAY ? 11 : 20);
     default:

@@ -13,6 +13,8 @@
 #define RM_MAX_RAW (RM_HEADER_LEN + RM_MAX_PAYLOAD + RM_CRC_LEN)   /* 249 */
 #define RM_MAX_ENCODED (RM_MAX_RAW + 2u)                           /* 251: a longer run is an overrun */
 #define RM_RADIO_MAX 32u
+#define RM_GW_ID_LEN 16u                  /* HELLO gateway_id: ASCII, NUL padded (§3) */
+#define RM_HELLO_IDENTITY_LEN 20u         /* the identity block: gateway_id[16], session:u32 */
 #define RM_MODULE_GATEWAY 0u
 #define RM_MODULE_BROADCAST 0xFFFFu
 

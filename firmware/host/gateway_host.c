@@ -4,6 +4,8 @@
  * bridge that carries each exchange to a module (firmware/host/radio_bridge.py).
  *
  *   gateway_host --modules 1,2,3 --radio 127.0.0.1:PORT [--ports-file F --name gw0]
+ *                [--id GATEWAY_ID (default: the name; "" = no identity block, as older
+ *                 firmware)] [--session N (HELLO's session token, default 0 as on real hardware)]
  *
  * Radio exchange on the TCP stream: gateway -> bridge  n:u8 module:u16 arc:u8 payload[n-3]
  *                                   bridge -> gateway  n:u8 attempts:u8 ack_payload[n-1]
@@ -135,7 +137,8 @@ int main(int argc, char **argv)
 {
     uint16_t ids[RM_GW_MAX_MODULES];
     uint8_t n = 0;
-    const char *radio_addr = NULL, *ports_file = NULL, *name = "gw0";
+    const char *radio_addr = NULL, *ports_file = NULL, *name = "gw0", *gateway_id = NULL;
+    uint32_t session = 0;
     for (int i = 1; i + 1 < argc; i += 2) {
         if (!strcmp(argv[i], "--modules")) {
             char *s = argv[i + 1], *end;
@@ -154,6 +157,20 @@ int main(int argc, char **argv)
             ports_file = argv[i + 1];
         } else if (!strcmp(argv[i], "--name")) {
             name = argv[i + 1];
+        } else if (!strcmp(argv[i], "--id")) {
+            gateway_id = argv[i + 1];
+            if (strlen(gateway_id) > RM_GW_ID_LEN) {
+                fprintf(stderr, "gateway_host: --id longer than %d characters\n", RM_GW_ID_LEN);
+                return 2;
+            }
+        } else if (!strcmp(argv[i], "--session")) {
+            char *end;
+            unsigned long v = strtoul(argv[i + 1], &end, 0);
+            if (*end || v > 0xFFFFFFFFul) {
+                fprintf(stderr, "gateway_host: bad --session %s\n", argv[i + 1]);
+                return 2;
+            }
+            session = (uint32_t)v;
         } else {
             fprintf(stderr, "gateway_host: unknown argument %s\n", argv[i]);
             return 2;
@@ -207,7 +224,7 @@ int main(int argc, char **argv)
             /* the PC opened the port: DTR resets the Nano (here at once; real: ~1.6 s) */
             reset_req = 0;
             running = 1;
-            rm_gw_init(&gw, ids, n, millis(), serial_write, NULL);
+            rm_gw_init(&gw, ids, n, gateway_id ? gateway_id : name, session, millis(), serial_write, NULL);
             printf("gateway_host: reset, HELLO sent\n");
             fflush(stdout);
         } else if (!open_now && running) {

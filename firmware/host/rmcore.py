@@ -49,7 +49,7 @@ def lib() -> C.CDLL:
             "rm_dec_sizeof": (u32, []),
             "rm_frame_sizeof": (u32, []),
             "rm_gw_sizeof": (u32, []),
-            "rm_gw_init": (None, [vp, C.POINTER(u16), u8, u32, WRITE_FN, vp]),
+            "rm_gw_init": (None, [vp, C.POINTER(u16), u8, C.c_char_p, u32, u32, WRITE_FN, vp]),
             "rm_gw_rx_byte": (None, [vp, u8, u32]),
             "rm_gw_tick": (None, [vp, u32]),
             "rm_gw_next_radio": (C.c_int, [vp, u32, C.POINTER(RadioJob)]),
@@ -111,10 +111,13 @@ class Decoder:
 class Gateway:
     """The gateway core; serial output collects in `out`."""
 
-    def __init__(self, ids: list[int], now_ms: int) -> None:
+    def __init__(self, ids: list[int], now_ms: int, gateway_id: str | None = "gw0", session: int = 0) -> None:
+        """`gateway_id`/`session`: HELLO's identity block (gateway_id None: none, as older firmware)."""
         self._buf = C.create_string_buffer(lib().rm_gw_sizeof())
         self.out = bytearray()
         self._cb = WRITE_FN(self._write)  # kept alive as long as the gateway
+        self.gateway_id = gateway_id
+        self.session = session
         self.reset(ids, now_ms)
 
     def _write(self, _ctx: int, data: C.POINTER(C.c_uint8), n: int) -> None:  # type: ignore[valid-type]
@@ -123,7 +126,8 @@ class Gateway:
     def reset(self, ids: list[int], now_ms: int) -> None:
         """rm_gw_init: the Nano's reset (sends HELLO)."""
         arr = (C.c_uint16 * max(1, len(ids)))(*ids)
-        lib().rm_gw_init(self._buf, arr, len(ids), now_ms & 0xFFFFFFFF, self._cb, None)
+        gid = None if self.gateway_id is None else self.gateway_id.encode("ascii")
+        lib().rm_gw_init(self._buf, arr, len(ids), gid, self.session, now_ms & 0xFFFFFFFF, self._cb, None)
 
     def take(self) -> bytes:
         """Serial bytes written since the last take."""

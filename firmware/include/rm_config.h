@@ -2,8 +2,9 @@
 #ifndef RM_CONFIG_H
 #define RM_CONFIG_H
 
-#define RM_FIRMWARE_ID_GW  "RMGW1.0"      /* HELLO firmware_id, 8 chars NUL padded */
+#define RM_FIRMWARE_ID_GW  "RMGW1.1"      /* HELLO firmware_id, 8 chars NUL padded (1.1: identity block) */
 #define RM_GW_MAX_MODULES 24               /* 1200 slots/s / 50 Hz */
+#define RM_GW_DEFAULT_ID "gw0"             /* HELLO gateway_id without an EEPROM v2 configuration */
 #define RM_GW_WINDOW 3                     /* command queue = the window in HELLO */
 #define RM_GW_DUP_TABLE 64                 /* delivered (module, seq) pairs remembered */
 #define RM_GW_DEFAULT_PERIOD_MS 20         /* poll period until TELEMETRY_RATE */

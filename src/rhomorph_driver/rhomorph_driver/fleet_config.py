@@ -6,6 +6,7 @@ driver needs, plus the module ids (to check every module has exactly one gateway
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -20,14 +21,34 @@ from .errors import CalibrationError, FleetConfigError
 SUPPORTED_BAUDS = (115200, 250000, 500000, 1000000, 2000000)
 
 
+GATEWAY_ID_MAX = 16  # characters of HELLO's gateway_id (docs/protocol.md §3)
+
+
 @dataclass(frozen=True)
 class GatewayConfig:
-    """One radio gateway: name, serial port (device, glob, pty path or socket://host:port), baud, module ids."""
+    """One radio gateway: name, serial port (device, glob, pty path or socket://host:port), baud,
+    module ids; `id` is what its HELLO must announce (empty: the name), `legacy_hello` accepts a
+    gateway whose HELLO has no identity block (older firmware; docs/protocol.md §5)."""
 
     name: str
     port: str
     baud: int
     modules: tuple[int, ...]
+    id: str = ""
+    legacy_hello: bool = False
+
+    @property
+    def expected_id(self) -> str:
+        """The gateway_id its HELLO must carry."""
+        return self.id or self.name
+
+
+def check_gateway_id(text: str, what: str) -> str:
+    """`text` if it can be a HELLO gateway_id (1..16 printable ASCII characters), else FleetConfigError."""
+    if not 1 <= len(text) <= GATEWAY_ID_MAX or not all(" " <= ch <= "~" for ch in text):
+        raise FleetConfigError(f"{what} {text!r} cannot be a gateway id: 1..{GATEWAY_ID_MAX} printable "
+                               "ASCII characters (what the gateway's HELLO announces; set `id:`)")
+    return text
 
 
 @dataclass(frozen=True)
@@ -102,7 +123,19 @@ def parse_driver_config(data: dict[str, Any], source: str = "<dict>") -> DriverF
             served[m] = name
         if any(gw.name == name for gw in gateways):
             raise FleetConfigError(f"{source}: duplicate gateway name {name}")
-        gateways.append(GatewayConfig(name, port, baud, mod_ids))
+        unknown_keys = set(g) - {"name", "port", "baud", "modules", "id", "legacy_hello"}
+        if unknown_keys:
+            raise FleetConfigError(f"{source}: gateway {name}: unknown keys {sorted(unknown_keys)}")
+        gid = g.get("id", "")
+        if not isinstance(gid, str):
+            raise FleetConfigError(f"{source}: gateway {name} id must be a string, got {gid!r}")
+        check_gateway_id(gid or name, f"{source}: gateway {name}" + (" id" if gid else " name"))
+        legacy = g.get("legacy_hello", False)
+        if not isinstance(legacy, bool):
+            raise FleetConfigError(f"{source}: gateway {name} legacy_hello must be true or false, got {legacy!r}")
+        if any(gw.expected_id == (gid or name) for gw in gateways):
+            raise FleetConfigError(f"{source}: gateway {name}: id {gid or name!r} is another gateway's too")
+        gateways.append(GatewayConfig(name, port, baud, mod_ids, gid, legacy))
     missing = sorted(set(ids) - set(served))
     if missing:
         raise FleetConfigError(f"{source}: modules {missing} are not served by any gateway")
@@ -163,6 +196,14 @@ def read_ports_file(path: str | Path) -> dict[str, str]:
 def write_ports_file(path: str | Path, ports: dict[str, str]) -> None:
     """Atomically write gateway name -> port URL as JSON."""
     p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
+    tmp = p.with_name(f"{p.name}.{os.getpid()}.tmp")
     tmp.write_text(json.dumps(ports, indent=1, sort_keys=True))
     tmp.replace(p)
+
+
+def remove_ports_file(path: str | Path, ports: dict[str, str]) -> bool:
+    """Remove the ports file if it still lists `ports` (what we wrote; not a successor's); True if removed."""
+    if read_ports_file(path) != ports:
+        return False
+    Path(path).unlink(missing_ok=True)
+    return True

@@ -25,7 +25,7 @@ from .errors import DriverError, FleetConfigError
 from .fleet_config import DriverFleetConfig, fleet_slack_counts, load_driver_config
 from .link import GatewayLink, LinkConfig
 from .params import LINK_PARAMS
-from .ports import port_candidates, wait_ports_file
+from .ports import peer_expectation, port_candidates, wait_ports_file
 
 
 def link_config(params: Mapping[str, Any], baud: int) -> LinkConfig:
@@ -85,7 +85,8 @@ class FleetProcess:
             if wanted and gw.name not in wanted:
                 continue
             link = GatewayLink(gw.name, port_candidates(gw, ports_file, ""),
-                               link_config(params, gw.baud), logger=self.manager.get_logger())
+                               link_config(params, gw.baud), logger=self.manager.get_logger(),
+                               peer=peer_expectation(gw, int(params["session"])))
             self.links[gw.name] = link
             # the links stop the moment the context does (SIGINT), before the peer vanishes
             self.manager.context.on_shutdown(link.stop_async)

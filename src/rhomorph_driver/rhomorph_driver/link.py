@@ -6,6 +6,12 @@ most `window` commands unacknowledged so the Nano's 64-byte RX buffer is never o
 retries each command until acknowledged or its deadline passes, drops duplicate telemetry,
 and reconnects with exponential backoff when the port disappears (re-resolving candidates).
 
+Before any command it proves the peer (issue 14.2, docs/protocol.md §5): the HELLO must carry
+the gateway id, session token and modules of the `peer` it was given (rhomorph_driver.peer);
+any other gateway is refused (ERROR log, the reason in `last_error` and the diagnostics), the
+port is closed and nothing is written to it but the PING that asks for a HELLO. Ports are
+opened exclusively (flock): two links never share a device.
+
 Commands are never replayed across a link loss or a gateway reset (docs/protocol.md §5): what
 was queued or in flight then fails ("link lost ..."), and a command sent while the link is
 down fails at once, because by the time the link is back its target may be stale (a safe
@@ -30,6 +36,7 @@ import serial
 
 from . import protocol as p
 from .link_stats import LinkStatistics, latency_bin, quantiles
+from .peer import PeerExpectation, refusal
 
 class CommandOutcome(Enum):
     """How a queued command ended (the reason string beside it is for people)."""
@@ -86,8 +93,13 @@ class GatewayLink:
     """One gateway: background I/O thread, telemetry callbacks, acknowledged command queue."""
 
     def __init__(self, name: str, candidates: Callable[[], Sequence[str]] | Sequence[str],
-                 config: LinkConfig | None = None, logger: Any = None) -> None:
+                 config: LinkConfig | None = None, logger: Any = None,
+                 peer: PeerExpectation | None = None) -> None:
+        """`peer`: the gateway this link may talk to (the executables always give one; None, for
+        tests of the link itself, accepts any HELLO)."""
         self.name = name
+        self.peer = peer
+        self.peers_refused = 0  # HELLOs of another gateway than `peer` (connections refused)
         self.config = config or LinkConfig()
         self._candidates = candidates
         self._log = logger or logging.getLogger(f"rhomorph_driver.link.{name}")
@@ -362,8 +374,9 @@ class GatewayLink:
             self.last_error = f"no port matches {self._last_candidates}"
         for url in urls:
             try:
+                # exclusive: flock on the device, so a port another link holds is never shared
                 ser = serial.serial_for_url(url, baudrate=self.config.baud, timeout=self.config.read_timeout_s,
-                                            write_timeout=1.0)
+                                            write_timeout=1.0, exclusive=True)
             except (serial.SerialException, OSError, ValueError) as err:
                 self.last_error = f"cannot open {url}: {err}"
                 continue
@@ -384,6 +397,11 @@ class GatewayLink:
                 self.last_error = f"{url}: gateway speaks protocol v{hello.protocol_version}, we speak v{p.PROTOCOL_VERSION}"
                 ser.close()
                 continue
+            why = refusal(hello, self.peer) if self.peer is not None else ""
+            if why:
+                self._refuse(url, why)
+                ser.close()
+                continue
             self._serial = ser
             self.port = url
             self._on_hello(hello)
@@ -392,6 +410,15 @@ class GatewayLink:
                            f"modules {list(hello.modules)}, window {self._window})")
             return True
         return False
+
+    def _refuse(self, url: str, why: str) -> None:
+        """A HELLO from another gateway than ours: count it, say so at ERROR (once per reason)."""
+        self.peers_refused += 1
+        self.last_error = f"{url}: peer refused: {why}"
+        if self.last_error != self._reported:
+            self._reported = self.last_error
+            self._log.error(f"gateway {self.name}: refusing the peer on {url}: {why}; no command "
+                            "written (retrying with backoff; logged again when the reason changes)")
 
     def _on_hello(self, hello: p.Hello) -> None:
         """(Re)initialise after a HELLO: the gateway forgot its queue and poll rates."""
@@ -535,6 +562,12 @@ class GatewayLink:
         elif isinstance(body, p.GatewayStatus):
             self.gateway_status = body
         elif isinstance(body, p.Hello):
+            why = refusal(body, self.peer) if self.peer is not None else ""
+            if why:  # another gateway behind our port now: not one more command to it
+                self.connected.clear()
+                self._refuse(self.port, why)
+                self._disconnect(self.last_error)
+                return
             self.stats.gateway_resets += 1
             self._log.warning(f"gateway {self.name}: unexpected HELLO (gateway reset); re-initialising")
             self._on_hello(body)

@@ -16,7 +16,7 @@ from .fleet_config import GatewayConfig, fleet_slack_counts, load_driver_config
 from .fleet_process import FleetProcess, await_connected, calibration_overrides, link_config, spin
 from .link import GatewayLink
 from .params import LINK_PARAMS
-from .ports import port_candidates
+from .ports import peer_expectation, port_candidates
 
 
 def main_fleet(args: list[str] | None = None) -> None:
@@ -55,12 +55,14 @@ def main_driver(args: list[str] | None = None) -> None:
                 baud = gw.baud
                 overrides = calibration_overrides(cfg.calibration_of(mid), mid,
                                                   fleet_slack_counts(str(lp["fleet_file"])).get(mid))
-            elif lp["port"]:
+            elif lp["port"] and lp["gateway_id"]:
                 gw = GatewayConfig("gw", str(lp["port"]), baud, (mid,))
             else:
-                raise FleetConfigError("set parameter port or fleet_file")
+                raise FleetConfigError("set parameter fleet_file, or port and gateway_id (the id its HELLO "
+                                       "must announce)")
             link = GatewayLink(gw.name, port_candidates(gw, str(lp["ports_file"]), str(lp["port"])),
-                               link_config(lp, baud), logger=rclpy.logging.get_logger("rhomorph_driver.link"))
+                               link_config(lp, baud), logger=rclpy.logging.get_logger("rhomorph_driver.link"),
+                               peer=peer_expectation(gw, int(lp["session"]), str(lp["gateway_id"])))
             node = ModuleDriver(link, mid, overrides, declare_link_params=True)
             drv = node
             link.add_telemetry_callback(lambda m, t, r: drv.on_telemetry(t, r) if m == drv.module_id else None)

@@ -19,6 +19,10 @@ LINK_PARAMS = (
     ParamSpec("command_timeout_s", 3.0, "give a command up after this long [s]", 0.1, 60.0),
     ParamSpec("connect_timeout_s", 0.0, "fail fast (for scripts): exit with an error naming the "
               "reason if a gateway is not connected within this long [s]; 0 = keep retrying", 0.0, 600.0),
+    ParamSpec("session", 0, "session token the gateway's HELLO must carry: 0 for real gateways; the launch "
+              "gives its fake hardware and its drivers the same random one (docs/protocol.md §5)", 0, 0xFFFFFFFF),
+    ParamSpec("gateway_id", "", "driver only: the id the gateway's HELLO must carry (default: the fleet "
+              "file's gateway `id:` or name; required with `port` and no fleet file)"),
     ParamSpec("ports_wait_s", 10.0, "how long to wait at start for ports_file to appear [s]", 0.0, 120.0),
     ParamSpec("command_rt_priority", 10, "SCHED_FIFO priority of the thread that writes commands (0: normal "
               "scheduling); needs root, CAP_SYS_NICE or an rtprio limit, else it stays normal", 0, 99),

@@ -27,6 +27,8 @@ GATEWAY_RX_BUFFER = 64  # Arduino Nano hardware serial receive ring
 BROADCAST_MODULE = 0xFFFF
 GATEWAY_MODULE = 0
 FIRMWARE_ID_LEN = 8
+GATEWAY_ID_LEN = 16  # HELLO's gateway_id: ASCII, NUL padded (docs/protocol.md §3, the identity block)
+SESSION_NONE = 0     # HELLO's session of a real gateway: no session (fake hardware: the launch's token)
 
 
 class MsgType(enum.IntEnum):
@@ -138,6 +140,7 @@ _TELEMETRY = struct.Struct("<IHiiBHHH")
 _ACK = struct.Struct("<B")
 _NACK = struct.Struct("<B")
 _HELLO_HEAD = struct.Struct("<BB8sHBB")
+_HELLO_IDENTITY = struct.Struct("<16sI")  # gateway_id, session: after module_ids
 _GW_STATUS = struct.Struct("<IHHHB")
 _MOD_STATUS = struct.Struct("<IIIII")
 
@@ -149,7 +152,9 @@ class Ping:
 
 @dataclass(frozen=True)
 class Hello:
-    """Gateway -> PC banner: protocol version, firmware id, radio capacity, command window, module ids."""
+    """Gateway -> PC banner: protocol version, firmware id, radio capacity, command window, module
+    ids, and the identity block: the gateway's id (its EEPROM name; None when the HELLO has no
+    identity block, an older gateway) and the session token (0 on real gateways)."""
 
     protocol_version: int
     reason: HelloReason
@@ -157,6 +162,8 @@ class Hello:
     radio_packets_per_s: int
     window: int
     modules: tuple[int, ...]
+    gateway_id: str | None = None
+    session: int = SESSION_NONE
 
 
 @dataclass(frozen=True)
@@ -287,11 +294,18 @@ def encode_body(body: Body) -> bytes:
             return _NACK.pack(int(body.reason))
         if isinstance(body, Hello):
             fw = body.firmware_id.encode("ascii")[:FIRMWARE_ID_LEN]
-            if len(body.modules) > (MAX_PAYLOAD - _HELLO_HEAD.size) // 2:
+            ident = b""
+            if body.gateway_id is not None:
+                gid = body.gateway_id.encode("ascii")
+                if not 1 <= len(gid) <= GATEWAY_ID_LEN or b"\0" in gid:
+                    raise ProtocolError(f"HELLO gateway_id {body.gateway_id!r}: 1..{GATEWAY_ID_LEN} ASCII "
+                                        "characters, no NUL")
+                ident = _HELLO_IDENTITY.pack(gid, body.session)
+            if len(body.modules) > (MAX_PAYLOAD - _HELLO_HEAD.size - len(ident)) // 2:
                 raise ProtocolError(f"HELLO lists too many modules ({len(body.modules)})")
             return _HELLO_HEAD.pack(body.protocol_version, int(body.reason), fw, body.radio_packets_per_s,
                                     body.window, len(body.modules)) + struct.pack(
-                f"<{len(body.modules)}H", *body.modules)
+                f"<{len(body.modules)}H", *body.modules) + ident
         if isinstance(body, GatewayStatus):
             return _GW_STATUS.pack(body.uptime_ms, body.radio_utilisation_permille, body.radio_packets_per_s,
                                    body.serial_rx_dropped, body.queue_depth)
@@ -329,11 +343,17 @@ def decode_body(mtype: int, module: int, payload: bytes) -> Body | None:
             if len(payload) < _HELLO_HEAD.size:
                 return None
             ver, reason, fw, cap, window, n = _HELLO_HEAD.unpack_from(payload)
-            if len(payload) != _HELLO_HEAD.size + 2 * n:
+            end = _HELLO_HEAD.size + 2 * n
+            if len(payload) not in (end, end + _HELLO_IDENTITY.size):
                 return None
             mods = struct.unpack_from(f"<{n}H", payload, _HELLO_HEAD.size)
+            gateway_id: str | None = None
+            session = SESSION_NONE
+            if len(payload) > end:
+                gid, session = _HELLO_IDENTITY.unpack_from(payload, end)
+                gateway_id = gid.rstrip(b"\0").decode("ascii", "replace")
             return Hello(ver, HelloReason(reason), fw.rstrip(b"\0").decode("ascii", "replace"), cap, window,
-                         tuple(mods))
+                         tuple(mods), gateway_id, session)
         if mtype == MsgType.GATEWAY_STATUS:
             if module == GATEWAY_MODULE:
                 return GatewayStatus(*_GW_STATUS.unpack(payload))

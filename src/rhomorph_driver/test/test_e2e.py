@@ -302,7 +302,7 @@ def test_single_driver_executable_over_tcp(rig: Rig, processes: ProcessGroup) ->
     port = free_tcp_port()
     rig.start({"transport": "tcp", "tcp_port": port}, fleet=False)
     processes.start("driver", [executable("rhomorph_driver", "driver"), "--ros-args", "-p", "module_id:=2",
-                               "-p", f"port:=socket://127.0.0.1:{port}", "-p", "zero_offset_count:=1000",
+                               "-p", f"port:=socket://127.0.0.1:{port}", "-p", "gateway_id:=gw0", "-p", "zero_offset_count:=1000",
                                "-p", "direction:=-1"])
     rig.wait_telemetry(modules=(2,))
     rig.command(2, D(95.0))

@@ -44,7 +44,7 @@ def test_handshake_then_telemetry_from_every_module(sim: SimRunner) -> None:
     try:
         assert link.wait_connected(5.0)
         assert link.hello is not None and link.hello.modules == (1, 2, 3)
-        assert link.hello.firmware_id == "SIMGW1.0"
+        assert link.hello.firmware_id == "SIMGW1.1"
         wait_for(lambda: all(got.get(m, 0) >= 20 for m in (1, 2, 3)), 5.0, what="telemetry of modules 1..3")
         assert not link.is_stale(2, 0.5)
         wait_for(lambda: 2 in link.module_status, 3.0, what="gateway status")

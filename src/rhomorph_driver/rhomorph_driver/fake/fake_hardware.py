@@ -1,8 +1,9 @@
 """fake_hardware executable: simulated gateways + modules behind real ptys or TCP sockets.
 
-    fake_hardware --ros-args -p fleet_file:=F.yaml -p ports_file:=/tmp/ports.json [-p transport:=tcp]
+    fake_hardware --ros-args -p fleet_file:=F.yaml -p ports_file:=DIR/ports.json -p session:=N [-p transport:=tcp]
 
-Writes {gateway name: port URL} to ports_file (pty slave path, or socket://127.0.0.1:P), then
+Writes {gateway name: port URL} to ports_file (pty slave path, or socket://127.0.0.1:P; removed
+at exit), each gateway announcing its fleet-file id and the session token in HELLO, then
 runs the simulation (SimRunner) in a thread; publishes /rhomorph/ground_truth (PoseArray, m,
 with camera noise), /rhomorph/ground_truth_latches (FleetConfiguration) and its own counters
 on /rhomorph/fake_hardware/status. Faults are parameters, several settable at run time.
@@ -64,7 +65,8 @@ class FakeHardware(Node):
                                 telemetry_period_s=self.p["telemetry_period_ms"] / 1000.0,
                                 baud=gw.baud, reset_delay_s=self.p["reset_delay_s"])
             gateways[gw.name] = SimGateway(gw.name, {m: modules[m] for m in gw.modules}, radio,
-                                           random.Random(self.rng.randrange(2 ** 31)))
+                                           random.Random(self.rng.randrange(2 ** 31)),
+                                           gateway_id=gw.expected_id, session=int(self.p["session"]))
         world = World(self.config, capture_tol_mm=self.p["capture_tol_mm"], capture_tol_deg=self.p["capture_tol_deg"])
         # latch changes are published at once (a guard condition wakes the executor from the
         # sim thread), not at the next ground-truth tick: the planner waits for them
@@ -175,6 +177,8 @@ class FakeHardware(Node):
             for name, gw in sim.gateways.items():
                 vals = {"port": sim.endpoints[name].url, "open": gw.is_open, "ready": gw.ready,
                         "commands_received": gw.commands_received, "queue_overflows": gw.queue_overflows,
+                        "rate_commands_received": gw.rate_commands_received, "pings_received": gw.pings_received,
+                        "gateway_id": gw.gateway_id, "session": gw.session,
                         "rx_bytes": gw.rx_bytes, "tx_bytes": gw.tx_bytes,
                         "rx_frames_dropped": gw.rx_dropped, "radio_utilisation": f"{gw.utilisation(now):.3f}"}
                 arr.status.append(DiagnosticStatus(name=f"fake_hardware: gateway {name}", hardware_id=name,

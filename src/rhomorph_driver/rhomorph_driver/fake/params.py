@@ -7,6 +7,8 @@ from rhomorph_common.params import ParamSpec
 SIM_PARAMS = (
     ParamSpec("fleet_file", "", "fleet YAML: modules, connections, root, gateways, calibration"),
     ParamSpec("ports_file", "", "write JSON gateway name -> port URL here (pty slave path or socket://...)"),
+    ParamSpec("session", 0, "session token every simulated gateway announces in its HELLO (the launch gives "
+              "the drivers the same random one; 0 = none, as on a real gateway)", 0, 0xFFFFFFFF),
     ParamSpec("transport", "pty", "pty (os.openpty per gateway) or tcp (socket server per gateway)"),
     ParamSpec("tcp_port", 0, "tcp: first TCP port (gateway k listens on tcp_port + k); 0 = any free port", 0, 65535),
     ParamSpec("seed", 1, "random seed (noise, loss)", 0, 2 ** 31 - 1),

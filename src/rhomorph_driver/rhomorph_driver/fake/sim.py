@@ -209,10 +209,16 @@ class _Queued:
 class SimGateway:
     """A simulated gateway: serial bytes in/out through `receive`/`transmit`, radio slots in `advance`."""
 
-    FIRMWARE_ID = "SIMGW1.0"
+    FIRMWARE_ID = "SIMGW1.1"  # 1.1: the HELLO identity block
 
-    def __init__(self, name: str, modules: dict[int, SimModule], radio: RadioParams, rng: random.Random) -> None:
+    def __init__(self, name: str, modules: dict[int, SimModule], radio: RadioParams, rng: random.Random,
+                 gateway_id: str | None = None, session: int = p.SESSION_NONE) -> None:
+        """`gateway_id` (default: the name) and `session`: HELLO's identity block; set
+        `legacy_hello` to model an older gateway whose HELLO has none."""
         self.name = name
+        self.gateway_id = gateway_id or name
+        self.session = session
+        self.legacy_hello = False  # True: HELLO without the identity block (older firmware)
         self.modules = modules
         self.radio = radio
         self.rng = rng
@@ -236,7 +242,9 @@ class SimGateway:
         self._next_status = 0.0
         self._start = 0.0
         # counters for tests and the bench
-        self.commands_received = 0
+        self.commands_received = 0       # SERVO_TARGET / SERVO_HOLD / MAGNET
+        self.rate_commands_received = 0  # TELEMETRY_RATE
+        self.pings_received = 0
         self.queue_overflows = 0
         self.rx_bytes = 0
         self.tx_bytes = 0
@@ -274,7 +282,8 @@ class SimGateway:
         self._tx.append((now, b"\x00"))
         self._emit(now, 0, p.Hello(p.PROTOCOL_VERSION, reason, self.FIRMWARE_ID,
                                    round(self.radio.packets_per_s), self.radio.queue_slots,
-                                   tuple(sorted(self.modules))), seq)
+                                   tuple(sorted(self.modules)),
+                                   None if self.legacy_hello else self.gateway_id, self.session), seq)
 
     def receive(self, data: bytes, now: float) -> None:
         """Bytes from the PC arrived on the gateway's UART."""
@@ -288,9 +297,11 @@ class SimGateway:
 
     def _handle(self, frame: p.Frame, now: float) -> None:
         if frame.type == p.MsgType.PING:
+            self.pings_received += 1
             self._hello(now, p.HelloReason.PING, frame.seq)
             return
         if frame.type == p.MsgType.TELEMETRY_RATE:
+            self.rate_commands_received += 1
             assert isinstance(frame.body, p.TelemetryRate)
             targets = list(self.modules) if frame.module == p.BROADCAST_MODULE else [frame.module]
             if any(t not in self.modules for t in targets):

@@ -16,7 +16,7 @@ import tty
 from collections.abc import Callable
 
 from ..errors import SimulationError
-from ..fleet_config import write_ports_file
+from ..fleet_config import remove_ports_file, write_ports_file
 from .sim import SimGateway, SimModule
 from .world import World
 
@@ -273,10 +273,13 @@ class SimRunner:
                         ep.write(out)
 
     def close(self) -> None:
-        """Stop the thread and close every endpoint."""
+        """Stop the thread, remove the ports file we wrote (a stale path there could later name
+        another session's pty), close every endpoint."""
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join(timeout=2.0)
+        if self.ports_file:
+            remove_ports_file(self.ports_file, self.ports())
         for ep in self.endpoints.values():
             ep.unplug()
             if isinstance(ep, TcpEndpoint):
