@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+import zlib
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -40,11 +41,19 @@ def write_fleet(path: Path, cells: Mapping[int, tuple[int, int]],
     return path
 
 
+def session_of(ports: Path) -> int:
+    """The session token of the fake hardware that writes `ports` (one per ports file)."""
+    return zlib.crc32(str(ports).encode()) or 1
+
+
 def start_node(processes: ProcessGroup, node: graph.GraphNode, fleet: Path, name: str = "",
                ports: Path | None = None, state: Path | None = None,
-               overrides: Mapping[str, Any] | None = None) -> None:
-    """One node of the fake-hardware graph (rhomorph_bringup.graph), as process `name`."""
-    params = graph.parameters(node, fleet, True, ports or "", state or "", overrides)
+               overrides: Mapping[str, Any] | None = None, session: int | None = None) -> None:
+    """One node of the fake-hardware graph (rhomorph_bringup.graph), as process `name`; the
+    session token (the HELLO the drivers accept) is the ports file's unless given."""
+    if session is None:
+        session = session_of(ports) if ports else 0
+    params = graph.parameters(node, fleet, True, ports or "", state or "", overrides, session)
     processes.start(name or node.name, [executable(node.package, node.executable)] + ros_args(params))
 
 

@@ -39,6 +39,15 @@ def assert_stopped(launch: Any) -> None:
     assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
 
 
+def launch_ports_file(text: str) -> Path:
+    """The ports file the launch gave its fleet (the fleet logs it), in a directory of its own."""
+    m = re.search(r"gateway ports from (\S+)", text)
+    assert m, text[-3000:]
+    path = Path(m.group(1))
+    assert path.parent.name.startswith("rhomorph_launch_") and "rhomorph_fake_ports" not in str(path), path
+    return path
+
+
 def assert_clean_stop(rc: int, text: str, nodes: int) -> None:
     """Exit 0, no traceback / "process has died", every node finished cleanly."""
     assert rc == 0, text[-4000:]
@@ -120,15 +129,22 @@ def test_sigint_stops_the_launch_cleanly_in_repeated_trials(ros2_tools: Any, tmp
                                                             whole_group: bool) -> None:
     """Ctrl-C in a terminal reaches the whole process group (every node gets SIGINT from the
     terminal and again from launch); `kill -INT <launch>` reaches launch alone, which forwards it.
-    Either way: exit 0, no traceback, no "process has died", every node finished cleanly."""
+    Either way: exit 0, no traceback, no "process has died", every node finished cleanly.
+
+    Bug 14.2: no ports_file is given, as a user runs it: every launch writes its own (never a
+    shared default), and removes it at shutdown."""
+    seen: set[Path] = set()
     for trial in range(3):
         launch = launch_until_up(tmp_path, "fake_fleet.launch.py", {
             "fleet_file": CONFIG_DIR / "three_module.yaml", "state_file": tmp_path / f"state{trial}.yaml",
-            "ports_file": tmp_path / f"ports{trial}.json", "servo_speed_counts_s": f"{SERVO_SPEED}"},
-            name=f"launch{trial}")
+            "servo_speed_counts_s": f"{SERVO_SPEED}"}, name=f"launch{trial}")
         try:
             launch.wait_log(r"hearing every module.s telemetry", 30.0)  # the graph is up and heard
+            ports = launch_ports_file(launch.text())
+            assert ports.exists() and ports not in seen, (ports, seen)
+            seen.add(ports)
             rc = launch.interrupt(whole_group=whole_group)
         finally:
             launch.kill()
         assert_clean_stop(rc, launch.text(), 4)
+        assert not ports.parent.exists(), f"{ports.parent} left behind by the launch"

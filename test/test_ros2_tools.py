@@ -52,7 +52,7 @@ def graph3(ros2_tools: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterato
     d = tmp_path_factory.mktemp("launch3")
     state = d / "state.yaml"
     launch = launch_until_up(d, "fake_fleet.launch.py", {
-        "fleet_file": THREE, "state_file": state, "ports_file": d / "ports.json",
+        "fleet_file": THREE, "state_file": state,  # its ports file: the launch's own (bug 14.2)
         "servo_speed_counts_s": "13500.0"})
     try:
         yield Graph(launch, d, state)

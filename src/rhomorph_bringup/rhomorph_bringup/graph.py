@@ -3,7 +3,9 @@
 The launch file (`fleet.launch.py`, argument use_fake_hardware), the `bringup` supervisor,
 the demo and the tests all start the graph from this description. Fake or real hardware
 is decided here and nowhere else: with fake hardware, `fake_hardware` starts first and
-writes the ports file the drivers read, and the planner confirms latches from FK of the
+writes the ports file the drivers read (one per launch, never a shared path), both given the
+launch's session token, which the drivers check in every gateway's HELLO before they command
+anything (issue 14.2); and the planner confirms latches from FK of the
 measured θ and the simulator's ground-truth latches; on a real fleet (the default) the
 drivers open the fleet file's ports and the planner confirms latches from FK only, the
 one source a real fleet has.
@@ -48,11 +50,14 @@ def latch_source(use_fake_hardware: bool) -> str:
 
 
 def parameters(node: GraphNode, fleet_file: Any, use_fake_hardware: bool, ports_file: Any = "",
-               state_file: Any = "", overrides: Mapping[str, Any] | None = None) -> dict[str, Any]:
-    """The parameters of `node` (values may be launch substitutions); `overrides` last."""
+               state_file: Any = "", overrides: Mapping[str, Any] | None = None,
+               session: int = 0) -> dict[str, Any]:
+    """The parameters of `node` (values may be launch substitutions); `overrides` last.
+    `session`: the fake hardware's HELLO token the drivers expect (rhomorph_driver.peer)."""
     params: dict[str, Any] = {"fleet_file": fleet_file}
     if node in (FAKE_HARDWARE, FLEET) and use_fake_hardware:
         params["ports_file"] = ports_file
+        params["session"] = session
     if node is PLANNER:
         if state_file:
             params["state_file"] = state_file

@@ -3,19 +3,25 @@
 Starts the graph of rhomorph_bringup.graph (fake_hardware, the fleet drivers, the kinematics
 node and the planner) as separate processes from one fleet file, each in its own process
 group with its own log (rhomorph_bringup.processes); if one dies the others are stopped;
-stop() sends SIGINT in reverse start order, then SIGKILL after a deadline.
+stop() sends SIGINT in reverse start order, then SIGKILL after a deadline. Each start has
+its own ports file (a fresh directory in the work directory, removed at stop) and its own session token,
+so a graph never talks to another graph's fake hardware (issue 14.2).
 """
 from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import sys
+import tempfile
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
+
+from rhomorph_driver.peer import new_session
 
 from . import graph
 from .processes import ProcessError, ProcessGroup, find_executable, stop_process_group
@@ -89,7 +95,9 @@ class Supervisor:
         self.spec = spec
         self.echo = echo
         self.group = ProcessGroup(spec.workdir, echo=echo, die_with_parent=True)
-        self.ports_file = spec.workdir / "ports.json"
+        self._ports_dir: Path | None = None
+        self.ports_file = Path()  # set by start(): this start's own file
+        self.session = new_session()
 
     def __enter__(self) -> Supervisor:
         self.start()
@@ -112,14 +120,17 @@ class Supervisor:
         """Start one node of the graph with its parameters."""
         s = self.spec
         params = graph.parameters(node, str(s.fleet_file), True, str(self.ports_file),
-                                  str(s.state_file) if s.state_file is not None else "", self._overrides(node))
+                                  str(s.state_file) if s.state_file is not None else "", self._overrides(node),
+                                  self.session)
         return self.group.start(node.name, [find_executable(node.package, node.executable)] + ros_args(params))
 
     def start(self) -> None:
         """Start the graph in its order; the drivers once the fake hardware wrote its ports file."""
         s = self.spec
         s.workdir.mkdir(parents=True, exist_ok=True)
-        self.ports_file.unlink(missing_ok=True)
+        if self._ports_dir is None:
+            self._ports_dir = Path(tempfile.mkdtemp(prefix="ports_", dir=s.workdir))
+            self.ports_file = self._ports_dir / "ports.json"
         for node in graph.nodes(use_fake_hardware=True, kinematics=s.kinematics, planner=s.planner):
             self.start_node(node)
             if node is graph.FAKE_HARDWARE:
@@ -135,8 +146,11 @@ class Supervisor:
             self.group.stop(name, timeout=timeout)
 
     def stop(self, timeout: float = 10.0) -> None:
-        """Stop every process, newest first."""
+        """Stop every process, newest first; remove this start's ports directory."""
         self.group.stop_all(timeout=timeout)
+        if self._ports_dir is not None:
+            shutil.rmtree(self._ports_dir, ignore_errors=True)
+            self._ports_dir = None
 
     # ------------------------------------------------------------ watching
     def dead(self) -> list[tuple[str, int]]:
@@ -179,8 +193,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fleet", required=True, type=Path, help="fleet configuration YAML")
     ap.add_argument("--state-file", type=Path, default=None,
                     help="planner's persisted configuration (resumed if it exists)")
-    ap.add_argument("--workdir", type=Path, default=Path("/tmp/rhomorph_bringup"),
-                    help="logs and the ports file")
+    ap.add_argument("--workdir", type=Path, default=None,
+                    help="the processes' logs (default: a new temporary directory per run)")
     ap.add_argument("--servo-speed", type=float, default=None,
                     help="fake hardware servo speed limit [counts/s] (13500 ≈ 60°/s of θ)")
     ap.add_argument("--planner-speed", type=float, default=None,
@@ -192,7 +206,8 @@ def main(argv: list[str] | None = None) -> int:
     if problem:
         print(f"bringup: {problem}", file=sys.stderr)  # nothing started
         return 2
-    spec = GraphSpec(fleet_file=args.fleet.resolve(), workdir=args.workdir,
+    workdir = args.workdir or Path(tempfile.mkdtemp(prefix="rhomorph_bringup_"))
+    spec = GraphSpec(fleet_file=args.fleet.resolve(), workdir=workdir,
                      state_file=args.state_file, kinematics=not args.no_kinematics)
     if args.servo_speed is not None:
         spec.sim_params["servo_speed_counts_s"] = float(args.servo_speed)
