@@ -13,7 +13,8 @@ for most, `exact` for some.
   planning time median / max, speed-up (reference time / planner time: median of the
   per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
   and left out of the ratios.
-- n = 20, 50, 100 (RHOMORPH_BENCH_LARGE, default "20,50,100"): the planner's greedy search
+- n = 20, 50, 100 (RHOMORPH_BENCH_LARGE, default "20,50,100"; RHOMORPH_BENCH_LARGE_CASES
+  seeded cases each, default 5): the planner's greedy search
   with a deadline; success rate, time, plan length against its lower bound and against the
   random walk's length (an upper bound of the optimum).
 
@@ -85,14 +86,16 @@ def random_walk(config: Configuration, steps: int, rng: random.Random,
 
 
 def plain_bfs(config: Configuration, target: TargetShape, budget_s: float
-              ) -> tuple[int | None, int, float]:
-    """Reference: BFS, every candidate pair through the dry run. (length or None, states, s)."""
+              ) -> tuple[int | None, int, float, int]:
+    """Reference: BFS, every candidate pair through the dry run.
+    (length or None, states, s, dry runs)."""
     t0 = time.perf_counter()
     planner = Planner()
     parents = tree_parents(planner.initialize_ktree(config))
     seen = {state_key(config, parents)}
     frontier = [(config, parents)]
     depth = 0
+    runs = 0
     while frontier:
         depth += 1
         nxt = []
@@ -104,7 +107,8 @@ def plain_bfs(config: Configuration, target: TargetShape, budget_s: float
                     continue
                 for d in sorted(c.connections):
                     if time.perf_counter() - t0 > budget_s:
-                        return None, len(seen), time.perf_counter() - t0
+                        return None, len(seen), time.perf_counter() - t0, runs
+                    runs += 1
                     try:
                         step = planner.morphpivoting(0, c, p, Pair(Connection(a, ea, b, eb), d))
                     except PlanningError:
@@ -114,10 +118,10 @@ def plain_bfs(config: Configuration, target: TargetShape, budget_s: float
                         continue
                     seen.add(k)
                     if target.matches(cells_of(step.after)):
-                        return depth, len(seen), time.perf_counter() - t0
+                        return depth, len(seen), time.perf_counter() - t0, runs
                     nxt.append((step.after, step.parents))
         frontier = nxt
-    return None, len(seen), time.perf_counter() - t0
+    return None, len(seen), time.perf_counter() - t0, runs
 
 
 def small_cases(n: int, count: int, rng: random.Random) -> list[tuple[str, Configuration, TargetShape]]:
@@ -152,6 +156,7 @@ def main() -> int:
     sizes = [int(v) for v in os.environ.get("RHOMORPH_BENCH_SIZES", "3,4,5,6,7,8,9,10").split(",") if v]
     large = [int(v) for v in os.environ.get("RHOMORPH_BENCH_LARGE", "20,50,100").split(",") if v]
     deadline = float(os.environ.get("RHOMORPH_BENCH_DEADLINE_S", "60"))
+    large_cases = int(os.environ.get("RHOMORPH_BENCH_LARGE_CASES", "5"))
     rng = random.Random(seed)
     print(f"bench_shape_planner: seed {seed}, {per_n} cases per n, reference budget {ref_budget:g} s")
     print("| n | cases | optimal | planner median / max [s] | plain BFS median [s] | speed-up median "
@@ -162,13 +167,18 @@ def main() -> int:
         times, ratios, optimal, compared, over, ref_times, sum_p, sum_r = [], [], 0, 0, 0, [], 0.0, 0.0
         for label, config, target in cases:
             res = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
-            ref_len, ref_states, ref_t = plain_bfs(config, target, ref_budget)
+            ref_len, ref_states, ref_t, ref_cands = plain_bfs(config, target, ref_budget)
             times.append(res.planning_time_s)
             found = res.outcome == FOUND
+            st = res.stats
             print(f"#   n={n} {label}: planner {res.outcome} {len(res.pairs) if found else '-'} steps "
                   f"{res.planning_time_s:.2f} s {res.states_searched} states; reference "
-                  f"{ref_len if ref_len is not None else 'over budget'} {ref_t:.2f} s {ref_states} states",
-                  flush=True)
+                  f"{ref_len if ref_len is not None else 'over budget'} {ref_t:.2f} s {ref_states} states, "
+                  f"{ref_cands} dry runs | planner: {st['edge_pairs']} edge pairs, "
+                  f"{st['after_lattice_filter']} after rotation/reach, {st['closure_rejected']} closure-"
+                  f"rejected ({st['closure_proofs']} proofs, {st['closure_cached']} memo hits), "
+                  f"{st['candidates']} dry runs, IK {st['ik_solved']} solved / {st['ik_cached']} cached, "
+                  f"{st['accepted']} accepted", flush=True)
             if ref_len is None:
                 over += 1
                 continue
@@ -186,13 +196,13 @@ def main() -> int:
     if large:
         print()
         print(f"| n | cases | found | time median / max [s] (deadline {deadline:g}) | length / lower bound "
-              "/ walk length (medians) |")
-        print("|---|---|---|---|---|")
+              "/ walk length (medians) | length ≤ walk |")
+        print("|---|---|---|---|---|---|")
     for n in large:
         cases = []
         gen = MoveGenerator(max_gap=1.5)
         tries = 0
-        while len(cases) < max(1, per_n // 2) and tries < 40:
+        while len(cases) < large_cases and tries < 40 * large_cases:
             tries += 1
             config = grow_fleet(n, rng)
             walk = random_walk(config, 3, rng, gen)
@@ -206,8 +216,9 @@ def main() -> int:
         for config, target, k in cases:
             res = plan_to_target(config, target, deadline_s=deadline, method="greedy")
             times.append(res.planning_time_s)
-            print(f"#   n={n}: {res.outcome} {len(res.pairs)} steps (walk {k}) "
-                  f"{res.planning_time_s:.2f} s {res.states_searched} states", flush=True)
+            print(f"#   n={n}: {res.outcome} {len(res.pairs)} steps (walk {k}, lower bound "
+                  f"{res.lower_bound}) {res.planning_time_s:.2f} s {res.states_searched} states, "
+                  f"{res.stats['candidates']} dry runs", flush=True)
             if res.outcome == FOUND:
                 found += 1
                 lengths.append(len(res.pairs))
@@ -217,7 +228,8 @@ def main() -> int:
               f"{statistics.median(times) if times else float('nan'):.1f} / {max(times, default=0):.1f} | "
               f"{statistics.median(lengths) if lengths else '-'} / "
               f"{statistics.median(bounds) if bounds else '-'} / "
-              f"{statistics.median(walks) if walks else '-'} |", flush=True)
+              f"{statistics.median(walks) if walks else '-'} | "
+              f"{sum(x <= w for x, w in zip(lengths, walks))}/{len(lengths)} |", flush=True)
     return 0
 
 

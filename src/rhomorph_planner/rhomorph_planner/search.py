@@ -176,9 +176,9 @@ class Search:
                             self.clock() - self._t0, message, self.method,
                             self.generator.stats.as_dict(), self.best_depth)
 
-    def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool) -> SearchResult:
-        plan = self.generator.verify(self.config, pairs, self.parents)  # plain Planner.plan
-        assert isinstance(plan, Plan)
+    def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool,
+               last: tuple[StateKey, StepPlan] | None = None) -> SearchResult:
+        plan = self._prove(pairs, last)
         if not self.target.matches(cells_of(plan.final)):
             raise PlannerError("internal: the re-proven plan does not end in the target",
                                None, ErrorCode.INTERNAL)
@@ -186,6 +186,24 @@ class Search:
         what = "proven shortest" if proven else f"not proven shortest (lower bound {bound})"
         return self._result(FOUND, pairs, plan, proven, bound, states,
                             f"{len(pairs)} steps, {what}; {states} states searched in {t:.2f} s")
+
+    def _prove(self, pairs: list[Pair], last: tuple[StateKey, StepPlan] | None) -> Plan:
+        """The plan re-proven by the plain dry run (no cache): `Planner.plan` of the pairs, or,
+        when the last step was already proven by the plain `Planner.morphpivoting` from the
+        state `last[0]`, `Planner.plan` of the others, which must end in that very state, and
+        that step (what `Planner.plan` itself does step by step)."""
+        if last is not None:
+            before, step = last
+            if len(pairs) == 1 and before == state_key(self.config, self.parents):
+                return Plan(initial=self.config, steps=(step,), initial_parents=self.parents)
+            prefix = self.generator.verify(self.config, pairs[:-1], self.parents)
+            assert isinstance(prefix, Plan)
+            if state_key(prefix.final, prefix.final_parents) == before:
+                return Plan(initial=self.config, steps=(*prefix.steps, step),
+                            initial_parents=prefix.initial_parents)
+        plan = self.generator.verify(self.config, pairs, self.parents)  # plain Planner.plan
+        assert isinstance(plan, Plan)
+        return plan
 
     def _stopped(self, outcome: str, states: int, bound: int) -> SearchResult:
         t = self.clock() - self._t0
@@ -232,10 +250,10 @@ class Search:
                 self.best_depth = depth
                 # every plan of `depth` steps was looked at: prove first the moves whose lattice
                 # landing already forms the target (the last layer then costs no expansion)
-                hit = self._goal_first(nodes, frontier)
+                hit = self._goal_first(nodes, frontier, depth)
                 if hit is not None:
-                    pairs = self._path(nodes, hit)
-                    return self._found(pairs, len(pairs), len(nodes), True)
+                    pairs = self._path(nodes, hit[0])
+                    return self._found(pairs, len(pairs), len(nodes), True, hit[1])
                 nxt = []
                 for key in frontier:
                     config, parents, _, _ = nodes[key]
@@ -260,9 +278,12 @@ class Search:
             return self._stopped(stop.outcome, len(nodes), depth + 1)
         return self._exhausted(len(nodes), first_moves)
 
-    def _goal_first(self, nodes: dict[StateKey, _Node], frontier: list[StateKey]) -> StateKey | None:
-        """A child of the frontier that forms the target, proven by the dry run, or None."""
+    def _goal_first(self, nodes: dict[StateKey, _Node], frontier: list[StateKey], depth: int,
+                    ) -> tuple[StateKey, tuple[StateKey, StepPlan]] | None:
+        """A child of the frontier that forms the target, proven by the plain dry run (no cache:
+        that proof is the final one of the plan's last step), or None."""
         gen = self.generator
+        plain = Planner(self.settings)
         for key in frontier:
             config, parents, _, _ = nodes[key]
             self._check(len(nodes))
@@ -270,14 +291,14 @@ class Search:
             for pair in gen.candidates(config, tree, landing=self.target.matches):
                 gen.stats.candidates += 1
                 try:
-                    step = gen.planner.morphpivoting(0, config, parents, pair)
+                    step = plain.morphpivoting(depth, config, parents, pair)
                 except PlanningError:
                     continue
                 gen.stats.accepted += 1
                 if self.target.matches(cells_of(step.after)):
                     k = state_key(step.after, step.parents)
                     nodes.setdefault(k, _Node(step.after, step.parents, key, pair))
-                    return k
+                    return k, (key, step)
         return None
 
     def _greedy(self) -> SearchResult:
