@@ -91,23 +91,34 @@ def crc16_ccitt(data: bytes, crc: int = 0xFFFF) -> int:
     return binascii.crc_hqx(data, crc)
 
 
+_CODE_BYTE = [bytes((i,)) for i in range(256)]
+
+
 def cobs_encode(data: bytes) -> bytes:
-    """Consistent-overhead byte stuffing: the result contains no 0x00 byte."""
+    """Consistent-overhead byte stuffing: the result contains no 0x00 byte.
+
+    Per run of non-zero bytes (split at the zeros, in C): a code byte (run length + 1) and the
+    run; a run of 254 bytes or more goes out in blocks of 254 behind 0xFF (no zero implied),
+    and a final run that ends exactly on such a block gets no empty block after it.
+    """
+    runs = data.split(b"\x00")
+    if len(data) < 254:  # every frame: no run can fill a block
+        parts = []
+        for run in runs:
+            parts.append(_CODE_BYTE[len(run) + 1])
+            parts.append(run)
+        return b"".join(parts)
     out = bytearray()
-    idx = 0
-    n = len(data)
-    while True:
-        block = bytearray()
-        while idx < n and data[idx] != 0 and len(block) < 254:
-            block.append(data[idx])
-            idx += 1
-        full = len(block) == 254
-        out.append(len(block) + 1)
-        out += block
-        if idx >= n:
-            break
-        if not full:
-            idx += 1  # consume the zero that ended this block
+    last = len(runs) - 1
+    for k, run in enumerate(runs):
+        while len(run) >= 254:
+            out.append(255)
+            out += run[:254]
+            run = run[254:]
+            if not run and k == last:
+                return bytes(out)
+        out.append(len(run) + 1)
+        out += run
     return bytes(out)
 
 
@@ -258,20 +269,25 @@ class Frame:
     body: Body
 
 
+_TYPE_OF: dict[type, MsgType] = {
+    Ping: MsgType.PING, Hello: MsgType.HELLO, ServoTarget: MsgType.SERVO_TARGET,
+    ServoHold: MsgType.SERVO_HOLD,
+    MagnetCmd: MsgType.MAGNET, TelemetryRate: MsgType.TELEMETRY_RATE, Telemetry: MsgType.TELEMETRY,
+    Ack: MsgType.ACK, Nack: MsgType.NACK,
+    GatewayStatus: MsgType.GATEWAY_STATUS, ModuleStatus: MsgType.GATEWAY_STATUS,
+}
+
+
 def _type_of(body: Body) -> MsgType:
-    mapping: dict[type, MsgType] = {
-        Ping: MsgType.PING, Hello: MsgType.HELLO, ServoTarget: MsgType.SERVO_TARGET,
-        ServoHold: MsgType.SERVO_HOLD,
-        MagnetCmd: MsgType.MAGNET, TelemetryRate: MsgType.TELEMETRY_RATE, Telemetry: MsgType.TELEMETRY,
-        Ack: MsgType.ACK, Nack: MsgType.NACK,
-        GatewayStatus: MsgType.GATEWAY_STATUS, ModuleStatus: MsgType.GATEWAY_STATUS,
-    }
-    return mapping[type(body)]
+    return _TYPE_OF[type(body)]
 
 
 def encode_body(body: Body) -> bytes:
     """Serialise a message body; raises ProtocolError if a field is out of range."""
     try:
+        if isinstance(body, Telemetry):  # the most frequent by far (every poll of every module)
+            return _TELEMETRY.pack(body.sequence, body.raw_count, body.servo_position, body.servo_target,
+                                   body.magnets, body.battery_mv, body.flags, body.last_command_seq)
         if isinstance(body, (Ping, ServoHold)):
             return b""
         if isinstance(body, ServoTarget):
@@ -285,9 +301,6 @@ def encode_body(body: Body) -> bytes:
             return _MAGNET.pack(v)
         if isinstance(body, TelemetryRate):
             return _RATE.pack(body.period_ms)
-        if isinstance(body, Telemetry):
-            return _TELEMETRY.pack(body.sequence, body.raw_count, body.servo_position, body.servo_target,
-                                   body.magnets, body.battery_mv, body.flags, body.last_command_seq)
         if isinstance(body, Ack):
             return _ACK.pack(body.attempts)
         if isinstance(body, Nack):

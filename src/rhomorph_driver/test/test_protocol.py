@@ -105,6 +105,35 @@ def test_cobs_round_trip_and_no_zero(data: bytes) -> None:
     assert p.cobs_decode(e) == data
 
 
+def _cobs_reference(data: bytes) -> bytes:
+    """COBS byte by byte, as the gateway firmware does it (the encoder's reference)."""
+    out = bytearray()
+    idx = 0
+    while True:
+        block = bytearray()
+        while idx < len(data) and data[idx] != 0 and len(block) < 254:
+            block.append(data[idx])
+            idx += 1
+        out.append(len(block) + 1)
+        out += block
+        if idx >= len(data):
+            return bytes(out)
+        if len(block) < 254:
+            idx += 1  # the zero that ended this block
+
+
+# long zero-free runs (254, 508 bytes: blocks of exactly 254) at the end and before a zero
+runs = st.lists(st.one_of(st.binary(max_size=8), st.binary(min_size=250, max_size=520).map(
+    lambda b: b.replace(b"\x00", b"\x01"))), max_size=4).map(lambda parts: b"\x00".join(parts))
+
+
+@settings(max_examples=400, suppress_health_check=[HealthCheck.too_slow])
+@given(st.one_of(st.binary(max_size=600), runs, st.sampled_from(
+    [b"", b"\x00", b"\x01" * 254, b"\x01" * 254 + b"\x00", b"\x01" * 508, b"\x01" * 253 + b"\x00\x00"])))
+def test_cobs_encode_equals_the_byte_by_byte_encoder(data: bytes) -> None:
+    assert p.cobs_encode(data) == _cobs_reference(data)
+
+
 @settings(max_examples=1500, deadline=None)
 @given(st.lists(frames, min_size=1, max_size=12), st.lists(st.binary(max_size=40), max_size=12), st.randoms())
 def test_frames_survive_garbage_between_them(fs: list[p.Frame], garbage: list[bytes], rnd: random.Random) -> None:

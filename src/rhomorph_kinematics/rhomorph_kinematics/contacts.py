@@ -2,11 +2,75 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping, Sequence, Set
+from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from .configuration import Configuration, Connection
+from .constants import NUM_EDGES
 from .tree import Poses
+
+_CHUNK = 256  # rows of the pairwise comparison at a time (memory: _CHUNK x edges per array)
+
+
+@dataclass(frozen=True)
+class FreeEdges:
+    """The unlatched edges of a vertex array (N, 4, 2): row and tree-edge index k of each, and
+    its module and physical edge (k + e0 mod 4)."""
+
+    rows: npt.NDArray[np.intp]
+    ks: npt.NDArray[np.intp]
+    modules: npt.NDArray[np.int64]
+    phys: npt.NDArray[np.int64]
+
+
+def free_edges(ids: Sequence[int], e0_edge: Mapping[int, int], latched: Set[tuple[int, int]]) -> FreeEdges:
+    """The edges of the modules `ids` (row n = ids[n]) whose (module, physical edge) is not latched."""
+    rows, ks, mods, phys = [], [], [], []
+    for n, mid in enumerate(ids):
+        e0 = e0_edge[mid]
+        for k in range(NUM_EDGES):
+            ph = (k + e0) % NUM_EDGES
+            if (mid, ph) not in latched:
+                rows.append(n)
+                ks.append(k)
+                mods.append(mid)
+                phys.append(ph)
+    return FreeEdges(np.array(rows, dtype=np.intp), np.array(ks, dtype=np.intp),
+                     np.array(mods, dtype=np.int64), np.array(phys, dtype=np.int64))
+
+
+def coincident_edges(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol_mm: float,
+                     tol_deg: float) -> list[Connection]:
+    """Pairs of `free` edges of different modules whose midpoints are within tol_mm [mm] and
+    whose directions are antiparallel within tol_deg [deg], sorted; vertex_array (N, 4, 2) [mm]."""
+    if len(free.rows) < 2:
+        return []
+    start = vertex_array[free.rows, free.ks]
+    end = vertex_array[free.rows, (free.ks + 1) % NUM_EDGES]
+    mid = (start + end) / 2.0
+    d = end - start
+    ang = np.arctan2(d[:, 1], d[:, 0])
+    ux, uy = np.cos(ang), np.sin(ang)
+    cos_tol = math.cos(math.radians(tol_deg))
+    count = len(free.rows)
+    cols = np.arange(count)
+    out: set[Connection] = set()
+    tol2 = tol_mm * tol_mm
+    for i0 in range(0, count - 1, _CHUNK):
+        i1 = min(count - 1, i0 + _CHUNK)
+        dx = mid[None, :, 0] - mid[i0:i1, None, 0]
+        dy = mid[None, :, 1] - mid[i0:i1, None, 1]
+        # antiparallel: u_i · u_j ≈ −1 (squared distances: np.hypot costs 30x a product here)
+        dot = -(ux[i0:i1, None] * ux[None, :] + uy[i0:i1, None] * uy[None, :])
+        hit = ((dx * dx + dy * dy <= tol2) & (dot >= cos_tol - 1e-12) & (cols[None, :] > cols[i0:i1, None])
+               & (free.modules[None, :] != free.modules[i0:i1, None]))
+        for a, j in zip(*np.nonzero(hit)):
+            i = i0 + int(a)
+            out.add(Connection(int(free.modules[i]), int(free.phys[i]), int(free.modules[j]), int(free.phys[j])))
+    return sorted(out)
 
 
 def find_contacts(config: Configuration, poses: Poses, tol_mm: float = 2.0, tol_deg: float = 2.0) -> list[Connection]:
@@ -17,34 +81,5 @@ def find_contacts(config: Configuration, poses: Poses, tol_mm: float = 2.0, tol_
     if tol_mm < 0 or tol_deg < 0:
         raise ValueError(f"tolerances must be >= 0 (got {tol_mm} mm, {tol_deg}°)")
     latched = {end for c in config.connections for end in c.ends()}
-    keys: list[tuple[int, int]] = []
-    mids = []
-    dirs = []
-    for mid in poses.ids:
-        v = poses.vertex_array[poses.tree.index_of(mid)]
-        for k in range(4):
-            phys = (k + poses.e0_edge[mid]) % 4
-            if (mid, phys) in latched:
-                continue
-            s, e = v[k], v[(k + 1) % 4]
-            keys.append((mid, phys))
-            mids.append((s + e) / 2.0)
-            d = e - s
-            dirs.append(math.atan2(d[1], d[0]))
-    if len(keys) < 2:
-        return []
-    m = np.array(mids)
-    dang = np.array(dirs)
-    out: list[Connection] = []
-    cos_tol = math.cos(math.radians(tol_deg))
-    ux, uy = np.cos(dang), np.sin(dang)
-    for i in range(len(keys) - 1):
-        d = np.hypot(m[i + 1:, 0] - m[i, 0], m[i + 1:, 1] - m[i, 1])
-        # antiparallel: u_i · u_j ≈ −1
-        dot = -(ux[i] * ux[i + 1:] + uy[i] * uy[i + 1:])
-        hits = np.nonzero((d <= tol_mm) & (dot >= cos_tol - 1e-12))[0]
-        for h in hits:
-            j = i + 1 + int(h)
-            if keys[i][0] != keys[j][0]:
-                out.append(Connection(keys[i][0], keys[i][1], keys[j][0], keys[j][1]))
-    return sorted(set(out))
+    free = free_edges(poses.ids, poses.e0_edge, latched)
+    return coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)

@@ -2,6 +2,8 @@
 import math
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from rhomorph_kinematics.configuration import Connection
 from rhomorph_kinematics.contacts import find_contacts
@@ -44,6 +46,41 @@ def test_contact_appears_when_the_l_closes():
     p3 = KinematicTree.build(c3).forward()
     assert find_contacts(c3, p3, tol_mm=0.5, tol_deg=0.5) == []
     assert find_contacts(c3, p3, tol_mm=5.0, tol_deg=1.5) == [Connection(2, 2, 3, 1)]
+
+
+def _contacts_reference(config, poses, tol_mm, tol_deg):
+    """Every pair of free edges compared one by one in Python (the vectorised search's reference)."""
+    latched = {end for c in config.connections for end in c.ends()}
+    edges = []
+    for mid in poses.ids:
+        v = poses.vertices[mid]
+        for k in range(4):
+            phys = (k + poses.e0_edge[mid]) % 4
+            if (mid, phys) not in latched:
+                s, e = v[k], v[(k + 1) % 4]
+                edges.append((mid, phys, (s + e) / 2.0, math.atan2(e[1] - s[1], e[0] - s[0])))
+    out = set()
+    cos_tol = math.cos(math.radians(tol_deg))
+    for i, (ma, ea, pa, da) in enumerate(edges):
+        for mb, eb, pb, db in edges[i + 1:]:
+            if ma != mb and math.dist(pa, pb) <= tol_mm and -math.cos(da - db) >= cos_tol - 1e-9:
+                out.add(Connection(ma, ea, mb, eb))
+    return sorted(out)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.floats(75.0, 105.0), min_size=9, max_size=9), st.floats(0.5, 40.0), st.floats(0.5, 20.0))
+def test_find_contacts_equals_the_pairwise_search(thetas_deg, tol_mm, tol_deg):
+    # a 3x3 block latched as a tree (the columns on the bottom row): the faces between the
+    # columns are free edges that meet at the lattice θ and part or cross as the θ change
+    full = configuration_from_lattice({m: ((m - 1) % 3, (m - 1) // 3) for m in range(1, 10)}, root=1)
+    cut = full
+    for c in sorted(full.connections):
+        if c.module_a >= 4 and c.module_b == c.module_a + 1:
+            cut = cut.disconnect(c)
+    cfg = cut.with_thetas({m: math.radians(t) for m, t in zip(range(1, 10), thetas_deg)})
+    poses = KinematicTree.build(cfg).forward()
+    assert find_contacts(cfg, poses, tol_mm, tol_deg) == _contacts_reference(cfg, poses, tol_mm, tol_deg)
 
 
 def test_torque_values_table_ii():

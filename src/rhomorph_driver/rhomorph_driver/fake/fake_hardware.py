@@ -172,24 +172,26 @@ class FakeHardware(Node):
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
         sim = self.sim
-        with sim.lock:
+        with sim.lock:  # a snapshot of plain values: the messages are built without the sim's lock
             now = sim.now()
-            for name, gw in sim.gateways.items():
-                vals = {"port": sim.endpoints[name].url, "open": gw.is_open, "ready": gw.ready,
-                        "commands_received": gw.commands_received, "queue_overflows": gw.queue_overflows,
-                        "rate_commands_received": gw.rate_commands_received, "pings_received": gw.pings_received,
-                        "gateway_id": gw.gateway_id, "session": gw.session,
-                        "rx_bytes": gw.rx_bytes, "tx_bytes": gw.tx_bytes,
-                        "rx_frames_dropped": gw.rx_dropped, "radio_utilisation": f"{gw.utilisation(now):.3f}"}
-                arr.status.append(DiagnosticStatus(name=f"fake_hardware: gateway {name}", hardware_id=name,
-                                                   values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]))
-            for mid, mod in sim.modules.items():
-                vals = {"theta": repr(mod.theta), "servo": f"{mod.servo:.1f}", "servo_target": f"{mod.servo_target:.1f}",
-                        "commands_applied": mod.commands_applied, "duplicates": mod.duplicates,
-                        "online": mod.online, "magnets": "".join("1" if m else "0" for m in mod.magnets),
-                        "battery_v": f"{mod.battery_v:.3f}"}
-                arr.status.append(DiagnosticStatus(name=f"fake_hardware: module {mid}", hardware_id=str(mid),
-                                                   values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]))
+            gws = [(name, {"port": sim.endpoints[name].url, "open": gw.is_open, "ready": gw.ready,
+                           "commands_received": gw.commands_received, "queue_overflows": gw.queue_overflows,
+                           "rate_commands_received": gw.rate_commands_received, "pings_received": gw.pings_received,
+                           "gateway_id": gw.gateway_id, "session": gw.session,
+                           "rx_bytes": gw.rx_bytes, "tx_bytes": gw.tx_bytes,
+                           "rx_frames_dropped": gw.rx_dropped, "radio_utilisation": f"{gw.utilisation(now):.3f}"})
+                   for name, gw in sim.gateways.items()]
+            mods = [(mid, mod.theta, mod.servo, mod.servo_target, mod.commands_applied, mod.duplicates,
+                     mod.online, tuple(mod.magnets), mod.battery_v) for mid, mod in sim.modules.items()]
+        for name, vals in gws:
+            arr.status.append(DiagnosticStatus(name=f"fake_hardware: gateway {name}", hardware_id=name,
+                                               values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]))
+        for mid, theta, servo, target, applied, dups, online, magnets, battery in mods:
+            mvals = {"theta": repr(theta), "servo": f"{servo:.1f}", "servo_target": f"{target:.1f}",
+                     "commands_applied": applied, "duplicates": dups, "online": online,
+                     "magnets": "".join("1" if m else "0" for m in magnets), "battery_v": f"{battery:.3f}"}
+            arr.status.append(DiagnosticStatus(name=f"fake_hardware: module {mid}", hardware_id=str(mid),
+                                               values=[KeyValue(key=k, value=str(v)) for k, v in mvals.items()]))
         self._status_pub.publish(arr)
 
     def close(self) -> None:

@@ -78,9 +78,10 @@ class SimModule:
     last_command_seq: int = 0
     duplicates: int = 0
     commands_applied: int = 0
-    flags: int = 0
-    battery_v: float = 12.6
+    _flags: int = 0
+    _battery_v: float = 12.6
     _charge_as: float = 0.0
+    _idle_s: float = 0.0  # time at rest whose battery drain is not integrated yet [s]
     _recent: deque[int] = field(default_factory=lambda: deque(maxlen=16))
     theta_limit_hit: bool = False
     magnets_changed: bool = False  # a command switched a magnet (the world steps at once)
@@ -92,10 +93,22 @@ class SimModule:
         self.servo_target = self.servo
         self.servo_vel = 0.0
         self.speed = self.physics.servo_speed_counts_s
-        self.battery_v = self.physics.battery_full_v
+        self._battery_v = self.physics.battery_full_v
         self.blocked: int = 0  # +1 / -1: θ may not move in this direction (loop constraint), 0 free
         self._cable_lo = self.model.counts(THETA_MIN)
         self._cable_hi = self.model.counts(THETA_MAX)
+
+    @property
+    def battery_v(self) -> float:
+        """Battery voltage now [V]."""
+        self._settle_idle()
+        return self._battery_v
+
+    @property
+    def flags(self) -> int:
+        """FLAG_* bits now (servo stall, low battery)."""
+        self._settle_idle()
+        return self._flags
 
     # ------------------------------------------------------------ commands
     def apply(self, mtype: p.MsgType, seq: int, body: p.Body) -> bool:
@@ -103,6 +116,7 @@ class SimModule:
         if seq in self._recent:
             self.duplicates += 1
             return False
+        self._settle_idle()  # the drain at rest so far, with the coils as they were
         self._recent.append(seq)
         self.last_command_seq = seq
         self.commands_applied += 1
@@ -127,9 +141,12 @@ class SimModule:
     def step(self, dt: float) -> None:
         """Advance servo, cable (with slack), θ and battery by dt [s]."""
         ph = self.physics
-        if self.servo == self.servo_target and self.servo_vel == 0.0 and not self.flags & p.FLAG_SERVO_STALL:
-            self._drain(dt, False)  # at rest: nothing moves, only the battery drains
+        if self.servo == self.servo_target and self.servo_vel == 0.0 and not self._flags & p.FLAG_SERVO_STALL:
+            # at rest nothing moves and the current is constant (idle + coils: a magnet only
+            # switches in apply): the drain is integrated once, when it is read or ends
+            self._idle_s += dt
             return
+        self._settle_idle()
         d = self.servo_target - self.servo
         vmax = self.speed
         v_des = math.copysign(min(vmax, math.sqrt(2.0 * ph.servo_accel_counts_s2 * abs(d))), d)
@@ -163,8 +180,13 @@ class SimModule:
         self.servo = new_servo
         self.cable = cable
         self.theta = self.model.theta(cable)
-        self.flags = (self.flags & ~p.FLAG_SERVO_STALL) | (p.FLAG_SERVO_STALL if stalled else 0)
+        self._flags = (self._flags & ~p.FLAG_SERVO_STALL) | (p.FLAG_SERVO_STALL if stalled else 0)
         self._drain(dt, moving or stalled)
+
+    def _settle_idle(self) -> None:
+        if self._idle_s:
+            dt, self._idle_s = self._idle_s, 0.0
+            self._drain(dt, False)
 
     def _drain(self, dt: float, servo_on: bool) -> None:
         ph = self.physics
@@ -172,9 +194,9 @@ class SimModule:
         current += ph.coil_current_a * sum(1 for m in self.magnets if not m)
         self._charge_as += current * dt
         frac = min(1.0, self._charge_as / (ph.battery_capacity_ah * 3600.0))
-        self.battery_v = ph.battery_full_v - (ph.battery_full_v - ph.battery_empty_v) * frac
-        low = self.battery_v < ph.low_battery_v
-        self.flags = (self.flags & ~p.FLAG_LOW_BATTERY) | (p.FLAG_LOW_BATTERY if low else 0)
+        self._battery_v = ph.battery_full_v - (ph.battery_full_v - ph.battery_empty_v) * frac
+        low = self._battery_v < ph.low_battery_v
+        self._flags = (self._flags & ~p.FLAG_LOW_BATTERY) | (p.FLAG_LOW_BATTERY if low else 0)
 
     def raw_count(self) -> int:
         """AS5600 reading: 12-bit quantised θ plus noise, through this module's calibration."""

@@ -2,8 +2,8 @@
 
 SimRunner owns the endpoints (one per gateway), the SimGateways, the SimModules and the
 World, and steps them against the wall clock: physics every 4 ms, geometry every 50 ms,
-radio slots and serial bytes every loop (~1 ms). Used by the fake_hardware node, the
-link tests and the benchmark.
+radio slots and serial bytes every loop (at most 2 ms apart; at once when the PC sends). Used
+by the fake_hardware node, the link tests and the benchmarks (bench/bench_sim.py: its cost).
 """
 from __future__ import annotations
 
@@ -39,11 +39,14 @@ class PtyEndpoint:
         os.close(slave)
         os.set_blocking(master, False)
         self.fd = master
+        self._hup = select.poll()  # one poll object per pty: peer_open runs every loop
+        self._hup.register(master, select.POLLHUP)
         self.plugged = True
 
     def unplug(self) -> None:
         """Close the master: the PC side sees the device vanish."""
         if self.fd >= 0:
+            self._hup.unregister(self.fd)
             os.close(self.fd)
         self.fd = -1
         self.plugged = False
@@ -52,9 +55,7 @@ class PtyEndpoint:
         """True while the PC has the slave open (no POLLHUP on the master)."""
         if self.fd < 0:
             return False
-        p = select.poll()
-        p.register(self.fd, select.POLLHUP)
-        return not any(ev & select.POLLHUP for _, ev in p.poll(0))
+        return not any(ev & select.POLLHUP for _, ev in self._hup.poll(0))
 
     def read(self) -> bytes:
         """Bytes from the PC (empty if none)."""
@@ -155,6 +156,7 @@ class SimRunner:
     """The simulation loop over endpoints; `lock` guards modules/world/gateways for readers."""
 
     PHYSICS_DT = 0.004
+    LOOP_S = 0.002  # longest wait for bytes from the PC: the radio's slots are simulated in between
     WORLD_DT = 0.05  # latching / release checks (and at once after a magnet switched)
 
     def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
@@ -215,11 +217,15 @@ class SimRunner:
         last_phys = time.monotonic()
         last_world = last_phys
         while not self._stop.is_set():
-            fds = [ep.fileno() for ep in self.endpoints.values() if ep.plugged and ep.fileno() >= 0]
+            # wait on the open ports only: a pty nobody has open reads as ready (POLLHUP), and
+            # waiting on it would spin; whether it opened is checked every loop (peer_open)
+            fds = [ep.fileno() for name, ep in self.endpoints.items()
+                   if ep.plugged and ep.fileno() >= 0 and (self.gateways[name].is_open or isinstance(ep, TcpEndpoint))]
+            readable: set[int] = set()
             try:
-                select.select(fds, [], [], 0.001)
+                readable = set(select.select(fds, [], [], self.LOOP_S)[0])
             except (OSError, ValueError):
-                time.sleep(0.001)
+                time.sleep(self.LOOP_S)
             wall = time.monotonic()
             now = wall - self.t0
             with self.lock:
@@ -240,7 +246,7 @@ class SimRunner:
                         gw.open(now)
                     elif not is_open and gw.is_open:
                         gw.close()
-                    if gw.is_open:
+                    if gw.is_open and ep.fileno() in readable:
                         data = ep.read()
                         if data:
                             gw.receive(data, now)

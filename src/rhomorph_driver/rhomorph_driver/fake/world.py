@@ -17,8 +17,8 @@ import numpy as np
 from rhomorph_kinematics import mechanics
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
 from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
-from rhomorph_kinematics.contacts import find_contacts
-from rhomorph_kinematics.tree import KinematicTree, connection_residual
+from rhomorph_kinematics.contacts import FreeEdges, coincident_edges, free_edges
+from rhomorph_kinematics.tree import KinematicTree, Poses, connection_residual
 
 Frame = np.ndarray  # 3x3 SE(2), base frame, mm
 
@@ -41,16 +41,29 @@ class _Component:
 
 
 @dataclass
+class _Part:
+    """A connected part for one latch topology: its members, anchor, sub-configuration, tree."""
+
+    comp: _Component
+    sub: Configuration
+    tree: KinematicTree
+
+
+@dataclass
 class World:
-    """Latched connections and module poses; step() with the modules' θ [rad] and magnet states."""
+    """Latched connections and module poses; step() with the modules' θ [rad] and magnet states.
+
+    Per step only the FK of each part and the contact search run (vectorised over the fleet);
+    the parts, their trees and the free edges are rebuilt only when the latches change, the
+    frame and vertex dicts only when read, and a step whose θ and magnets equal the last one's
+    (which changed nothing) is skipped: from the same inputs it would find the same state.
+    """
 
     config: Configuration
     capture_tol_mm: float = 6.0
     capture_tol_deg: float = 4.0
     tear_tol_mm: float = 15.0
     events: list[LatchEvent] = field(default_factory=list)
-    frames: dict[int, Frame] = field(default_factory=dict)
-    vertices: dict[int, np.ndarray] = field(default_factory=dict)
     refused_release: set[Connection] = field(default_factory=set)
 
     def __post_init__(self) -> None:
@@ -62,10 +75,35 @@ class World:
         self._thetas = self.config.thetas()
         self._e0: dict[int, int] = {}
         self._trees: dict[object, KinematicTree] = {}
-        self._poses: list[tuple[Configuration, KinematicTree, object, _Component]] = []
+        self._poses: list[tuple[Configuration, KinematicTree, Poses, _Component]] = []
+        self._structure: frozenset[Connection] | None = None
+        self._sorted: list[Connection] = []  # of _structure
+        self._parts: list[_Part] = []
+        self._ids: list[int] = []  # row order of _vb: the parts' BFS orders one after the other
+        self._row: dict[int, int] = {}
+        self._free: FreeEdges | None = None
+        self._vb = np.zeros((0, 4, 2))  # every module's vertices in the base frame [mm]
+        self._frames: dict[int, Frame] | None = None
+        self._vertices: dict[int, np.ndarray] | None = None
+        self._last_in: tuple[dict[int, float], dict[int, tuple[bool, ...]]] | None = None
         self._recompute()
 
     # ------------------------------------------------------------ geometry
+    @property
+    def frames(self) -> dict[int, Frame]:
+        """id -> 3x3 SE(2) of {O_i} in the base frame [mm]."""
+        if self._frames is None:
+            self._frames = {mid: comp.base @ f for _, _, poses, comp in self._poses
+                            for mid, f in poses.frames.items()}
+        return self._frames
+
+    @property
+    def vertices(self) -> dict[int, np.ndarray]:
+        """id -> (4,2) vertices V0..V3 (tree edges) in the base frame [mm]."""
+        if self._vertices is None:
+            self._vertices = {mid: self._vb[n] for n, mid in enumerate(self._ids)}
+        return self._vertices
+
     def _sub(self, comp: _Component, members: set[int]) -> Configuration:
         mods = {m: ModuleSpec(m, min(THETA_MAX, max(THETA_MIN, self._thetas[m]))) for m in members}
         conns = frozenset(c for c in self.connections if c.module_a in members and c.module_b in members)
@@ -77,32 +115,51 @@ class World:
         g.add_edges_from((c.module_a, c.module_b) for c in self.connections)
         return [set(s) for s in nx.connected_components(g)]
 
-    def _recompute(self) -> None:
-        """FK per connected part (each anchored at its component root's last pose)."""
+    def _rebuild_parts(self) -> None:
+        """The connected parts of the latches now, each anchored at its component root's last pose."""
         groups = self._groups()
-        comps: list[_Component] = []
+        parts: list[_Part] = []
         for members in groups:
-            owner = next((c for c in self._components if c.root in members), None)
-            if owner is None:  # a new part split off: anchor it where it is now
+            comp = next((c for c in self._components if c.root in members), None)
+            if comp is None:  # a new part split off: anchor it where it is now
                 r = min(members)
-                owner = _Component(r, self._e0.get(r, 0), self.frames[r].copy())
-            comps.append(owner)
-        self._components = comps
-        self._poses = []
-        for members, comp in zip(groups, comps):
+                comp = _Component(r, self._e0.get(r, 0), self.frames[r].copy())
             sub = self._sub(comp, members)
             key = (comp.root, comp.root_edge, sub.connections)
             tree = self._trees.get(key)
             if tree is None:
                 tree = KinematicTree.build(sub)
                 self._trees[key] = tree
-            poses = tree.forward(sub.thetas())
-            self._poses.append((sub, tree, poses, comp))
-            for mid in tree.order:
-                self.frames[mid] = comp.base @ poses.frame(mid)
-                self._e0[mid] = tree.e0_edge[mid]
-                v = poses.vertices[mid]
-                self.vertices[mid] = (comp.base[:2, :2] @ v.T).T + comp.base[:2, 2]
+            parts.append(_Part(comp, sub, tree))
+        self._components = [part.comp for part in parts]
+        self._parts = parts
+        self._ids = [mid for part in parts for mid in part.tree.order]
+        self._row = {mid: n for n, mid in enumerate(self._ids)}
+        for part in parts:
+            self._e0.update(part.tree.e0_edge)
+        latched = {end for c in self.connections for end in c.ends()}
+        self._free = free_edges(self._ids, self._e0, latched)
+        self._structure = frozenset(self.connections)
+        self._sorted = sorted(self._structure)
+
+    def _recompute(self) -> None:
+        """FK per connected part (each anchored at its component root's last pose)."""
+        if self._structure != self.connections:
+            self._rebuild_parts()
+        poses_list = []
+        blocks = []
+        for part in self._parts:
+            order = part.tree.order
+            th = np.clip(np.fromiter((self._thetas[m] for m in order), dtype=float, count=len(order)),
+                         THETA_MIN, THETA_MAX)
+            poses = part.tree.forward(th)
+            poses_list.append((part.sub, part.tree, poses, part.comp))
+            base = part.comp.base
+            blocks.append(poses.vertex_array @ base[:2, :2].T + base[:2, 2])
+        self._poses = poses_list
+        self._vb = np.concatenate(blocks) if blocks else np.zeros((0, 4, 2))
+        self._frames = None
+        self._vertices = None
 
     def _fix_merges(self) -> None:
         """After a latch joins parts, the merged part is driven from the fleet root (or its oldest anchor)."""
@@ -113,13 +170,17 @@ class World:
             main = next((c for c in cands if c.root == self.config.root), None) or cands[0]
             fixed.append(main)
         self._components = fixed
+        self._structure = None  # the parts' anchors changed: rebuild them
 
     # ------------------------------------------------------------ dynamics
     def step(self, t: float, thetas: Mapping[int, float], magnets: Mapping[int, list[bool]]) -> list[LatchEvent]:
         """Update poses for θ [rad]; apply releases, tears and new latches; return the new events."""
-        self._thetas = dict(thetas)
+        inputs = (dict(thetas), {m: tuple(v) for m, v in magnets.items()})
+        if inputs == self._last_in:
+            return []  # the same θ and magnets as the last step, which changed nothing
+        self._thetas = inputs[0]
         new: list[LatchEvent] = []
-        for c in sorted(self.connections):
+        for c in self._sorted if self._structure == self.connections else sorted(self.connections):
             hold_a = magnets[c.module_a][c.edge_a]
             hold_b = magnets[c.module_b][c.edge_b]
             if hold_a and hold_b:
@@ -164,40 +225,19 @@ class World:
             self._fix_merges()
             self._recompute()
         self.events.extend(new)
+        self._last_in = None if new else inputs
         return new
 
     def _contacts(self) -> list[Connection]:
-        if len(self._poses) == 1:
-            sub, _, poses, _ = self._poses[0]
-            return find_contacts(sub, poses, self.capture_tol_mm, self.capture_tol_deg)
-        # several parts: compare free edges across parts in base coordinates
-        latched = {end for c in self.connections for end in c.ends()}
-        keys, mids, dirs = [], [], []
-        for mid, v in self.vertices.items():
-            e0 = self._e0[mid]
-            for k in range(4):
-                phys = (k + e0) % 4
-                if (mid, phys) in latched:
-                    continue
-                s, e = v[k], v[(k + 1) % 4]
-                keys.append((mid, phys))
-                mids.append((s + e) / 2.0)
-                d = e - s
-                dirs.append(math.atan2(d[1], d[0]))
-        out = set()
-        cos_tol = math.cos(math.radians(self.capture_tol_deg))
-        for i in range(len(keys)):
-            for j in range(i + 1, len(keys)):
-                if keys[i][0] == keys[j][0]:
-                    continue
-                if math.dist(mids[i], mids[j]) <= self.capture_tol_mm and \
-                        -math.cos(dirs[i] - dirs[j]) >= cos_tol - 1e-12:
-                    out.add(Connection(keys[i][0], keys[i][1], keys[j][0], keys[j][1]))
-        return sorted(out)
+        """Free edges of different modules that meet (in the base frame, across every part)."""
+        free = self._free
+        if free is None or self._structure != self.connections:  # a tear freed edges this step
+            free = free_edges(self._ids, self._e0, {end for c in self.connections for end in c.ends()})
+        return coincident_edges(self._vb, free, self.capture_tol_mm, self.capture_tol_deg)
 
     def _edge_mid(self, module: int, physical_edge: int) -> np.ndarray:
         k = (physical_edge - self._e0[module]) % 4
-        v = self.vertices[module]
+        v = self._vb[self._row[module]]
         return (v[k] + v[(k + 1) % 4]) / 2.0
 
     def _edge_distance_mm(self, c: Connection) -> float:
@@ -206,4 +246,4 @@ class World:
 
     def centers(self) -> dict[int, np.ndarray]:
         """Module centres (x, y) in the base frame [mm]."""
-        return {m: v.mean(axis=0) for m, v in self.vertices.items()}
+        return {m: self._vb[n].mean(axis=0) for n, m in enumerate(self._ids)}
