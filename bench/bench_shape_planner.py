@@ -12,7 +12,9 @@ for most, `exact` for some.
   `Planner.morphpivoting` (no filter, no cache). Per n: share of plans of optimal length,
   planning time median / max, speed-up (reference time / planner time: median of the
   per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
-  and left out of the ratios.
+  and left out of the ratios. The planner runs cold (closure.MEMO empty: the headline) and
+  warm (the memo the earlier cases' cold runs filled, as in a planner node that planned
+  before).
 - n = 20, 50, 100 (RHOMORPH_BENCH_LARGE, default "20,50,100"; RHOMORPH_BENCH_LARGE_CASES
   seeded cases each, default 5): the planner's greedy search
   with a deadline; success rate, time, plan length against its lower bound and against the
@@ -36,6 +38,7 @@ for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
     sys.path.insert(0, str(ROOT / "src" / pkg))
 
 from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_planner import closure
 from rhomorph_planner.algorithm import Pair, Planner, tree_parents
 from rhomorph_planner.errors import PlanningError
 from rhomorph_planner.moves import MoveGenerator
@@ -160,13 +163,24 @@ def main() -> int:
     rng = random.Random(seed)
     print(f"bench_shape_planner: seed {seed}, {per_n} cases per n, reference budget {ref_budget:g} s")
     print("| n | cases | optimal | planner median / max [s] | plain BFS median [s] | speed-up median "
-          "(sum ratio) | reference over budget |")
-    print("|---|---|---|---|---|---|---|")
+          "(sum ratio) | reference over budget | speed-up median, over-budget cases at budget/planner "
+          "(a lower bound) | dry runs reference / planner (median) | warm memo: planner median [s], "
+          "speed-up median |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    learned: dict = {}  # closure answers of the earlier cases' cold runs (the warm runs' memo)
     for n in sizes:
         cases = small_cases(n, per_n, rng)
         times, ratios, optimal, compared, over, ref_times, sum_p, sum_r = [], [], 0, 0, 0, [], 0.0, 0.0
+        warm_times, warm_ratios, bounded, run_ratios = [], [], [], []
         for label, config, target in cases:
+            before = dict(learned)
+            closure.MEMO.clear()  # cold: no chain shape known yet
             res = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
+            learned.update(closure.MEMO)
+            closure.MEMO.clear()
+            closure.MEMO.update(before)  # warm: what the earlier cases taught the process
+            warm = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
+            warm_times.append(warm.planning_time_s)
             ref_len, ref_states, ref_t, ref_cands = plain_bfs(config, target, ref_budget)
             times.append(res.planning_time_s)
             found = res.outcome == FOUND
@@ -179,12 +193,16 @@ def main() -> int:
                   f"rejected ({st['closure_proofs']} proofs, {st['closure_cached']} memo hits), "
                   f"{st['candidates']} dry runs, IK {st['ik_solved']} solved / {st['ik_cached']} cached, "
                   f"{st['accepted']} accepted", flush=True)
+            run_ratios.append(ref_cands / max(st['candidates'], 1))
             if ref_len is None:
                 over += 1
+                bounded.append(ref_t / max(res.planning_time_s, 1e-6))
                 continue
             compared += 1
             optimal += int(found and len(res.pairs) == ref_len)
             ratios.append(ref_t / max(res.planning_time_s, 1e-6))
+            bounded.append(ratios[-1])
+            warm_ratios.append(ref_t / max(warm.planning_time_s, 1e-6))
             ref_times.append(ref_t)
             sum_p += res.planning_time_s
             sum_r += ref_t
@@ -192,7 +210,11 @@ def main() -> int:
         print(f"| {n} | {len(cases)} | {optimal}/{compared} | {med:.2f} / {max(times, default=0):.2f} | "
               f"{statistics.median(ref_times) if ref_times else float('nan'):.2f} | "
               f"{statistics.median(ratios) if ratios else float('nan'):.1f}× "
-              f"({sum_r / sum_p if sum_p else float('nan'):.1f}×) | {over} |", flush=True)
+              f"({sum_r / sum_p if sum_p else float('nan'):.1f}×) | {over} | "
+              f"≥ {statistics.median(bounded) if bounded else float('nan'):.1f}× | "
+              f"{statistics.median(run_ratios) if run_ratios else float('nan'):.0f} | "
+              f"{statistics.median(warm_times) if warm_times else float('nan'):.2f}, "
+              f"{statistics.median(warm_ratios) if warm_ratios else float('nan'):.1f}× |", flush=True)
     if large:
         print()
         print(f"| n | cases | found | time median / max [s] (deadline {deadline:g}) | length / lower bound "
@@ -214,6 +236,7 @@ def main() -> int:
                 cases.append((config, target, k))
         found, times, lengths, bounds, walks = 0, [], [], [], []
         for config, target, k in cases:
+            closure.MEMO.clear()  # cold
             res = plan_to_target(config, target, deadline_s=deadline, method="greedy")
             times.append(res.planning_time_s)
             print(f"#   n={n}: {res.outcome} {len(res.pairs)} steps (walk {k}, lower bound "

@@ -42,8 +42,8 @@ the other two):
 Boxes are split along the coordinate with the largest L_i h_i (breadth-first, a batch of
 boxes per numpy evaluation), up to `max_boxes`; a box
 whose centre is within the tolerances ends the search (a solution exists: the IK decides),
-and so does the budget (undecided: the candidate is kept). `MoveGenerator` memoises the
-answers by `canonical` signature (every module's edges counted from its entry edge, which
+and so does the budget (undecided: the candidate is kept). `MEMO` keeps the answers for the
+process (a planner node plans many goals) by `canonical` signature (every module's edges counted from its entry edge, which
 the symmetry θ -> π − θ of the box allows): the same chain shape recurs across candidates,
 disconnects, orientations and states.
 `chain_residual` is the same chain's forward kinematics at given θ, tested against the
@@ -70,6 +70,11 @@ _TOL_SLACK_RAD = 1e-9
 _ADJ_SPAN = 2.0 * A_MM * math.sin(max(THETA_MAX, math.pi - THETA_MIN) / 2.0)
 MAX_BOXES = 20000   # boxes a proof may look at before it gives up (undecided: keep)
 MAX_LIVE = 4096     # boxes alive at once
+
+MEMO: dict[tuple[Signature, float, float], bool] = {}
+"""(canonical signature, tol_mm, tol_deg) -> can_close, for the process: a chain shape's answer
+is a fact of the geometry, the same in every state, search and fleet (bench: cleared for its
+cold figures)."""
 
 
 def canonical(signature: Signature) -> Signature:
@@ -225,3 +230,13 @@ def can_close(signature: Signature, tol_mm: float, tol_deg: float,
         lo = np.concatenate([lo, right_lo])
         hi = np.concatenate([left_hi, hi])
     return False
+
+
+def can_close_memo(signature: Signature, tol_mm: float, tol_deg: float) -> tuple[bool, bool]:
+    """(can_close of the canonical signature, whether MEMO already had it)."""
+    key = (canonical(signature), tol_mm, tol_deg)
+    hit = MEMO.get(key)
+    if hit is not None:
+        return hit, True
+    answer = MEMO[key] = can_close(key[0], tol_mm, tol_deg)
+    return answer, False

@@ -59,7 +59,7 @@ from rhomorph_kinematics.tree import KinematicTree
 from rhomorph_kinematics import errors as kerr
 from rhomorph_kinematics import ik, lattice
 
-from .closure import Signature, can_close, canonical
+from .closure import Signature, can_close_memo
 from .algorithm import LATTICE_THETA, Pair, Planner, PlannerSettings, StepPlan, describe
 from .errors import ErrorCode, PlanningError
 
@@ -305,18 +305,15 @@ class MoveGenerator:
         self.planner = _CachingPlanner(self.settings, self.stats, self.max_cache_entries)
         self._tol_mm = self.planner.settings.contact_tol_mm
         self._tol_deg = self.planner.settings.contact_tol_deg
-        self._closure: dict[Signature, bool] = {}
 
     def _can_close(self, signature: Signature) -> bool:
-        """closure.can_close with the dry run's contact tolerances, memoised per generator."""
-        key = canonical(signature)
-        hit = self._closure.get(key)
-        if hit is None:
-            self.stats.closure_proofs += 1
-            hit = self._closure[key] = can_close(key, self._tol_mm, self._tol_deg)
-        else:
+        """closure.can_close with the dry run's contact tolerances (memoised: closure.MEMO)."""
+        answer, hit = can_close_memo(signature, self._tol_mm, self._tol_deg)
+        if hit:
             self.stats.closure_cached += 1
-        return hit
+        else:
+            self.stats.closure_proofs += 1
+        return answer
 
     # ------------------------------------------------------------------ candidates
     def candidates(self, config: Configuration, tree: KinematicTree,

@@ -19,6 +19,7 @@ from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
 
 from rhomorph_planner.algorithm import Planner, edge_alignment, tree_parents
 from rhomorph_planner.errors import PlanningError
+from rhomorph_planner import closure
 from rhomorph_planner.closure import (can_close, canonical, chain_pose, chain_pose_array,
                                       chain_residual)
 from rhomorph_planner.moves import MoveGenerator, chain_signature
@@ -232,3 +233,13 @@ def test_closure_filter_changes_no_move_on_the_benchmarks_own_fleets() -> None:
                 assert a == b, f"n={n}: the closure proof changed the accepted moves"
             fleets += 1
     assert fleets >= 21 and removed > 100
+
+
+def test_memo_answers_a_renumbered_chain_from_the_first_proof() -> None:
+    sig = ((1, 2), (1, 2), (3, 0))            # paper (a)'s loop
+    renumbered = ((0, 1), (3, 0), (0, 1))     # the same shape, other edge numbers
+    closure.MEMO.clear()
+    first = closure.can_close_memo(sig, TOL_MM, TOL_DEG)
+    again = closure.can_close_memo(renumbered, TOL_MM, TOL_DEG)
+    assert first == (True, False) and again == (True, True)
+    assert closure.can_close_memo(sig, TOL_MM, TOL_DEG + 1.0)[1] is False  # tolerances are keyed
