@@ -58,16 +58,20 @@ def penetrations_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> n
     return overlap.min(axis=1)
 
 
-def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.float64]
+def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.float64],
+                      moving: npt.NDArray[np.bool_] | None = None,
                       ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Overlap depths of every near pair in S samples of N outlines, in one pass.
 
     verts (S, N, 4, 2), centres (S, N, 2): returns (sample, i, j, depth) arrays over the pairs
     i < j whose centres are closer than two circumradii (each ≤ half the long diagonal < 2a);
-    the other pairs cannot overlap.
+    the other pairs cannot overlap. `moving` (N,): only the pairs with a moving module.
     """
     n = verts.shape[1]
     ii, jj = np.triu_indices(n, k=1)
+    if moving is not None:
+        keep = moving[ii] | moving[jj]
+        ii, jj = ii[keep], jj[keep]
     d = np.hypot(*np.moveaxis(centres[:, jj] - centres[:, ii], -1, 0))  # (S, P)
     ks, ps = np.nonzero(d < EDGE_MM * 2.0)
     i, j = ii[ps], jj[ps]
@@ -151,7 +155,16 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     verdict as `overlapping_pairs` sample by sample.
     """
     f = np.arange(samples + 1, dtype=float)[:, None] / samples
-    ks, i, j, depth = _near_pair_depths(*tree.outlines_batch(at(f)))
+    verts, centres = tree.outlines_batch(at(f))
+    # Two modules that both keep their outline (their own θ and every ancestor's unchanged)
+    # have the same relative pose, bit for bit, at every sample: their pair is decided by
+    # sample 0. Samples 1.. only test the pairs in which one module moves.
+    moved = (verts != verts[:1]).any(axis=(0, 2, 3))
+    ks, i, j, depth = _near_pair_depths(verts[:1], centres[:1])
+    if moved.any() and samples > 0:
+        ks1, i1, j1, depth1 = _near_pair_depths(verts[1:], centres[1:], moved)
+        ks, i, j, depth = (np.concatenate([ks, ks1 + 1]), np.concatenate([i, i1]),
+                           np.concatenate([j, j1]), np.concatenate([depth, depth1]))
     over = depth > tol_mm
     if skip and over.any():
         order = tree.order

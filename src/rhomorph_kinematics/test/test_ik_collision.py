@@ -3,6 +3,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from numpy.testing import assert_allclose
 
 from rhomorph_kinematics.collision import (check_morph_path, penetration_mm, penetrations_mm,
@@ -211,10 +213,6 @@ def closest_on_plane(theta0_deg, total=360.0, lo=45.0, hi=135.0):
     return np.clip(np.array(theta0_deg) + 0.5 * (a + b), lo, hi)
 
 
-from hypothesis import given, settings  # noqa: E402
-from hypothesis import strategies as st  # noqa: E402
-
-
 @settings(max_examples=40, deadline=None)
 @given(st.lists(st.floats(60.0, 130.0), min_size=3, max_size=3))
 def test_ik_matches_analytic_closest_point(start_deg):
@@ -285,3 +283,36 @@ def test_shared_edges_and_vertex_contacts_are_not_collisions():
     # closing the block's loop consistently (θ0 + θ2 = θ1 + θ3) stays collision-free all the way
     target = {0: D(100), 1: D(110), 2: D(120), 3: D(110)}
     assert check_morph_path(block, block.thetas(), target, tol_mm=0.5) is None
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.lists(st.one_of(st.none(), st.floats(45.0, 135.0)), min_size=5, max_size=5),
+       st.sampled_from(["theta", "cable"]), st.booleans())
+def test_first_colliding_sample_is_the_sample_by_sample_verdict(goal_deg, path, curled):
+    """Only pairs with a moving module are tested past sample 0: the same first sample as testing
+    every pair at every sample (a static overlap counts at sample 0; static pairs never change)."""
+    from rhomorph_kinematics.collision import _first_colliding_sample, overlapping_pairs
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    from rhomorph_kinematics.mechanics import cable_path
+    base = paper_l()
+    mods = dict(base.modules)
+    for i in (9, 10, 11, 12):  # a fan hanging off M2; curled 4 x 135° it overlaps itself
+        mods[i] = ModuleSpec(i, D(135 if curled else 90))
+    fan = {Connection(2, 0, 9, 0), Connection(9, 1, 10, 2), Connection(10, 1, 11, 2), Connection(11, 1, 12, 2)}
+    c = Configuration(mods, base.connections | fan, 1)
+    tree = KinematicTree.build(c)
+    moving = (1, 2, 3, 9, 10)  # None: keeps its θ (M11, M12 always: they move only with others)
+    a = np.array([c.modules[m].theta for m in tree.order])
+    b = a.copy()
+    for m, deg in zip(moving, goal_deg):
+        if deg is not None:
+            b[tree.order.index(m)] = D(deg)
+
+    def at(f):
+        return cable_path(a, b, f) if path == "cable" else a + np.asarray(f) * (b - a)
+
+    samples = 12
+    first = _first_colliding_sample(tree, at, samples, 0.5)
+    every = [k for k in range(samples + 1)
+             if overlapping_pairs(tree.forward(at(np.array([[k / samples]]))[0]), 0.5)]
+    assert first == (every[0] if every else None)

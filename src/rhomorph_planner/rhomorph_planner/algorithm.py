@@ -363,7 +363,7 @@ class Planner:
         ids = sorted(start)
         path = mechanics.cable_path(np.array([start[m] for m in ids]), np.array([goal[m] for m in ids]),
                                     np.arange(1, n + 1)[:, None] / n)
-        for k, row in enumerate(path, start=1):
+        for k, row in enumerate(path if tree.cut_connections else (), start=1):  # no loop: none to tear
             f = k / n
             poses = tree.forward(dict(zip(ids, row.tolist())))
             for res in tree.loop_residuals(poses):
