@@ -125,7 +125,8 @@ def _near(outlines: npt.NDArray[np.float64], box: tuple[float, float, float, flo
     hi = outlines.max(axis=1)
     keep = (lo[:, 0] <= box[2] + margin) & (hi[:, 0] >= box[0] - margin) & \
         (lo[:, 1] <= box[3] + margin) & (hi[:, 1] >= box[1] - margin)
-    return outlines[keep]
+    near: npt.NDArray[np.float64] = outlines[keep]
+    return near
 
 
 def conflict(a: Footprint, b: Footprint, clearance_mm: float) -> str | None:

@@ -2,21 +2,24 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
+
+from rhomorph_kinematics.configuration import Configuration
 
 from rhomorph_planner.algorithm import Planner
-from rhomorph_planner.comb import comb_fleet
+from rhomorph_planner.comb import Tooth, comb_fleet
 from rhomorph_planner.errors import ErrorCode
 from rhomorph_planner.executor import Executor
-from rhomorph_planner.fleet_io import ExecutionSettings, Magnet, Phase
+from rhomorph_planner.fleet_io import ExecutionSettings, Feedback, Magnet, Phase
 from rhomorph_planner.round_executor import RoundExecutor, RoundFeedback
-from rhomorph_planner.rounds import plan_rounds
+from rhomorph_planner.rounds import RoundsPlan, plan_rounds
 
 from test_executor import SimFleet
 
 SETTINGS = ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2)
 
 
-def _teeth_round():  # type: ignore[no-untyped-def]
+def _teeth_round() -> tuple[Configuration, list[Tooth], RoundsPlan]:
     config, teeth = comb_fleet(1)
     plan = plan_rounds(Planner(), config, [t.forward() for t in teeth])
     assert [r.step_indices for r in plan.rounds] == [(0, 1)]
@@ -24,13 +27,13 @@ def _teeth_round():  # type: ignore[no-untyped-def]
 
 
 def _servo_log(fleet: SimFleet, after: float = -1.0, kind: str = "servo") -> list[tuple[float, int, float]]:
-    return [(t, m, th) for t, k, m, th in fleet.log if k == kind and t > after]  # type: ignore[misc]
+    return [(t, m, th) for t, k, m, th in fleet.log if k == kind and t > after and isinstance(th, float)]
 
 
 def test_a_round_drives_both_groups_at_once_and_releases_after_every_latch() -> None:
     config, teeth, plan = _teeth_round()
     fleet = SimFleet(config.thetas())
-    feedback: list = []
+    feedback: list[Feedback] = []
     result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, on_feedback=feedback.append)
     assert result.success, result.message
     assert (result.steps_executed, result.steps_total) == (2, 2)
@@ -40,15 +43,15 @@ def test_a_round_drives_both_groups_at_once_and_releases_after_every_latch() -> 
     first = {m for t, m, _ in _servo_log(fleet) if t < 0.02}
     assert first == {m for t in teeth for m in (t.g1, t.g2, t.g3)}
     # every latch (HOLD on both ends of both connects) before the first release
-    magnets = [(m, e) for _, k, m, e in fleet.log if k == "magnet"]
-    i_release = next(i for i, (_, e) in enumerate(magnets) if Magnet.RELEASE in e)  # type: ignore[operator]
-    holds = {m for m, e in magnets[:i_release] if Magnet.HOLD in e}  # type: ignore[operator]
+    magnets = [(m, e) for _, k, m, e in fleet.log if k == "magnet" and isinstance(e, tuple)]
+    i_release = next(i for i, (_, e) in enumerate(magnets) if Magnet.RELEASE in e)
+    holds = {m for m, e in magnets[:i_release] if Magnet.HOLD in e}
     assert holds == {m for t in teeth for m in (t.g2, t.g3)}
     assert sorted(fleet.releases()) == sorted((t.g3, 3) for t in teeth)
     # feedback names the round, its steps and each group's phase, in order
     rf = [f for f in feedback if isinstance(f, RoundFeedback) and f.round_steps]
     assert all(f.round == 0 and f.rounds_total == 1 and f.round_steps == (0, 1) for f in rf)
-    seen = []
+    seen: list[Phase] = []
     for f in rf:
         assert len(set(f.group_phases)) == 1 and len(f.group_phases) == 2
         if not seen or seen[-1] != f.group_phases[0]:
@@ -123,7 +126,7 @@ def test_a_sequential_rounds_plan_runs_like_the_executor() -> None:
     config, teeth = comb_fleet(1)
     plan = plan_rounds(Planner(), config, [t.forward() for t in teeth], sequential=True)
     fleet = SimFleet(config.thetas())
-    feedback: list = []
+    feedback: list[Feedback] = []
     result = RoundExecutor(fleet, SETTINGS).run_rounds(plan, on_feedback=feedback.append)
     assert result.success and (result.rounds_executed, result.rounds_total) == (2, 2)
     rounds = [f.round for f in feedback if isinstance(f, RoundFeedback)]
@@ -138,15 +141,18 @@ def test_no_command_goes_out_before_every_driver_subscribed_to_its_commands() ->
     config, teeth, plan = _teeth_round()
 
     class LateDrivers(SimFleet):
-        def unmatched_commands(self, modules):  # type: ignore[no-untyped-def]
+        def unmatched_commands(self, modules: Sequence[int]) -> list[int]:
             return [m for m in modules if self.t < 0.5 and m == teeth[1].g2]
+
+    class NeverDrivers(SimFleet):
+        def unmatched_commands(self, modules: Sequence[int]) -> list[int]:
+            return [teeth[1].g2]
 
     fleet = LateDrivers(config.thetas())
     result = RoundExecutor(fleet, SETTINGS).run_rounds(plan)
     assert result.success, result.message
     assert min(t for t, _, _ in _servo_log(fleet)) >= 0.5
-    never = LateDrivers(config.thetas())
-    never.unmatched_commands = lambda modules: [teeth[1].g2]  # type: ignore[method-assign]
+    never = NeverDrivers(config.thetas())
     result = RoundExecutor(never, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2,
                                                     ready_timeout_s=0.3)).run_rounds(plan)
     assert result.code == ErrorCode.NOT_READY and f"commands of M{teeth[1].g2}" in result.message

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import numpy as np
 import pytest
@@ -10,8 +11,8 @@ from rhomorph_kinematics.configuration import Connection
 from rhomorph_planner.algorithm import Pair, Planner
 from rhomorph_planner.comb import comb_fleet, gateways, size_for
 from rhomorph_planner.errors import PlanningError
-from rhomorph_planner.rounds import (Footprint, RoundFailure, conflict, plan_rounds, prove_round,
-                                     same_configuration, schedule, step_footprint)
+from rhomorph_planner.rounds import (Footprint, RoundFailure, RoundsPlan, conflict, plan_rounds,
+                                     prove_round, same_configuration, schedule, step_footprint)
 
 from planner_fleets import CONFIG_DIR, demo
 
@@ -22,12 +23,13 @@ def _square(x: float, y: float, size: float = 100.0) -> np.ndarray:
     return np.array([[[x, y], [x + size, y], [x + size, y + size], [x, y + size]]], dtype=float)
 
 
-def _fp(index: int, moving=(), ends=(), edges=(), at=None) -> Footprint:  # type: ignore[no-untyped-def]
+def _fp(index: int, moving: Iterable[int] = (), ends: Iterable[int] = (),
+        edges: Iterable[tuple[int, int]] = (), at: tuple[float, float] | None = None) -> Footprint:
     outlines = _square(*at) if at is not None else np.zeros((0, 4, 2))
     return Footprint(index, frozenset(moving), frozenset(ends), frozenset(edges), outlines)
 
 
-def _rounds(rp) -> list[tuple[int, ...]]:  # type: ignore[no-untyped-def]
+def _rounds(rp: RoundsPlan) -> list[tuple[int, ...]]:
     return [r.step_indices for r in rp.rounds]
 
 
@@ -104,9 +106,9 @@ def test_independent_teeth_run_in_one_round_and_end_where_the_steps_end() -> Non
     assert rnd.connected.connections == config.connections | {p.connect for p in pairs}
     assert rnd.released.is_connected()
     for t in teeth:  # G3 pivoted onto G2: its cell is G2's cell one up
-        assert rnd.after.modules[t.g3].cell == (rnd.after.modules[t.g2].cell[0],
-                                                 rnd.after.modules[t.g2].cell[1]
-                                                 + (1 if config.modules[t.g2].cell[1] > 0 else -1))
+        g2_cell, g2_start = rnd.after.modules[t.g2].cell, config.modules[t.g2].cell
+        assert g2_cell is not None and g2_start is not None
+        assert rnd.after.modules[t.g3].cell == (g2_cell[0], g2_cell[1] + (1 if g2_start[1] > 0 else -1))
 
 
 def test_interleaved_user_order_is_regrouped_but_keeps_each_tooth_in_order() -> None:
@@ -135,7 +137,7 @@ def test_a_round_with_a_shared_module_is_refused_as_a_whole() -> None:
                     [(0, up.forward()), (1, up.reverse())])
 
 
-def test_a_round_that_fails_as_a_whole_falls_back_to_smaller_rounds() -> None:
+def test_a_round_that_fails_as_a_whole_falls_back_to_smaller_rounds(monkeypatch: pytest.MonkeyPatch) -> None:
     """A schedule that put a dependent step into the round (as if the scheduler had missed
     it): the proof of the whole round fails, the halves are proven, nothing unproven runs."""
     import rhomorph_planner.rounds as rounds
@@ -143,29 +145,23 @@ def test_a_round_that_fails_as_a_whole_falls_back_to_smaller_rounds() -> None:
     config, teeth = comb_fleet(1)
     up, down = teeth
     pairs = [up.forward(), up.reverse(), down.forward()]
-    real = rounds.schedule
-    try:
-        rounds.schedule = lambda fps, clear: [[0, 1, 2]]  # type: ignore[assignment]
-        rp = plan_rounds(Planner(), config, pairs)
-    finally:
-        rounds.schedule = real
+    monkeypatch.setattr(rounds, "schedule", lambda fps, clear: [[0, 1, 2]])
+    rp = plan_rounds(Planner(), config, pairs)
     assert _rounds(rp) == [(0,), (1, 2)]
     assert rp.fallbacks and "steps 1, 2, 3" in rp.fallbacks[0]
     assert same_configuration(rp.final, rp.sequential.final)
 
 
-def test_a_step_that_fails_where_it_was_moved_falls_back_to_the_steps_in_order() -> None:
+def test_a_step_that_fails_where_it_was_moved_falls_back_to_the_steps_in_order(
+        monkeypatch: pytest.MonkeyPatch) -> None:
     import rhomorph_planner.rounds as rounds
 
     config, teeth = comb_fleet(1)
     up = teeth[0]
     pairs = [up.forward(), up.reverse()]
-    real = rounds.schedule
-    try:  # a schedule that runs the reverse first: it cannot work there
-        rounds.schedule = lambda fps, clear: [[1], [0]]  # type: ignore[assignment]
-        rp = plan_rounds(Planner(), config, pairs)
-    finally:
-        rounds.schedule = real
+    # a schedule that runs the reverse first: it cannot work there
+    monkeypatch.setattr(rounds, "schedule", lambda fps, clear: [[1], [0]])
+    rp = plan_rounds(Planner(), config, pairs)
     assert _rounds(rp) == [(0,), (1,)] and "one step per round" in rp.fallbacks[-1]
 
 
@@ -207,8 +203,9 @@ def test_a_sequence_planned_by_the_target_search_is_scheduled_too() -> None:
 
     config, teeth = comb_fleet(1)
     goal = Planner().plan(config, [t.forward() for t in teeth]).final
-    res = plan_to_target(config, TargetShape(frozenset(s.cell for s in goal.modules.values()),
-                                             EXACT), deadline_s=120.0)
+    cells = frozenset(s.cell for s in goal.modules.values() if s.cell is not None)
+    assert len(cells) == len(goal.modules)
+    res = plan_to_target(config, TargetShape(cells, EXACT), deadline_s=120.0)
     assert res.outcome == FOUND and len(res.pairs) == 2, res.message
     rp = plan_rounds(Planner(), config, res.pairs)
     assert _rounds(rp) == [(0, 1)]
