@@ -130,10 +130,14 @@ def test_a_fleet_file_with_module_id_0_is_refused_by_every_node(processes: Proce
     assert not state.exists()
 
 
-def _client(args: list[str], **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
+def _client(args: list[str], check_fields: bool = True, **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
+    """The reconfigure CLI; `check_fields=False` runs it without rosidl's field checks
+    (ROS_PYTHON_CHECK_FIELDS unset), so only its own range checks stand between a value and a wrap."""
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    if not check_fields:
+        env.pop("ROS_PYTHON_CHECK_FIELDS", None)
     return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"), **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, **kw)
 
 
 @pytest.mark.slow
@@ -184,7 +188,8 @@ def test_reconfigure_client_dry_run_verdicts_and_ctrl_c(
         wrapped = tmp_path / "wrapped.yaml"
         wrapped.write_text(f"pairs:\n  - {{connect: {connect}, disconnect: [1, 2, 3, 3]}}\n")
         for extra in (["--dry-run"], []):
-            proc = _client([str(wrapped), *extra])
+            # the client's own checks, not rosidl's (which the workspace's setup turns on)
+            proc = _client([str(wrapped), *extra], check_fields=False)
             out, _ = proc.communicate(timeout=60)
             assert proc.returncode == 1, (connect, out)  # ERROR_INVALID_GOAL
             for w in words:

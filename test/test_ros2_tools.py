@@ -72,10 +72,11 @@ def probe3(graph3: Graph) -> Iterator[Probe]:
         node.close()
 
 
-def send_goal(goal_yaml: str, timeout: float = 120.0) -> tuple[str, dict[str, Any], str]:
+def send_goal(goal_yaml: str, timeout: float = 120.0,
+              env: dict[str, str] | None = None) -> tuple[str, dict[str, Any], str]:
     """`ros2 action send_goal --feedback`: (final status, the result's top-level fields, output)."""
     out = ros2(["action", "send_goal", "--feedback", "/rhomorph/reconfigure", ACTION, goal_yaml],
-               timeout=timeout).stdout
+               timeout=timeout, env=env).stdout
     status = re.search(r"Goal finished with status: (\w+)", out)
     assert status, out[-3000:]
     fields: dict[str, Any] = {}
@@ -218,6 +219,33 @@ def test_send_goal_rejected_with_code(graph3: Graph, probe3: Probe, goal: str, c
     assert res["success"] is False and res["error_code"] == code, res
     assert words in str(res["error_msg"]), res
     assert probe3.commands() == before  # rejected before anything moved
+
+
+@pytest.mark.parametrize("connect, words", [
+    ("{module_a: 2, edge_a: 257, module_b: 3, edge_b: 0}", "'edge_a' field must be an unsigned integer in [0, 255]"),
+    ("{module_a: 65538, edge_a: 1, module_b: 3, edge_b: 0}",
+     "'module_a' field must be an unsigned integer in [0, 65535]"),
+], ids=["edge-257", "module-65538"])
+def test_send_goal_with_a_value_that_would_wrap_is_refused(graph3: Graph, probe3: Probe, connect: str,
+                                                           words: str) -> None:
+    """Issue 17 (rest): rosidl's Python messages range-check fields only with
+    ROS_PYTHON_CHECK_FIELDS=1; without it `ros2 action send_goal` serialised edge 257 as P1 and
+    module 65538 as M2, a valid pair here (PAPER_A's): the fleet moved. Sourcing the workspace
+    sets the variable (rhomorph_msgs' environment hook), so the tool refuses the goal before it
+    reaches the planner: a clear error, non-zero exit, zero commands."""
+    assert os.environ.get("ROS_PYTHON_CHECK_FIELDS") == "1", "the workspace's setup did not set it"
+    before = probe3.commands()
+    goal = "{pairs: [{connect: " + connect + ", disconnect: {module_a: 1, edge_a: 2, module_b: 3, edge_b: 3}}]}"
+    out = ros2(["action", "send_goal", "/rhomorph/reconfigure", ACTION, goal], check=False)
+    assert out.returncode != 0, out.stdout
+    assert "Failed to populate message fields" in out.stdout and words in out.stdout, out.stdout
+    assert "Goal accepted" not in out.stdout and "Sending goal" not in out.stdout, out.stdout
+    time.sleep(1.0)                                   # a command would have been on its way
+    assert probe3.commands() == before
+    # what the variable prevents: without it the same value wraps into a valid pair (dry run only)
+    status, res, wrapped = send_goal(goal[:-1] + ", dry_run: true}", env={"ROS_PYTHON_CHECK_FIELDS": ""})
+    assert status == "SUCCEEDED" and res["success"] is True and res["steps_total"] == 1, wrapped
+    assert probe3.commands() == before
 
 
 def test_ros2_run_reconfigure_dry_run(graph3: Graph, probe3: Probe) -> None:

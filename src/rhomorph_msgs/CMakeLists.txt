@@ -25,4 +25,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
 )
 
 ament_export_dependencies(rosidl_default_runtime)
+# Sourcing the workspace sets ROS_PYTHON_CHECK_FIELDS=1 (unless set): rosidl's Python messages
+# then refuse out-of-range fields instead of wrapping them (issue 17: edge 257 -> P1).
+ament_environment_hooks(
+  "${CMAKE_CURRENT_SOURCE_DIR}/env-hooks/ros_python_check_fields.dsv.in"
+  "${CMAKE_CURRENT_SOURCE_DIR}/env-hooks/ros_python_check_fields.sh.in")
 ament_package()
