@@ -163,6 +163,9 @@ def rig(processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> Itera
 def test_theta_commands_reach_the_target_forward_and_reverse(rig: Rig) -> None:
     rig.start()
     rig.wait_telemetry()
+    # the simulator's latches (transient local) may arrive after the first telemetry on a busy
+    # machine: an empty "before" would not be the fleet's (it failed so in a loaded suite)
+    wait_for(lambda: rig.latches is not None, 20.0, what="the ground-truth latches")
     before = rig.latched()
     for m, fwd, rev in ((2, D(112.0), D(71.5)), (3, D(101.0), D(66.0))):
         rig.command(m, fwd)

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
+import yaml as pyyaml
 from ruamel.yaml import YAML
 
 BAG_VERSION = 9
@@ -93,21 +94,24 @@ def metadata_dict(topics: list[TopicInfo], files: list[FileInfo],
 
 
 def dump_yaml(data: dict) -> str:
-    """Block-style YAML text of `data`."""
-    stream = StringIO()
-    yaml = YAML(typ="safe")
-    yaml.default_flow_style = False
-    yaml.dump(data, stream)
-    return stream.getvalue()
+    """Block-style YAML text of `data` (PyYAML's libyaml emitter: the metadata is rewritten
+    while recording, and ruamel's pure-Python one took 0.8 s for 38 topics on a busy machine)."""
+    dumper = getattr(pyyaml, "CSafeDumper", pyyaml.SafeDumper)
+    return pyyaml.dump(data, Dumper=dumper, default_flow_style=False, sort_keys=False)
 
 
-def write_metadata(bag_dir: Path, info: dict) -> Path:
-    """Atomically (tmp + rename) write <bag_dir>/metadata.yaml from an information mapping."""
+def write_metadata(bag_dir: Path, info: dict, durable: bool = True) -> Path:
+    """Atomically (tmp + rename) write <bag_dir>/metadata.yaml from an information mapping.
+
+    `durable`: fsync before the rename (survives a power cut; at a split and the close). The
+    rewrites while recording skip it: the rename alone is atomic against a killed process,
+    and an fsync can take seconds on a busy disk (the writer thread would fall behind)."""
     path = bag_dir / "metadata.yaml"
     tmp = bag_dir / "metadata.yaml.tmp"
     with tmp.open("w", encoding="utf-8") as f:
         f.write(dump_yaml({"rosbag2_bagfile_information": info}))
         f.flush()
-        os.fsync(f.fileno())
+        if durable:
+            os.fsync(f.fileno())
     os.replace(tmp, path)
     return path

@@ -63,6 +63,7 @@ class BagWriter:
         self._closed = False
         self._flushes_seen = 0
         self._flushed = FileInfo(path="")   # the active file as of its last flush
+        self._topics_dirty = False          # topics added since metadata.yaml was written
 
     def __enter__(self) -> BagWriter:
         """Open the bag."""
@@ -87,11 +88,18 @@ class BagWriter:
         self._start_file()
         self._write_metadata()
 
-    def _write_metadata(self) -> None:
+    def _write_metadata(self, durable: bool = False) -> None:
         """Rewrite metadata.yaml (atomically) from what is on disk now: the active file as of
         its last flush, never the messages still pending in memory."""
         files = [*self.files[:-1], self._flushed] if self._file is not None else self.files
-        write_metadata(self.path, metadata_dict(self.topics, files, self.custom_data))
+        write_metadata(self.path, metadata_dict(self.topics, files, self.custom_data), durable)
+
+    def _before_flush(self) -> None:
+        """A chunk is about to reach the disk: first list the topics it may hold for the first
+        time (counts still as of the last flush), so metadata.yaml never misses a topic."""
+        if self._topics_dirty:
+            self._topics_dirty = False
+            self._write_metadata()
 
     def _after_write(self) -> None:
         """Rewrite metadata.yaml if the active file flushed a chunk since the last look."""
@@ -103,7 +111,8 @@ class BagWriter:
 
     def _start_file(self) -> None:
         name = f"{self.path.name}_{len(self.files)}.mcap"
-        self._file = FlushingMcapWriter(self.path / name, self.flush_interval_s)
+        self._file = FlushingMcapWriter(self.path / name, self.flush_interval_s,
+                                        before_flush=self._before_flush)
         self._flushes_seen = 0
         self.files.append(FileInfo(path=name))
         self._flushed = FileInfo(path=name)
@@ -135,7 +144,7 @@ class BagWriter:
         self.topics.append(info)
         self._by_topic[topic] = conn
         self._add_to_file(conn, info)
-        self._write_metadata()  # listed before any of its messages can be on disk
+        self._topics_dirty = True  # listed before any of its messages reaches the disk
         return conn
 
     def connection(self, topic: str) -> Connection:
@@ -158,7 +167,7 @@ class BagWriter:
         if self._needs_split(timestamp):
             self._finish_file()
             self._start_file()
-            self._write_metadata()
+            self._write_metadata(durable=True)
         assert self._file is not None
         cur = self.files[-1]
         # counted first: a chunk this write flushes must be in the metadata written after it

@@ -13,6 +13,7 @@ import os
 import struct
 import time
 from collections import defaultdict
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from importlib.metadata import version
 from io import BytesIO
@@ -63,8 +64,10 @@ class FlushingMcapWriter(McapWriter):
     """
 
     def __init__(self, file_path: Path, flush_interval_s: float = 0.5,
-                 max_chunk_bytes: int = 1 << 20) -> None:
-        """Create `file_path` (must not exist) and write the MCAP header; times in seconds."""
+                 max_chunk_bytes: int = 1 << 20,
+                 before_flush: Callable[[], None] | None = None) -> None:
+        """Create `file_path` (must not exist) and write the MCAP header; times in seconds.
+        `before_flush` is called before each chunk is written."""
         # Mirrors McapWriter.__init__, which derives the file name from the bag directory.
         self.path = file_path
         self._fd = os.open(file_path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644)
@@ -88,6 +91,7 @@ class FlushingMcapWriter(McapWriter):
         self.flush_interval_s = flush_interval_s
         self.max_chunk_bytes = max_chunk_bytes
         self.flushes = 0              # chunks handed to the OS so far
+        self._before_flush = before_flush
         self._chunk_opened = time.monotonic()
         self._commit(head.getvalue(), trailer=True)
 
@@ -102,6 +106,8 @@ class FlushingMcapWriter(McapWriter):
 
     def close_chunk(self) -> None:
         """Write the pending chunk and its message indexes with a trailer, then hand them to the OS."""
+        if self._before_flush is not None:
+            self._before_flush()
         self.bio = _Staged(self._data_end)
         super().close_chunk()
         self._commit(self.bio.getvalue(), trailer=True)

@@ -145,10 +145,12 @@ def test_a_bag_reads_from_its_first_moment(tmp_path: Path, defs: MessageDefiniti
     with Reader(tmp_path / "bag") as reader:
         assert reader.message_count == 0 and not reader.connections
     _write(bag, defs, 5, modules=1)
-    with Reader(tmp_path / "bag") as reader:        # listed, nothing on disk yet
-        assert [c.topic for c in reader.connections] == ["/rhomorph/module_1/telemetry"]
+    with Reader(tmp_path / "bag") as reader:        # nothing on disk yet: still the empty bag
         assert sum(1 for _ in reader.messages()) == 0 == reader.message_count
-    bag.flush()
+    bag.flush()                                      # the topic is listed before its chunk is written
+    meta = yaml.safe_load((tmp_path / "bag" / "metadata.yaml").read_text())["rosbag2_bagfile_information"]
+    assert [t["topic_metadata"]["name"] for t in meta["topics_with_message_count"]] == [
+        "/rhomorph/module_1/telemetry"] and meta["message_count"] == 5
     assert _read_all(tmp_path / "bag") == {"/rhomorph/module_1/telemetry": list(range(5))}
     bag.close()
     assert scan_mcap(tmp_path / "bag" / "bag_0.mcap").indexed
