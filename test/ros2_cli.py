@@ -104,15 +104,16 @@ def node_names(timeout: float, want: Sequence[str]) -> list[str]:
     return seen
 
 
-def retry_ros2(args: Sequence[str], ok: str, timeout: float = 30.0) -> str:
-    """Run `ros2 <args>` until its output contains `ok` (a node found by a fresh CLI
-    participant only once discovery reached it); return that output."""
+def retry_ros2(args: Sequence[str], ok: str | Sequence[str], timeout: float = 30.0) -> str:
+    """Run `ros2 <args>` until its output contains `ok` (or every string of it: a node found by
+    a fresh CLI participant only once discovery reached it); return that output."""
     last = ""
+    oks = [ok] if isinstance(ok, str) else list(ok)
 
     def done() -> bool:
         nonlocal last
         last = ros2(args, timeout=60.0, check=False).stdout
-        return ok in last
+        return all(o in last for o in oks)
     try:
         wait_for(done, timeout, interval=0.3, what=f"`ros2 {' '.join(args)}` to say {ok!r}")
     except TimeoutError as err:
@@ -198,6 +199,30 @@ def unclean_stop_lines(text: str) -> list[str]:
     bad = re.compile(r"Traceback|process has died|KeyboardInterrupt|terminate called|Aborted|"
                      r"Segmentation fault|RuntimeError")
     return [ln for ln in text.splitlines() if bad.search(ln)]
+
+
+def launch_ports_file(text: str) -> Path:
+    """The ports file a fake-hardware launch gave its fleet (the fleet logs it): in a temporary
+    directory of that launch alone, never the old shared default (bug 14.2)."""
+    m = re.search(r"gateway ports from (\S+)", text)
+    assert m, text[-3000:]
+    path = Path(m.group(1))
+    assert path.parent.name.startswith("rhomorph_launch_") and "rhomorph_fake_ports" not in str(path), path
+    return path
+
+
+def assert_clean_stop(launch: Launch, whole_group: bool, nodes: int) -> None:
+    """Ctrl-C (SIGINT to the group, as a terminal delivers it, or to the launch alone): exit 0,
+    no traceback / "process has died", every one of `nodes` finished cleanly (bug 14.1), and
+    the stop is not a lost link nor logged through a dead rosout (bug 14.6)."""
+    rc = launch.interrupt(whole_group=whole_group)
+    text = launch.text()
+    assert rc == 0, text[-4000:]
+    assert unclean_stop_lines(text) == [], "\n".join(unclean_stop_lines(text)) + text[-3000:]
+    assert len(re.findall(r"process started with pid", text)) == nodes, text[-4000:]
+    assert len(re.findall(r"process has finished cleanly", text)) == nodes, text[-4000:]
+    stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
+    assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
 
 
 def launch_until_up(log_dir: Path, launch_file: str, args: dict[str, Any],

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 import yaml
 
-from ros2_cli import launch_until_up, node_names, ros2, unclean_stop_lines
+from ros2_cli import assert_clean_stop, launch_ports_file, launch_until_up, node_names, ros2
 from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
 from test_e2e_support import CONFIG_DIR, SERVO_SPEED, Probe, cells, connections
 from test_ros2_tools import A_CELLS, A_FINAL, PAPER_A, send_goal
@@ -25,34 +25,6 @@ B_CELLS = {1: ((0, 2), 0), 2: ((1, 2), 0), 3: ((2, 2), 0), 4: ((3, 2), 0), 5: ((
            6: ((3, 0), 1), 7: ((3, 1), 1)}
 PLANNER = r"/(rhomorph/|rhomorph_)planner"
 KINEMATICS = r"/(rhomorph/)?kinematics"
-
-
-def assert_stopped(launch: Any) -> None:
-    """The launch and every node it started are gone within the SIGINT deadline (how cleanly:
-    test_sigint_stops_the_launch_cleanly_in_repeated_trials)."""
-    launch.interrupt(whole_group=False)
-    text = launch.text()
-    assert len(re.findall(r"process started with pid", text)) == len(
-        re.findall(r"process has (finished cleanly|died)", text)), text[-4000:]
-    # bug 14.6: the stop is not a lost link, and nothing logs through a dead rosout
-    stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
-    assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
-
-
-def launch_ports_file(text: str) -> Path:
-    """The ports file the launch gave its fleet (the fleet logs it), in a directory of its own."""
-    m = re.search(r"gateway ports from (\S+)", text)
-    assert m, text[-3000:]
-    path = Path(m.group(1))
-    assert path.parent.name.startswith("rhomorph_launch_") and "rhomorph_fake_ports" not in str(path), path
-    return path
-
-
-def assert_clean_stop(rc: int, text: str, nodes: int) -> None:
-    """Exit 0, no traceback / "process has died", every node finished cleanly."""
-    assert rc == 0, text[-4000:]
-    assert unclean_stop_lines(text) == [], "\n".join(unclean_stop_lines(text)) + text[-3000:]
-    assert len(re.findall(r"process has finished cleanly", text)) == nodes, text[-4000:]
 
 
 def test_launch_seven_modules_mu_to_f_with_ros2_run(ros2_tools: Any, tmp_path: Path,
@@ -78,7 +50,7 @@ def test_launch_seven_modules_mu_to_f_with_ros2_run(ros2_tools: Any, tmp_path: P
         assert_camera_sees(probe, B_CELLS, B_FINAL)
         wait_for(lambda: connections(probe.configuration) == B_FINAL, 10.0, what="/rhomorph/configuration")
         assert cells(probe.configuration) == B_CELLS
-        assert_stopped(launch)
+        assert_clean_stop(launch, whole_group=False, nodes=4)  # a Ctrl-C trial of the 7-module graph
     finally:
         launch.kill()
 
@@ -114,37 +86,42 @@ def test_fleet_launch_on_tcp_hardware_confirms_latches_from_fk(
         wait_for(lambda: probe.latches == A_FINAL, 15.0, what="the ground-truth latches of (a)")
         wait_for(lambda: connections(probe.configuration) == A_FINAL, 10.0, what="/rhomorph/configuration")
         assert cells(probe.configuration) == A_CELLS
-        assert_stopped(launch)
+        assert_clean_stop(launch, whole_group=False, nodes=3)  # a Ctrl-C trial of the real-hardware graph
     finally:
         launch.kill()
 
 
-# Bug 14.1 is h15's (the redesign's shutdown pattern): on a terminal's Ctrl-C every node gets
-# SIGINT twice (terminal + launch), raises KeyboardInterrupt in its cleanup and exits -2; on a
-# loaded machine a node can also miss launch's SIGINT grace period and die by SIGTERM. Until
-# that lands these trials are expected to fail (not strict: on a quiet machine the launch-only
-# stop is often clean already); the marker goes with the fix.
+# Bug 14.1: on a terminal's Ctrl-C every node got SIGINT twice (terminal + launch), raised
+# KeyboardInterrupt in its cleanup and exited -2; on a loaded machine a node could also miss
+# launch's SIGINT grace period and die by SIGTERM. Fixed by one shutdown pattern
+# (rhomorph_common.shutdown); the trials keep it fixed.
+#
+# The trials: every launch of the tool tests ends with the same check (assert_clean_stop), so
+# besides the one dedicated launch per way below, Ctrl-C to the whole group also ends the shared
+# 3-module graph of test_ros2_tools (2 trials in all), and SIGINT to launch alone also ends the
+# 7-module and the real-hardware launches above (3 trials, three different graphs). There were
+# three dedicated launches per way (6 of the 9 launches of these files). Why one is enough:
+# with the pre-fix signal handling put back (rhomorph_common.shutdown's handlers not
+# installed), the group trial failed on its first launch in 2 runs of 2, every node exiting -2:
+# the double SIGINT reaches every node in every group trial, so each trial reproduces the bug.
+# SIGINT to launch alone passed both of its trials on the pre-fix code at load 9: that way
+# never was the deterministic one, and its trials are a robustness check, now on three graphs.
 @pytest.mark.parametrize("whole_group", [True, False], ids=["terminal-ctrl-c", "sigint-to-launch"])
-def test_sigint_stops_the_launch_cleanly_in_repeated_trials(ros2_tools: Any, tmp_path: Path,
-                                                            whole_group: bool) -> None:
+def test_sigint_stops_the_launch_cleanly(ros2_tools: Any, tmp_path: Path, whole_group: bool) -> None:
     """Ctrl-C in a terminal reaches the whole process group (every node gets SIGINT from the
     terminal and again from launch); `kill -INT <launch>` reaches launch alone, which forwards it.
     Either way: exit 0, no traceback, no "process has died", every node finished cleanly.
 
-    Bug 14.2: no ports_file is given, as a user runs it: every launch writes its own (never a
-    shared default), and removes it at shutdown."""
-    seen: set[Path] = set()
-    for trial in range(3):
-        launch = launch_until_up(tmp_path, "fake_fleet.launch.py", {
-            "fleet_file": CONFIG_DIR / "three_module.yaml", "state_file": tmp_path / f"state{trial}.yaml",
-            "servo_speed_counts_s": f"{SERVO_SPEED}"}, name=f"launch{trial}")
-        try:
-            launch.wait_log(r"hearing every module.s telemetry", 30.0)  # the graph is up and heard
-            ports = launch_ports_file(launch.text())
-            assert ports.exists() and ports not in seen, (ports, seen)
-            seen.add(ports)
-            rc = launch.interrupt(whole_group=whole_group)
-        finally:
-            launch.kill()
-        assert_clean_stop(rc, launch.text(), 4)
-        assert not ports.parent.exists(), f"{ports.parent} left behind by the launch"
+    Bug 14.2: no ports_file is given, as a user runs it: the launch writes its own (in a
+    directory of its own, never a shared default) and removes it at shutdown."""
+    launch = launch_until_up(tmp_path, "fake_fleet.launch.py", {
+        "fleet_file": CONFIG_DIR / "three_module.yaml", "state_file": tmp_path / "state.yaml",
+        "servo_speed_counts_s": f"{SERVO_SPEED}"})
+    try:
+        launch.wait_log(r"hearing every module.s telemetry", 30.0)  # the graph is up and heard
+        ports = launch_ports_file(launch.text())
+        assert ports.exists(), ports
+        assert_clean_stop(launch, whole_group=whole_group, nodes=4)
+    finally:
+        launch.kill()
+    assert not ports.parent.exists(), f"{ports.parent} left behind by the launch"

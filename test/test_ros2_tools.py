@@ -23,7 +23,7 @@ from typing import Any
 import pytest
 import yaml
 
-from ros2_cli import Launch, launch_until_up, node_names, retry_ros2, ros2
+from ros2_cli import Launch, assert_clean_stop, launch_ports_file, launch_until_up, node_names, retry_ros2, ros2
 from ros_testing import WORKSPACE, RosTestNode, wait_for
 from test_e2e_support import CONFIG_DIR, Probe, cells, connections
 
@@ -113,28 +113,48 @@ def test_launch_three_modules_all_nodes_up(graph3: Graph) -> None:
     node_names(60.0, NODES_3)
     # every module's driver reached its gateway through the ports file of this launch
     graph3.launch.wait_log(r"gateway gw0: connected", 10.0)
-    topics = retry_ros2(["topic", "list"], "/rhomorph/module_3/telemetry")
-    for t in ("/rhomorph/module_1/joint_states", "/rhomorph/configuration", "/rhomorph/ground_truth"):
-        assert t in retry_ros2(["topic", "list"], t), topics
+    want = ("/rhomorph/module_3/telemetry", "/rhomorph/module_1/joint_states", "/rhomorph/configuration",
+            "/rhomorph/ground_truth")
+    topics = retry_ros2(["topic", "list"], want)  # one call once discovery reached them all
+    assert set(want) <= set(topics.split()), topics
 
 
 def test_topic_echo_once_joint_states_and_telemetry(graph3: Graph, probe3: Probe) -> None:
-    """`ros2 topic echo --once` of one module's θ and telemetry: what the fake module measures."""
-    js = yaml.safe_load(ros2(["topic", "echo", "--once", "--no-daemon", "/rhomorph/module_2/joint_states",
-                              "sensor_msgs/msg/JointState"], timeout=60.0).stdout.split("---")[0])
+    """`ros2 topic echo --once` of one module's θ and telemetry: what the fake module measures.
+    (The two CLIs run at once: each waits mostly for discovery.)"""
+    echo = {topic: _cli(["topic", "echo", "--once", "--no-daemon", f"/rhomorph/module_2/{topic}", kind])
+            for topic, kind in (("joint_states", "sensor_msgs/msg/JointState"),
+                                ("telemetry", "rhomorph_msgs/msg/ModuleTelemetry"))}
+    out = {topic: _finish(p, 60.0) for topic, p in echo.items()}
+    js = yaml.safe_load(out["joint_states"].split("---")[0])
     assert js["name"] == ["module_2_theta"] and js["header"]["frame_id"] == "module_2", js
     assert abs(js["position"][0] - math.pi / 2) < math.radians(2.0), js
-    tm = yaml.safe_load(ros2(["topic", "echo", "--once", "--no-daemon", "/rhomorph/module_2/telemetry",
-                              "rhomorph_msgs/msg/ModuleTelemetry"], timeout=60.0).stdout.split("---")[0])
+    tm = yaml.safe_load(out["telemetry"].split("---")[0])
     assert tm["module_id"] == 2 and abs(tm["theta"] - js["position"][0]) < math.radians(2.0), tm
     assert tm["magnets"] == [1, 1, 1, 1] and 11.0 < tm["battery_voltage"] < 13.0, tm
     assert tm["link"]["acked"] > 0 and tm["fault_flags"] == 0, tm
 
 
+def _cli(args: list[str]) -> subprocess.Popen[str]:
+    """`ros2 <args>` in the background (its own session), output on a pipe."""
+    return subprocess.Popen(["ros2", *args], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True, env=dict(os.environ, PYTHONUNBUFFERED="1"))
+
+
+def _finish(p: subprocess.Popen[str], timeout: float) -> str:
+    """The output of a background CLI, which must exit 0 within `timeout` s."""
+    try:
+        out, _ = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(p.pid, signal.SIGKILL)
+        out, _ = p.communicate()
+        raise AssertionError(f"`{' '.join(map(str, p.args))}` did not finish in {timeout:.0f} s:\n{out[-3000:]}") from None
+    assert p.returncode == 0, f"`{' '.join(map(str, p.args))}` exited {p.returncode}:\n{out[-3000:]}"
+    return out
+
+
 def _hz(topic: str) -> subprocess.Popen[str]:
-    return subprocess.Popen(["ros2", "topic", "hz", "--window", "20", topic], stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True, start_new_session=True,
-                            env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    return _cli(["topic", "hz", "--window", "20", topic])
 
 
 def test_topic_hz_joint_states_and_telemetry(graph3: Graph) -> None:
@@ -282,12 +302,10 @@ def test_send_goal_paper_a_succeeds_on_the_hardware(graph3: Graph, probe3: Probe
 
 
 def test_launch_stops_on_sigint(graph3: Graph) -> None:
-    """Ctrl-C to `ros2 launch` alone (as `kill -INT <pid>`): it forwards SIGINT to every node and
-    all are gone (the clean-exit trials with their known bug 14.1: test_ros2_launch.py)."""
-    graph3.launch.interrupt(whole_group=False)
-    text = graph3.launch.text()
-    assert len(re.findall(r"process started with pid", text)) == 4, text[-4000:]
-    assert len(re.findall(r"process has (finished cleanly|died)", text)) == 4, text[-4000:]
-    # bug 14.6: the stop is not a lost link, and nothing logs through a dead rosout
-    stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
-    assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
+    """Ctrl-C as a terminal delivers it (SIGINT to the whole group: every node gets it from the
+    terminal and again from launch) after all the tools above: exit 0, every node finished
+    cleanly (bugs 14.1 and 14.6; one of the Ctrl-C trials of test_ros2_launch.py's count), and
+    the launch's own ports directory is gone (bug 14.2)."""
+    ports = launch_ports_file(graph3.launch.text())
+    assert_clean_stop(graph3.launch, whole_group=True, nodes=4)
+    assert not ports.parent.exists(), ports
