@@ -49,9 +49,11 @@ def _layout_agrees(module_id: int, js_pack: cdr.JointStatePacker, tel_pack: cdr.
 class ModuleDriver(Node):
     """One module: θ / telemetry publisher, servo and magnet command subscriber, θ loop, diagnostics."""
 
-    def __init__(self, link: GatewayLink, module_id: int | None = None,
+    def __init__(self, link: GatewayLink | None, module_id: int | None = None,
                  parameter_overrides: Sequence[Parameter] = (), declare_link_params: bool = False,
-                 context: rclpy.context.Context | None = None) -> None:
+                 context: rclpy.context.Context | None = None, active: bool = True) -> None:
+        """`link` None: no link yet (a lifecycle driver attaches its own on configure); the
+        driver is `active` (publishes, takes commands) only with a link."""
         ns = topics.module_namespace(module_id) if module_id is not None else None
         super().__init__("driver", namespace=ns, parameter_overrides=list(parameter_overrides), context=context)
         self.link_params = declare(self, LINK_PARAMS) if declare_link_params else {}
@@ -66,6 +68,7 @@ class ModuleDriver(Node):
         self._low_battery = float(prm["low_battery_v"])
         self._lock = threading.Lock()
         self._link = link
+        self._active = active and link is not None
         self._tel: p.Telemetry | None = None
         self._theta = math.nan
         self._pending_target: tuple[float, float] | None = None
@@ -112,9 +115,56 @@ class ModuleDriver(Node):
                                      event_callbacks=sub_ev, callback_group=group)]
         # published by a PeriodicThread (see fleet_process.spin), not an executor timer
         self.diagnostics_period_s = float(prm["diagnostics_period_s"])
-        self.get_logger().info(f"module {self.module_id} on gateway {link.name} "
-                               f"(calibration zero {self.calibration.zero_offset_count}, "
+        self.get_logger().info(f"module {self.module_id}"
+                               + (f" on gateway {link.name}" if link is not None else "")
+                               + f" (calibration zero {self.calibration.zero_offset_count}, "
                                f"direction {self.calibration.direction})")
+
+    # ------------------------------------------------------------ lifecycle
+    @property
+    def link(self) -> GatewayLink:
+        """The link this driver talks through (RuntimeError before one is attached)."""
+        if self._link is None:
+            raise RuntimeError(f"module {self.module_id}: no link attached (driver not configured)")
+        return self._link
+
+    def attach(self, link: GatewayLink) -> None:
+        """Talk through `link` from now on (inactive until set_active(True))."""
+        with self._lock:
+            self._link = link
+
+    def detach(self) -> None:
+        """Forget the link (after set_active(False)); what it reported is kept for nobody."""
+        with self._lock:
+            self._active = False
+            self._link = None
+            self._tel = None
+            self._theta = math.nan
+            self._pending_target = None
+            self._last_seq = None
+
+    @property
+    def active(self) -> bool:
+        """Publishing telemetry and taking commands."""
+        return self._active
+
+    def set_active(self, active: bool) -> None:
+        """Activate (publish telemetry, take commands) or deactivate: an inactive driver
+        publishes nothing and refuses commands, and its θ loop stops with the module held
+        where it is (SERVO_HOLD; no correction follows), so that nothing moves unsupervised."""
+        with self._lock:
+            if active and self._link is None:
+                raise RuntimeError(f"module {self.module_id}: cannot activate without a link")
+            # (not at exit: a context that shut down (Ctrl-C) carries no more commands)
+            was_moving = self._active and not active and self.controller.active and self.context.ok()
+            if not active:
+                self.controller.stop()
+                self._pending_target = None
+            self._active = active
+        with self._pub_lock:
+            pass  # a publication under way when deactivated has finished; none starts from now on
+        if was_moving:
+            self.link.send(self.module_id, p.ServoHold(), self._on_done)
 
     # ------------------------------------------------------------ commands
     def _refuse(self, why: str) -> None:
@@ -123,8 +173,16 @@ class ModuleDriver(Node):
             self.last_refusal = why
         self.get_logger().error(f"module {self.module_id}: command refused: {why}")
 
+    def _refuse_inactive(self) -> bool:
+        if self._active:
+            return False
+        self._refuse("driver inactive (lifecycle state not active): command not sent")
+        return True
+
     def _on_servo(self, msg: ServoCommand, info: object) -> None:
         t_in = received_monotonic(info)
+        if self._refuse_inactive():
+            return
         if msg.mode == ServoCommand.MODE_HOLD:
             self.hold(t_in)
             return
@@ -152,7 +210,7 @@ class ModuleDriver(Node):
         with self._lock:
             self.controller.stop()
             self._pending_target = None
-        self._link.send(self.module_id, p.ServoHold(), self._on_done, t_request=t_in)
+        self.link.send(self.module_id, p.ServoHold(), self._on_done, t_request=t_in)
 
     @staticmethod
     def controller_validate(target: float, max_speed: float) -> None:
@@ -162,10 +220,11 @@ class ModuleDriver(Node):
     def _start_target(self, target: float, max_speed: float, t_in: float) -> None:
         """Called with the lock held and telemetry known."""
         assert self._tel is not None
+        link = self.link
         servo = self.controller.start(target, self._theta, self._tel.servo_position, time.monotonic())
-        self._loop_epoch = self._link.epoch
+        self._loop_epoch = link.epoch
         self._speed = self.controller.speed_counts(max_speed, self._theta)
-        self._link.send(self.module_id, p.ServoTarget(servo, self._speed), self._on_done, t_request=t_in)
+        link.send(self.module_id, p.ServoTarget(servo, self._speed), self._on_done, t_request=t_in)
 
     def _on_done(self, outcome: CommandOutcome, why: str) -> None:
         if outcome not in (CommandOutcome.ACKNOWLEDGED, CommandOutcome.SUPERSEDED):
@@ -176,6 +235,8 @@ class ModuleDriver(Node):
 
     def _on_magnet(self, msg: MagnetCommand, info: object) -> None:
         t_in = received_monotonic(info)
+        if self._refuse_inactive():
+            return
         try:
             actions = cv.magnet_actions(msg)
         except CommandRejectedError as err:
@@ -184,13 +245,16 @@ class ModuleDriver(Node):
         if all(a == p.MagnetAction.KEEP for a in actions):
             self.get_logger().info(f"module {self.module_id}: magnet command keeps every connector: nothing sent")
             return
-        self._link.send(self.module_id, p.MagnetCmd(actions), self._on_done, t_request=t_in, supersede=False)
+        self.link.send(self.module_id, p.MagnetCmd(actions), self._on_done, t_request=t_in, supersede=False)
 
     # ------------------------------------------------------------ telemetry
     def on_telemetry(self, tel: p.Telemetry, t_rx: float) -> None:
         """A new telemetry frame of this module (I/O thread): calibrate, close the θ loop, publish."""
         theta = self.calibration.theta(tel.raw_count)
         send: int | None = None
+        link = self._link
+        if link is None:
+            return
         with self._lock:
             if self._last_seq is not None and tel.sequence < self._last_seq and self._last_seq - tel.sequence < 2 ** 31:
                 self._brownout = True
@@ -200,11 +264,13 @@ class ModuleDriver(Node):
             self._tel_count += 1
             self._tel = tel
             self._theta = theta
+            if not self._active:
+                return  # inactive: the state is kept fresh for the activation, nothing is published
             if self._pending_target is not None:
                 target, speed = self._pending_target
                 self._pending_target = None
                 self._start_target(target, speed, time.monotonic())
-            elif self.controller.active and self._loop_epoch != self._link.epoch:
+            elif self.controller.active and self._loop_epoch != link.epoch:
                 # the link was lost (or the gateway reset) since this target was set: its
                 # commands were dropped, not replayed; no correction from a stale target either
                 self.controller.stop()
@@ -217,7 +283,7 @@ class ModuleDriver(Node):
             flags = cv.fault_flags(tel.flags | (p.FLAG_BROWNOUT if self._brownout else 0))
             self._brownout = False
         if send is not None:
-            self._link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
+            link.send(self.module_id, p.ServoTarget(send, self._speed), self._on_done)
         try:
             self._publish(tel, theta, target, reached, flags)
         except Exception:
@@ -228,12 +294,15 @@ class ModuleDriver(Node):
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
         with self._pub_lock:
+            link = self._link
+            if not self._active or link is None:
+                return
             clock = self.get_clock()
             # a ROS clock without a sim-time override is the system clock: time_ns is ~40x
             # cheaper than Clock.now() (use_sim_time switches the override on)
             ns = clock.now().nanoseconds if clock.ros_time_is_active else time.time_ns()
-            status = self._link.module_status.get(self.module_id)
-            corrupt = self._link.corrupt_frames
+            status = link.module_status.get(self.module_id)
+            corrupt = link.corrupt_frames
             if status is not self._link_key[0] or corrupt != self._link_key[1]:
                 self._link_key = (status, corrupt)
                 self._link_msg = cv.link_stats(status, corrupt)
@@ -262,7 +331,8 @@ class ModuleDriver(Node):
 
     def diagnostic_status(self) -> DiagnosticStatus:
         """This module's diagnostics; also republishes stale telemetry flagged FAULT_STALE."""
-        age = self._link.seconds_since_telemetry(self.module_id)
+        link = self.link
+        age = link.seconds_since_telemetry(self.module_id)
         stale = age > self._stale_timeout
         with self._lock:
             tel, theta = self._tel, self._theta
@@ -275,39 +345,39 @@ class ModuleDriver(Node):
         values: dict[str, object] = {
             "theta_deg": f"{math.degrees(theta):.2f}" if math.isfinite(theta) else "nan",
             "target_deg": f"{math.degrees(target):.2f}" if math.isfinite(target) else "idle",
-            "target_reached": reached, "telemetry_age_s": f"{age:.3f}", "gateway": self._link.name,
-            "port": self._link.port, "link_connected": self._link.connected.is_set(),
+            "target_reached": reached, "telemetry_age_s": f"{age:.3f}", "gateway": link.name,
+            "port": link.port, "link_connected": link.connected.is_set(),
             "refused_commands": refusals, "last_refusal": last_refusal,
             "failed_commands": cmd_failed, "last_failure": last_failure,
-            "corrupt_frames": self._link.corrupt_frames,
+            "corrupt_frames": link.corrupt_frames,
             "command_thread": self.command_thread.scheduling if self.command_thread else "none",
         }
         if tel is not None:
             values.update(raw_count=tel.raw_count, servo_position=tel.servo_position,
                           battery_v=f"{tel.battery_mv / 1000:.2f}", fault_flags=tel.flags)
-        status = self._link.module_status.get(self.module_id)
+        status = link.module_status.get(self.module_id)
         quality = cv.link_stats(status, 0).quality
         values["radio_quality"] = f"{quality:.3f}"
         now = time.monotonic()
-        st = self._link.stats
+        st = link.stats
         snap = (now, self._tel_count, st.bytes_rx, st.bytes_tx)
         prev, self._snap = self._snap, snap
         dt = max(1e-6, now - prev[0])
         values["telemetry_hz"] = f"{(snap[1] - prev[1]) / dt:.2f}"
         values["link_rx_Bps"] = f"{(snap[2] - prev[2]) / dt:.0f}"
         values["link_tx_Bps"] = f"{(snap[3] - prev[3]) / dt:.0f}"
-        gws = self._link.gateway_status
+        gws = link.gateway_status
         values["radio_utilisation"] = f"{gws.radio_utilisation_permille / 1000:.3f}" if gws else "nan"
-        n_lat, p50, p99, p99_direct = self._link.latency_summary()
+        n_lat, p50, p99, p99_direct = link.latency_summary()
         values["cmd_latency_n"] = n_lat
-        values["cmd_deferred"] = self._link.stats.deferred_writes
+        values["cmd_deferred"] = link.stats.deferred_writes
         values["cmd_latency_direct_p99_ms"] = f"{p99_direct * 1e3:.3f}"
         values["cmd_latency_p50_ms"] = f"{p50 * 1e3:.3f}"
         values["cmd_latency_p99_ms"] = f"{p99 * 1e3:.3f}"
-        values["cmd_latency_hist"] = " ".join(f"{b}:{c}" for b, c in sorted(self._link.latency_histogram().items()))
+        values["cmd_latency_hist"] = " ".join(f"{b}:{c}" for b, c in sorted(link.latency_histogram().items()))
         level, msg = module_level(
-            connected=self._link.connected.is_set(), gateway=self._link.name, last_error=self._link.last_error,
+            connected=link.connected.is_set(), gateway=link.name, last_error=link.last_error,
             tel=tel, stale=stale, age_s=age, failed=failed, low_battery_v=self._low_battery, quality=quality,
             refusals=refusals, last_refusal=last_refusal)
         return cv.diagnostic_status(f"rhomorph_driver: module_{self.module_id}",
-                                    f"module_{self.module_id}@{self._link.name}", level, msg, values)
+                                    f"module_{self.module_id}@{link.name}", level, msg, values)

@@ -1,28 +1,29 @@
-"""The fleet process: one GatewayLink per gateway, one ModuleDriver per module, and the threads
-that serve them (commands on a CommandThread, diagnostics on a PeriodicThread, parameter
-services on an executor that sleeps otherwise)."""
+"""The fleet process: a lifecycle node (/rhomorph/fleet) that makes one GatewayLink per gateway
+and one ModuleDriver per module on configure, and the threads that serve them (commands on a
+CommandThread, diagnostics on a PeriodicThread, parameter and lifecycle services on an
+executor that sleeps otherwise); lifecycle.py says what each transition does."""
 from __future__ import annotations
 
 import gc
-import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rhomorph_common import topics
 from rhomorph_common.params import declare
-from rhomorph_common.threads import CommandThread, PeriodicThread
 
 from . import protocol as p
 from .control import Calibration
 from .diagnostics import chunks
 from .driver_node import ModuleDriver
-from .errors import DriverError, FleetConfigError
+from .errors import FleetConfigError
 from .fleet_config import DriverFleetConfig, fleet_slack_counts, load_driver_config
+from .lifecycle import DriverResources, Transitions
 from .link import GatewayLink, LinkConfig
 from .params import LINK_PARAMS
 from .ports import peer_expectation, port_candidates, wait_ports_file
@@ -46,36 +47,55 @@ def calibration_overrides(cal: Calibration, module_id: int, slack_counts: float 
             Parameter("counts_per_turn", value=cal.counts_per_turn)]
 
 
-def await_connected(links: Iterable[GatewayLink], timeout_s: float) -> None:
-    """connect_timeout_s > 0 (fail fast): DriverError naming the gateway and the reason unless
-    every link connected within `timeout_s`."""
-    if timeout_s <= 0.0:
-        return
-    deadline = time.monotonic() + timeout_s
-    for link in links:
-        if not link.wait_connected(max(0.0, deadline - time.monotonic())):
-            raise DriverError(f"gateway {link.name}: not connected within {timeout_s:g} s "
-                              f"(connect_timeout_s): {link.last_error or 'no reason known'}")
-
-
-class FleetProcess:
-    """Every module of a fleet file: one GatewayLink per gateway and one ModuleDriver per module."""
+class FleetProcess(Transitions, LifecycleNode):
+    """/rhomorph/fleet, a lifecycle node: every module of a fleet file, one GatewayLink per
+    gateway and one ModuleDriver per module, made on configure (see lifecycle.py)."""
 
     def __init__(self, context: rclpy.context.Context | None = None) -> None:
-        self.manager = Node("fleet", namespace=topics.NAMESPACE, context=context)
-        params = declare(self.manager, LINK_PARAMS)
-        self.command_rt_priority = int(params["command_rt_priority"])
+        super().__init__("fleet", namespace=topics.NAMESPACE, context=context)
+        self.params = declare(self, LINK_PARAMS)
+        self.command_rt_priority = int(self.params["command_rt_priority"])
+        self.links: dict[str, GatewayLink] = {}
+        self.drivers: dict[int, ModuleDriver] = {}
+        self.config: DriverFleetConfig | None = None
+        self._res: DriverResources | None = None
+        self._diag_pub = self.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        self._diag_chunks: list[list[int]] = [[]]
+        self._diag_next = 0
+        self.diagnostics_tick_s = 0.5
+
+    # ------------------------------------------------------------ transitions
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("configure", self._configure, self._release)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        def activate() -> None:
+            assert self._res is not None
+            self._res.activate(self.publish_diagnostics, self.diagnostics_tick_s)
+        return self._transition("activate", activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("deactivate", lambda: self._res.deactivate() if self._res else None)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("cleanup", self._release)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("shutdown", self._release)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("error recovery", self._release)
+
+    def _configure(self) -> None:
+        params = self.params
         fleet_file = str(params["fleet_file"])
         if not fleet_file:
             raise FleetConfigError("parameter fleet_file is required")
-        self.config: DriverFleetConfig = load_driver_config(fleet_file)
+        self.config = load_driver_config(fleet_file)
         slack = fleet_slack_counts(fleet_file)
         ports_file = str(params["ports_file"])
         wait_ports_file(ports_file, [g.name for g in self.config.gateways], float(params["ports_wait_s"]),
-                        self.manager.get_logger())
-
-        self.links: dict[str, GatewayLink] = {}
-        self.drivers: dict[int, ModuleDriver] = {}
+                        self.get_logger())
         wanted = [g.strip() for g in str(params["gateways"]).split(",") if g.strip()]
         known = [g.name for g in self.config.gateways]
         unknown = sorted(set(wanted) - set(known))
@@ -85,17 +105,18 @@ class FleetProcess:
             if wanted and gw.name not in wanted:
                 continue
             link = GatewayLink(gw.name, port_candidates(gw, ports_file, ""),
-                               link_config(params, gw.baud), logger=self.manager.get_logger(),
+                               link_config(params, gw.baud), logger=self.get_logger(),
                                peer=peer_expectation(gw, int(params["session"])))
             self.links[gw.name] = link
-            # the links stop the moment the context does (SIGINT), before the peer vanishes
-            self.manager.context.on_shutdown(link.stop_async)
             for mid in gw.modules:
-                drv = ModuleDriver(link, mid, calibration_overrides(self.config.calibration_of(mid), mid, slack[mid]),
-                                   context=context)
-                self.drivers[mid] = drv
+                self.drivers[mid] = ModuleDriver(
+                    link, mid, calibration_overrides(self.config.calibration_of(mid), mid, slack[mid]),
+                    context=self.context, active=False)
             link.add_telemetry_callback(self._route)
-        self._diag_pub = self.manager.create_publisher(DiagnosticArray, topics.DIAGNOSTICS, 10)
+        executor = self.executor
+        if executor is not None:  # their parameter services
+            for drv in self.drivers.values():
+                executor.add_node(drv)
         period = min((d.diagnostics_period_s for d in self.drivers.values()), default=0.5)
         # Every module once per period, DIAG_CHUNK modules per message spread over the period:
         # converting one array of 32 statuses held the GIL for milliseconds at a stretch, and a
@@ -103,18 +124,42 @@ class FleetProcess:
         self._diag_chunks = chunks(list(self.drivers))
         self._diag_next = 0
         self.diagnostics_tick_s = period / len(self._diag_chunks)
-        for link in self.links.values():
-            link.start()
-        await_connected(self.links.values(), float(params["connect_timeout_s"]))  # type: ignore[arg-type]
+        self._res = DriverResources(self, list(self.links.values()), list(self.drivers.values()),
+                                    self.command_rt_priority)
+        self._res.open(float(params["connect_timeout_s"]))
 
+    def _release(self) -> None:
+        """Close what configure made: threads, links, the driver nodes."""
+        if self._res is not None:
+            self._res.close()
+            self._res = None
+        else:
+            for link in self.links.values():
+                link.close()
+        executor = self.executor
+        for drv in self.drivers.values():
+            if executor is not None:
+                executor.remove_node(drv)
+            drv.destroy_node()
+        self.links.clear()
+        self.drivers.clear()
+        self._diag_chunks = [[]]
+
+    def close(self) -> None:
+        """Release everything and destroy the node (at exit, after the executor stopped: no
+        transition, the context may be gone)."""
+        self._release()
+        self.destroy_node()
+
+    # ------------------------------------------------------------ active
     def publish_diagnostics(self) -> None:
         """One DiagnosticArray with the statuses of the next chunk of modules (every diagnostics_tick_s)."""
-        chunk = self._diag_chunks[self._diag_next]
+        chunk = self._diag_chunks[self._diag_next % len(self._diag_chunks)]
         self._diag_next = (self._diag_next + 1) % len(self._diag_chunks)
         if not chunk:
             return
         arr = DiagnosticArray()
-        arr.header.stamp = self.manager.get_clock().now().to_msg()
+        arr.header.stamp = self.get_clock().now().to_msg()
         arr.status = [self.drivers[m].diagnostic_status() for m in chunk]
         self._diag_pub.publish(arr)
 
@@ -125,42 +170,25 @@ class FleetProcess:
 
     def nodes(self) -> list[Node]:
         """All nodes of this process."""
-        return [self.manager, *self.drivers.values()]
-
-    def close(self) -> None:
-        """Stop the links and destroy the nodes."""
-        for link in self.links.values():
-            link.close()
-        for n in self.nodes():
-            n.destroy_node()
+        return [self, *self.drivers.values()]
 
 
-def spin(nodes: Sequence[Node], drivers: Sequence[ModuleDriver], diagnostics: Callable[[], None],
-          diagnostics_tick_s: float, rt_priority: int = 0) -> None:
-    """Spin until shutdown: the drivers' commands on a CommandThread, `diagnostics()` every
-    `diagnostics_tick_s` on a PeriodicThread, the rest (parameter services) on an executor,
-    which therefore sleeps unless a service is called."""
-    commands = CommandThread([s for d in drivers for s in d.command_subscriptions], nodes[0].context,
-                             logger=nodes[0].get_logger(), rt_priority=rt_priority)
-    periodic = PeriodicThread(diagnostics, diagnostics_tick_s, name="diagnostics", logger=nodes[0].get_logger(),
-                              context=nodes[0].context)
-    for d in drivers:
-        d.command_thread = commands
-    executor = SingleThreadedExecutor()
-    for n in nodes:
-        executor.add_node(n)
+def spin(nodes: Sequence[Node], executor: SingleThreadedExecutor | None = None) -> None:
+    """Spin `nodes` on an executor until shutdown: their parameter and lifecycle services only
+    (commands: a CommandThread, diagnostics: a PeriodicThread, see lifecycle.py), so it sleeps
+    unless a service is called."""
+    if executor is None:
+        executor = SingleThreadedExecutor()
+        for n in nodes:
+            executor.add_node(n)
     # Everything allocated so far (modules, message classes, the middleware's Python side)
     # lives until exit: move it out of the collector's reach, so a full collection, which
     # walks every tracked object, does not stall a command for milliseconds.
     gc.collect()
     gc.freeze()
-    commands.start()
-    periodic.start()
     try:
         executor.spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        periodic.stop()
-        commands.stop()
         executor.shutdown(timeout_sec=2.0)

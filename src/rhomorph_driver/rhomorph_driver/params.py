@@ -24,6 +24,8 @@ LINK_PARAMS = (
     ParamSpec("gateway_id", "", "driver only: the id the gateway's HELLO must carry (default: the fleet "
               "file's gateway `id:` or name; required with `port` and no fleet file)"),
     ParamSpec("ports_wait_s", 10.0, "how long to wait at start for ports_file to appear [s]", 0.0, 120.0),
+    ParamSpec("autostart", True, "configure and activate at start (lifecycle); false: stay unconfigured "
+              "until a manager drives the transitions (ros2 lifecycle set <node> configure)"),
     ParamSpec("command_rt_priority", 10, "SCHED_FIFO priority of the thread that writes commands (0: normal "
               "scheduling); needs root, CAP_SYS_NICE or an rtprio limit, else it stays normal", 0, 99),
 )
