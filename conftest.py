@@ -3,10 +3,11 @@ from __future__ import annotations
 
 import os
 import sys
-from collections.abc import Iterator
+from collections.abc import Generator, Iterator
 from pathlib import Path
 from typing import Any
 
+import pluggy
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent / "test"))
@@ -58,7 +59,8 @@ def ros_node() -> Iterator[RosTestNode]:
 
 
 @pytest.hookimpl(tryfirst=True, hookwrapper=True)
-def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]):  # type: ignore[no-untyped-def]
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo[None]
+                              ) -> Generator[None, pluggy.Result[pytest.TestReport], None]:
     """Expose each phase's report on the item (for the log dump above)."""
     outcome = yield
     rep = outcome.get_result()

@@ -19,7 +19,7 @@ import numpy as np
 
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
 from rhomorph_kinematics.geometry import edge_transform, sigma_from_theta
-from rhomorph_kinematics.ik import solve_morph
+from rhomorph_kinematics.ik import MorphSolution, solve_morph
 from rhomorph_kinematics.ik_baseline import solve_morph_baseline
 from rhomorph_kinematics.lattice import configuration_from_lattice
 from rhomorph_kinematics.tree import KinematicTree
@@ -138,8 +138,8 @@ def main() -> None:
         now = config.thetas()
         dtheta = max(abs(sol.thetas[m] - ref.thetas[m]) for m in now)
 
-        def dist(s: object) -> float:
-            return math.sqrt(sum((s.thetas[m] - now[m]) ** 2 for m in now))  # type: ignore[attr-defined]
+        def dist(s: MorphSolution) -> float:
+            return math.sqrt(sum((s.thetas[m] - now[m]) ** 2 for m in now))
 
         samples: dict[str, list[float]] = {"fw": [], "sw": [], "fc": [], "sc": []}
         n_new, n_old = (40, 3) if n < 10 else (10, 2)

@@ -27,6 +27,10 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # imported at run time after the workspace's paths are set up
+    from rhomorph_planner.algorithm import Plan
 
 RUNS = int(os.environ.get("RHOMORPH_BENCH_RUNS", "3"))
 SERVO_SPEED = 13500.0       # counts/s: fake_hardware default (≈ 60°/s of θ at 90°)
@@ -54,7 +58,7 @@ def _servo_time(counts: float) -> float:
     return 2.0 * math.sqrt(counts / SERVO_ACCEL)
 
 
-def physical_minimum(plan: object, reversal_stops: bool = False) -> float:
+def physical_minimum(plan: Plan, reversal_stops: bool = False) -> float:
     """Minimum execution time [s] of a plan on the simulated hardware (see module doc).
 
     Per phase, each module's servo makes its stroke (cable travel over the true winch plus the
@@ -75,7 +79,7 @@ def physical_minimum(plan: object, reversal_stops: bool = False) -> float:
     last_dir: dict[int, int] = {}
     at_rest: dict[int, float] = {}  # when each module's servo has stopped [s]
     t = 0.0
-    for step in plan.steps:  # type: ignore[attr-defined]
+    for step in plan.steps:
         start = step.before.thetas()
         for k, (frm, to) in enumerate(((start, step.morph_targets),
                                        (dict(step.morph_targets), step.back_targets))):

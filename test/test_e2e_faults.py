@@ -3,11 +3,16 @@ never confirms; every case stops safely (no magnet released) with its own code."
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import pytest
 
 from ros_testing import ProcessGroup, RosTestNode, wait_for
+
+if TYPE_CHECKING:
+    from rhomorph_msgs.action import Reconfigure
 from test_e2e_support import (CONFIG_DIR, Probe, connections, settle, start_hardware,
                               start_planner)
 
@@ -16,7 +21,8 @@ A = [([2, 1, 3, 0], [1, 2, 3, 3])]
 A_START = {(1, 1, 2, 2), (1, 2, 3, 3)}
 
 
-def _graph(processes: ProcessGroup, ros_node: RosTestNode, tmp: Path, sim=None, **planner):  # type: ignore[no-untyped-def]
+def _graph(processes: ProcessGroup, ros_node: RosTestNode, tmp: Path, sim: Mapping[str, Any] | None = None,
+           **planner: Any) -> Probe:
     start_hardware(processes, FLEET, tmp, sim)
     start_planner(processes, FLEET, tmp / "state.yaml", **planner)
     probe = Probe(ros_node, [1, 2, 3])
@@ -26,7 +32,7 @@ def _graph(processes: ProcessGroup, ros_node: RosTestNode, tmp: Path, sim=None, 
     return probe
 
 
-def _morphing(feedback: list, above_deg: float):  # type: ignore[no-untyped-def]
+def _morphing(feedback: list[Reconfigure.Feedback], above_deg: float) -> Callable[[], bool]:
     def pred() -> bool:
         return any(f.phase == 1 and len(f.measured_theta) and
                    min(math.degrees(t) for t in f.measured_theta) > above_deg for f in feedback)

@@ -13,13 +13,18 @@ from __future__ import annotations
 
 import math
 import signal
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 import yaml
 
 from rhomorph_bringup import graph
 from ros_testing import ProcessGroup, RosTestNode, wait_for
+
+if TYPE_CHECKING:
+    from rhomorph_msgs.action import Reconfigure
 from test_e2e_support import (CONFIG_DIR, Probe, connections, set_sim_params, start_hardware,
                               start_node, start_planner, thetas_deg)
 
@@ -34,7 +39,8 @@ def _pairs(name: str) -> list[tuple[list[int], list[int]]]:
     return [(p["connect"], p["disconnect"]) for p in doc["pairs"]]
 
 
-def _when(feedback: list, step: int, phase: int, module: int, past_deg: float, rising: bool = True):  # type: ignore[no-untyped-def]
+def _when(feedback: list[Reconfigure.Feedback], step: int, phase: int, module: int, past_deg: float,
+          rising: bool = True) -> Callable[[], bool]:
     def pred() -> bool:
         for f in list(feedback):
             if f.step == step and f.phase == phase and module in f.module_ids:
@@ -45,7 +51,7 @@ def _when(feedback: list, step: int, phase: int, module: int, past_deg: float, r
     return pred
 
 
-def _assert_truth(probe: Probe, result, state: Path, modules: range) -> None:  # type: ignore[no-untyped-def]
+def _assert_truth(probe: Probe, result: Reconfigure.Result, state: Path, modules: range) -> None:
     """No latch opened that no step released; result = state file = ground truth, θ too."""
     released = set(probe.releases())
     torn = {c for c in probe.latches_lost()

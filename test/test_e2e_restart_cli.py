@@ -130,14 +130,15 @@ def test_a_fleet_file_with_module_id_0_is_refused_by_every_node(processes: Proce
     assert not state.exists()
 
 
-def _client(args: list[str], check_fields: bool = True, **kw) -> subprocess.Popen:  # type: ignore[no-untyped-def]
+def _client(args: list[str], check_fields: bool = True, start_new_session: bool = False) -> subprocess.Popen[str]:
     """The reconfigure CLI; `check_fields=False` runs it without rosidl's field checks
     (ROS_PYTHON_CHECK_FIELDS unset), so only its own range checks stand between a value and a wrap."""
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     if not check_fields:
         env.pop("ROS_PYTHON_CHECK_FIELDS", None)
     return subprocess.Popen([executable("rhomorph_planner", "reconfigure"), *args],
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env,
+                            start_new_session=start_new_session)
 
 
 @pytest.mark.slow

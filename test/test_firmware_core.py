@@ -65,7 +65,7 @@ def test_cobs_matches_the_python_codec_on_random_data() -> None:
 def _random_command(rng: random.Random) -> bytes:
     seq, mod = rng.randrange(1, 65536), rng.randrange(0, 65536)
     body = rng.choice([p.Ping(), p.ServoTarget(rng.randrange(-2 ** 31, 2 ** 31), rng.randrange(65536)),
-                       p.MagnetCmd(tuple(p.MagnetAction(rng.randrange(3)) for _ in range(4))),  # type: ignore[arg-type]
+                       p.MagnetCmd(tuple(p.MagnetAction(rng.randrange(3)) for _ in range(4))),
                        p.TelemetryRate(rng.randrange(65536)), p.ServoHold()])
     return p.encode_frame(seq, mod, body)
 
@@ -117,7 +117,7 @@ def test_overrun_is_counted_once_and_the_next_delimiter_resynchronises() -> None
     assert dec.feed(b"\0" + good) == [(0x10, 7, 2, struct.pack("<iH", -5, 9))]
     # a frame of a type the gateway does not accept, and a MAGNET with action 3
     assert dec.feed(p.encode_frame(1, 1, p.Ack(1))) == []
-    bad_magnet = bytearray(p.encode_frame(3, 1, p.MagnetCmd((p.MagnetAction.KEEP,) * 4)))  # type: ignore[arg-type]
+    bad_magnet = bytearray(p.encode_frame(3, 1, p.MagnetCmd((p.MagnetAction.KEEP,) * 4)))
     raw = bytearray(p.cobs_decode(bytes(bad_magnet[:-1])) or b"")
     raw[7] = 0xC0
     raw[-2:] = struct.pack("<H", p.crc16_ccitt(bytes(raw[:-2])))
@@ -193,7 +193,7 @@ def test_window_ack_nack_and_queue_full() -> None:
     assert (f.seq, f.module, f.body) == (14, 1, p.Nack(p.NackReason.QUEUE_FULL))
     (f,) = rig.send(15, 9, p.ServoTarget(1, 0))
     assert f.body == p.Nack(p.NackReason.UNKNOWN_MODULE) and f.module == 9
-    (f,) = rig.send(16, 0xFFFF, p.MagnetCmd((p.MagnetAction.HOLD,) * 4))  # type: ignore[arg-type]
+    (f,) = rig.send(16, 0xFFFF, p.MagnetCmd((p.MagnetAction.HOLD,) * 4))
     assert f.body == p.Nack(p.NackReason.UNKNOWN_MODULE)
     # commands go first, in order, with 5 retransmissions allowed
     job = rig.step()
@@ -225,13 +225,13 @@ def test_window_ack_nack_and_queue_full() -> None:
 def test_duplicates_are_acked_again_and_sent_once() -> None:
     rig = GatewayRig()
     rig.frames()
-    rig.send(100, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3))  # type: ignore[arg-type]
+    rig.send(100, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3))
     assert rig.send(100, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3)) == []  # queued already
     assert rig.gw.queue_len == 1
     job = rig.step()
     rig.gw.radio_done(rig.t, 1)
     assert [f.body for f in rig.frames()] == [p.Ack(1)]
-    (f,) = rig.send(100, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3))  # type: ignore[arg-type]
+    (f,) = rig.send(100, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3))
     assert f.body == p.Ack(0) and f.seq == 100 and rig.gw.queue_len == 0
     assert rig.gw.stat(2, "duplicates") == 1
     # the table holds the last 64 delivered commands
@@ -242,7 +242,7 @@ def test_duplicates_are_acked_again_and_sent_once() -> None:
     rig.frames()
     assert rig.send(263, 1, p.ServoTarget(263, 0))[0].body == p.Ack(0)
     assert rig.send(200, 1, p.ServoTarget(200, 0))[0].body == p.Ack(0)   # 64th newest: still known
-    assert rig.send(100, 2, p.MagnetCmd((p.MagnetAction.KEEP,) * 4)) == []  # type: ignore[arg-type]  # forgotten: queued again
+    assert rig.send(100, 2, p.MagnetCmd((p.MagnetAction.KEEP,) * 4)) == []  # forgotten: queued again
     assert rig.gw.queue_len == 1
     del job
 

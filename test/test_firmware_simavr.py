@@ -49,7 +49,7 @@ def test_avr_gateway_binary_in_simavr_talks_to_the_link(processes: ProcessGroup,
         wait_for(lambda: tel[2][-1].servo_target == -4321, 5.0, what="the target in module 2's telemetry")
         seq = tel[2][-1].last_command_seq
         assert seq > 0
-        ok, why = link.send_sync(1, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3), 5.0)  # type: ignore[arg-type]
+        ok, why = link.send_sync(1, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3), 5.0)
         assert ok, why
         # module 3 never answers: MAX_RT after 5 retransmissions -> NACK RADIO_LOST, retried by
         # the PC until its deadline

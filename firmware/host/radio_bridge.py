@@ -20,6 +20,10 @@ import threading
 import time
 from collections import defaultdict, deque
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from rhomorph_driver.fake.sim import SimModule
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import rmcore  # noqa: E402
@@ -32,9 +36,9 @@ def now_ms() -> int:
 class FirmwareModule:
     """Module firmware core + simulated hardware."""
 
-    def __init__(self, sim: object, start_ms: int) -> None:
+    def __init__(self, sim: SimModule, start_ms: int) -> None:
         self.sim = sim
-        self.fw = rmcore.Module(sim.module_id, start_ms)  # type: ignore[attr-defined]
+        self.fw = rmcore.Module(sim.module_id, start_ms)
         self.online = True
         self.encoder_ok = True
         self.coil_fault_ma = 0  # added to the measured coil current (a shorted driver)
@@ -43,9 +47,9 @@ class FirmwareModule:
 
     def _sense(self, t: int) -> None:
         s = self.sim
-        coils_on = sum(1 for m in s.magnets if not m)  # type: ignore[attr-defined]
-        self.fw.tick(t, raw=s.raw_count(), servo=int(round(s.servo)),  # type: ignore[attr-defined]
-                     battery_mv=max(0, min(0xFFFF, round(s.battery_v * 1000))),  # type: ignore[attr-defined]
+        coils_on = sum(1 for m in s.magnets if not m)
+        self.fw.tick(t, raw=s.raw_count(), servo=int(round(s.servo)),
+                     battery_mv=max(0, min(0xFFFF, round(s.battery_v * 1000))),
                      encoder_ok=self.encoder_ok, coil_ma=500 * coils_on + self.coil_fault_ma)
 
     def actuate(self) -> None:
@@ -53,13 +57,13 @@ class FirmwareModule:
         s = self.sim
         fw = self.fw
         if fw.servo_valid:
-            s.servo_target = float(fw.servo_target)  # type: ignore[attr-defined]
-            s.speed = min(float(fw.servo_speed), s.physics.servo_speed_counts_s)  # type: ignore[attr-defined]
+            s.servo_target = float(fw.servo_target)
+            s.speed = min(float(fw.servo_speed), s.physics.servo_speed_counts_s)
         coils = fw.coils
-        s.magnets = [not (coils >> k) & 1 for k in range(4)]  # type: ignore[attr-defined]
+        s.magnets = [not (coils >> k) & 1 for k in range(4)]
 
     def step(self, t: int, dt: float) -> None:
-        self.sim.step(dt)  # type: ignore[attr-defined]
+        self.sim.step(dt)
         self._sense(t)
         self.actuate()
 
@@ -78,7 +82,7 @@ class RadioBridge:
 
     PHYSICS_DT = 0.004
 
-    def __init__(self, sims: dict[int, object], port: int = 0, loss_rate: float = 0.0, seed: int = 1) -> None:
+    def __init__(self, sims: dict[int, SimModule], port: int = 0, loss_rate: float = 0.0, seed: int = 1) -> None:
         t = now_ms()
         self.lock = threading.RLock()
         self.modules = {m: FirmwareModule(s, t) for m, s in sims.items()}
@@ -179,7 +183,7 @@ class RadioBridge:
             return 0, b""
 
 
-def sims_from_fleet(fleet: Path, servo_speed: float = 13500.0, seed: int = 0) -> dict[int, object]:
+def sims_from_fleet(fleet: Path, servo_speed: float = 13500.0, seed: int = 0) -> dict[int, SimModule]:
     """Simulated module hardware at the fleet file's initial θ, with its calibrations."""
     import yaml
     from rhomorph_driver.fleet_config import load_driver_config

@@ -120,7 +120,7 @@ class Gateway:
         self.session = session
         self.reset(ids, now_ms)
 
-    def _write(self, _ctx: int, data: C.POINTER(C.c_uint8), n: int) -> None:  # type: ignore[valid-type]
+    def _write(self, _ctx: int, data: C._Pointer[C.c_uint8], n: int) -> None:
         self.out += C.string_at(data, n)
 
     def reset(self, ids: list[int], now_ms: int) -> None:

@@ -10,6 +10,7 @@ import time
 
 import rclpy
 from rclpy.action import ActionServer, GoalResponse
+from rclpy.action.server import ServerGoalHandle
 from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from rclpy.node import Node
 
@@ -28,7 +29,7 @@ class EchoServer(Node):
     def goal_callback(self, goal: Reconfigure.Goal) -> GoalResponse:
         return GoalResponse.REJECT if not goal.pairs else GoalResponse.ACCEPT
 
-    def execute_callback(self, handle):  # type: ignore[no-untyped-def]
+    def execute_callback(self, handle: ServerGoalHandle) -> Reconfigure.Result:
         pairs = handle.request.pairs
         # The client's feedback subscription may not be matched yet by DDS discovery when
         # the goal arrives; feedback sent before that is dropped. Wait for it (bounded).

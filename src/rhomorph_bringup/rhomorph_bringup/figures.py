@@ -10,15 +10,20 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
 import numpy as np  # noqa: E402
 
 from rhomorph_kinematics.configuration import Configuration, Connection  # noqa: E402
 from rhomorph_kinematics.tree import KinematicTree  # noqa: E402
+
+if TYPE_CHECKING:
+    from rhomorph_planner.algorithm import Plan
 
 
 @dataclass(frozen=True)
@@ -41,11 +46,11 @@ def _tree(config: Configuration, parents: Mapping[int, Connection | None] | None
         return KinematicTree.build(config)
 
 
-def draw_panel(ax: plt.Axes, panel: Panel) -> None:
+def draw_panel(ax: Axes, panel: Panel) -> None:
     """Draw one configuration on `ax`."""
     tree = _tree(panel.config, panel.parents)
     poses = tree.forward(panel.config.thetas())
-    colours = plt.cm.tab10.colors
+    colours = [f"C{k}" for k in range(10)]  # matplotlib's default cycle (tab10)
     for n, m in enumerate(tree.order):
         v = poses.vertices[m]
         col = colours[(m - 1) % len(colours)]
@@ -99,10 +104,10 @@ def draw_sequence(panels: Sequence[Panel], path: str | Path, title: str = "",
     return out
 
 
-def plan_panels(plan: object, label: str = "") -> list[Panel]:
+def plan_panels(plan: Plan, label: str = "") -> list[Panel]:
     """Panels of a Plan: the start, then per step the connected (morphed) and the final state."""
-    panels = [Panel(f"{label}start".strip(), plan.initial, plan.initial_parents)]  # type: ignore[attr-defined]
-    for step in plan.steps:  # type: ignore[attr-defined]
+    panels = [Panel(f"{label}start".strip(), plan.initial, plan.initial_parents)]
+    for step in plan.steps:
         i = step.index + 1
         panels.append(Panel(f"step {i}: morph + connect {step.pair.connect}", step.connected,
                             None, new=step.pair.connect))

@@ -38,6 +38,13 @@ def _kw(call: ast.Call, key: str) -> ast.expr | None:
     return next((k.value for k in call.keywords if k.arg == key), None)
 
 
+def _kw_source(call: ast.Call, key: str) -> str:
+    """The source of keyword argument `key` of `call` (AssertionError if it has none)."""
+    value = _kw(call, key)
+    assert value is not None, f"{ast.unparse(call.func)}() has no {key}="
+    return ast.unparse(value)
+
+
 def test_there_are_launch_files_and_they_are_installed() -> None:
     assert [f.name for f in FILES] == ["fake_fleet.launch.py", "fleet.launch.py"]
     share = INSTALL / "rhomorph_bringup" / "share" / "rhomorph_bringup" / "launch"
@@ -73,7 +80,7 @@ def test_the_launch_file_declares_every_argument_with_a_description_and_starts_t
     assert _calls(tree, "DeclareLaunchArgument") and _calls(tree, "OpaqueFunction")
     # the nodes come from the graph description, not from a list of their own
     node = _calls(tree, "Node")
-    assert len(node) == 1 and ast.unparse(_kw(node[0], "package")) == "n.package"  # type: ignore[arg-type]
+    assert len(node) == 1 and _kw_source(node[0], "package") == "n.package"
     assert "graph.nodes(fake)" in path.read_text() and "graph.parameters(" in path.read_text()
     # the fake default fleet file exists in the share directory
     share = INSTALL / "rhomorph_bringup" / "share" / "rhomorph_bringup"
@@ -86,7 +93,7 @@ def test_fake_fleet_launch_is_the_launch_file_with_fake_hardware() -> None:
     include = _calls(tree, "IncludeLaunchDescription")
     assert len(include) == 1 and not _calls(tree, "Node")
     assert "fleet.launch.py" in path.read_text()
-    launch_args = ast.unparse(_kw(include[0], "launch_arguments"))  # type: ignore[arg-type]
+    launch_args = _kw_source(include[0], "launch_arguments")
     assert "'use_fake_hardware': 'true'" in launch_args
 
 

@@ -2,6 +2,7 @@
 read-only unless dynamic; integers accepted for float parameters (the one helper every node uses)."""
 from __future__ import annotations
 
+import weakref
 from dataclasses import dataclass
 from collections.abc import Iterable
 from typing import Any
@@ -48,13 +49,16 @@ def _integers_as_floats(node: Node, params: list[Parameter]) -> list[Parameter]:
     return out
 
 
+_INT_AS_FLOAT: weakref.WeakSet[Node] = weakref.WeakSet()  # the nodes that have the callback
+
+
 def accept_integers_for_floats(node: Node) -> None:
     """From now on, `ros2 param set` of an integer on a double parameter of `node` sets the double
     (rclpy refuses a type change otherwise); idempotent."""
-    if getattr(node, "_rhomorph_int_as_float", False):
+    if node in _INT_AS_FLOAT:
         return
     node.add_pre_set_parameters_callback(lambda params: _integers_as_floats(node, params))
-    node._rhomorph_int_as_float = True  # type: ignore[attr-defined]
+    _INT_AS_FLOAT.add(node)
 
 
 def declare(node: Node, specs: Iterable[ParamSpec]) -> dict[str, Any]:

@@ -194,9 +194,13 @@ class ServoHold:
 
 @dataclass(frozen=True)
 class MagnetCmd:
-    """PC -> module: per physical edge P0..P3 a MagnetAction."""
+    """PC -> module: per physical edge P0..P3 a MagnetAction (exactly four: ValueError otherwise)."""
 
-    actions: tuple[MagnetAction, MagnetAction, MagnetAction, MagnetAction]
+    actions: tuple[MagnetAction, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.actions) != 4:
+            raise ValueError(f"MagnetCmd needs 4 actions (P0..P3), got {len(self.actions)}")
 
 
 @dataclass(frozen=True)
@@ -342,7 +346,7 @@ def decode_body(mtype: int, module: int, payload: bytes) -> Body | None:
         if mtype == MsgType.MAGNET:
             (v,) = _MAGNET.unpack(payload)
             acts = tuple(MagnetAction((v >> (2 * k)) & 3) for k in range(4))
-            return MagnetCmd(acts)  # type: ignore[arg-type]
+            return MagnetCmd(acts)
         if mtype == MsgType.TELEMETRY_RATE:
             return TelemetryRate(*_RATE.unpack(payload))
         if mtype == MsgType.TELEMETRY:

@@ -3,14 +3,19 @@ the drivers publish in their diagnostics (pure)."""
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
+from typing import TYPE_CHECKING
 
 import pytest
 
 from rhomorph_driver.link_stats import histogram_quantile, latency_bin, latency_bin_upper_s
 
+if TYPE_CHECKING:
+    from rclpy.context import Context
+
 
 @pytest.fixture
-def ros_context():  # type: ignore[no-untyped-def]
+def ros_context() -> Iterator[Context]:
     import rclpy
 
     ctx = rclpy.Context()
@@ -41,7 +46,7 @@ def test_latency_histogram_bins_and_pooled_quantile() -> None:
     assert math.isnan(histogram_quantile({}, 0.99))
 
 
-def test_driver_nodes_leave_the_executor_without_periodic_work(ros_context) -> None:  # type: ignore[no-untyped-def]
+def test_driver_nodes_leave_the_executor_without_periodic_work(ros_context: Context) -> None:
     """No timer on a driver node: an executor wake-up walks every entity of every node with the
     GIL held (1.2 ms in a 20-module fleet), and commands waited behind it."""
     from diagnostic_msgs.msg import DiagnosticStatus

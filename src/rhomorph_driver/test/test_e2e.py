@@ -275,7 +275,9 @@ def test_bad_commands_are_refused_and_nothing_is_sent(rig: Rig) -> None:
     rig.magnets(2, [0, 0, 7, 0])
     wait_for(lambda: (d := rig.diag_of(2)) is not None and d[2]["refused_commands"] == "5", 10.0,
              what="5 refusals in diagnostics")
-    level, message, values = rig.diag_of(2)  # type: ignore[misc]
+    diag = rig.diag_of(2)
+    assert diag is not None
+    level, message, values = diag
     assert level == DiagnosticStatusLevels.WARN and "refused" in message
     assert values["last_refusal"]  # (the two topics are served in parallel: either may come last)
     wait_for(lambda: rig.sim_gateway().get("commands_received") is not None, 5.0)

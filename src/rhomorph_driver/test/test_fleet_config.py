@@ -1,7 +1,9 @@
 """Fleet file: gateways / calibration sections."""
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -38,7 +40,7 @@ def test_file_parses_with_calibration() -> None:
     (lambda d: d["modules"][0].update(id=65535), r"modules\[0\]\.id: 65535 is not a module id"),
     (lambda d: d["modules"][0].update(id=True), r"modules\[0\]\.id: True is not an integer"),
 ])
-def test_bad_sections_are_refused_with_the_reason(mutate, match: str) -> None:  # type: ignore[no-untyped-def]
+def test_bad_sections_are_refused_with_the_reason(mutate: Callable[[dict[str, Any]], object], match: str) -> None:
     d = _base()
     mutate(d)
     with pytest.raises(FleetConfigError, match=match):

@@ -6,7 +6,8 @@ import random
 import threading
 import time
 import tty
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import replace
 
 import pytest
 
@@ -17,9 +18,12 @@ from rhomorph_driver.fake.sim_runner import SimRunner
 from ros_testing import wait_for
 
 
-def _runner(n: int = 3, transport: str = "pty", ports_file: str = "", **radio: float) -> SimRunner:
+FAST_RESET = RadioParams(reset_delay_s=0.05)  # the radio of these tests (replace() for a variant)
+
+
+def _runner(n: int = 3, transport: str = "pty", ports_file: str = "", radio: RadioParams | None = None) -> SimRunner:
     mods = build_modules({i: 1.5707963 for i in range(1, n + 1)}, {}, PhysicsParams(), seed=4)
-    gw = SimGateway("gw0", mods, RadioParams(reset_delay_s=0.05, **radio), random.Random(3))  # type: ignore[arg-type]
+    gw = SimGateway("gw0", mods, radio or FAST_RESET, random.Random(3))
     return SimRunner(mods, {"gw0": gw}, None, transport=transport, ports_file=ports_file)
 
 
@@ -31,8 +35,8 @@ def sim() -> Iterator[SimRunner]:
     r.close()
 
 
-def _link(urls: list[str] | object, **kw: float) -> GatewayLink:
-    link = GatewayLink("gw0", urls, LinkConfig(**kw))  # type: ignore[arg-type]
+def _link(urls: Sequence[str] | Callable[[], Sequence[str]], config: LinkConfig | None = None) -> GatewayLink:
+    link = GatewayLink("gw0", urls, config)
     link.start()
     return link
 
@@ -75,9 +79,9 @@ def test_a_burst_of_commands_never_overruns_the_gateway(sim: SimRunner) -> None:
 
 
 def test_corrupted_serial_frames_are_resent_until_acknowledged() -> None:
-    r = _runner(rx_corrupt_rate=0.02, corrupt_rate=0.01)
+    r = _runner(radio=replace(FAST_RESET, rx_corrupt_rate=0.02, corrupt_rate=0.01))
     r.start()
-    link = _link([r.ports()["gw0"]], ack_timeout_s=0.05)
+    link = _link([r.ports()["gw0"]], LinkConfig(ack_timeout_s=0.05))
     try:
         assert link.wait_connected(5.0)
         outcomes = [link.send_sync(1, p.ServoTarget(1000 + k, 0), 5.0) for k in range(30)]
@@ -95,7 +99,8 @@ def test_unplug_reconnects_under_a_new_name_and_telemetry_resumes(tmp_path: obje
     r = _runner(ports_file=ports)
     r.start()
     from rhomorph_driver.fleet_config import read_ports_file
-    link = _link(lambda: [read_ports_file(ports).get("gw0", "")], backoff_initial_s=0.05, backoff_max_s=0.2)
+    link = _link(lambda: [read_ports_file(ports).get("gw0", "")],
+                 LinkConfig(backoff_initial_s=0.05, backoff_max_s=0.2))
     try:
         assert link.wait_connected(5.0)
         first = link.port
@@ -121,7 +126,7 @@ def test_no_banner_means_no_connection_within_the_deadline(tmp_path: object) -> 
     master, slave = os.openpty()
     tty.setraw(slave)
     path = os.ttyname(slave)
-    link = _link([path], hello_timeout_s=0.3, ping_after_s=0.1, backoff_initial_s=0.05)
+    link = _link([path], LinkConfig(hello_timeout_s=0.3, ping_after_s=0.1, backoff_initial_s=0.05))
     try:
         time.sleep(1.0)
         assert not link.connected.is_set()
@@ -170,9 +175,9 @@ def test_gateway_reset_while_connected_reinitialises_the_link(sim: SimRunner) ->
 def test_the_telemetry_rate_is_a_command_retried_until_acknowledged() -> None:
     """TELEMETRY_RATE follows the retry rule: on a lossy PC -> gateway line it is resent until
     the gateway acks it, and the gateway then polls at the PC's period, not its own default."""
-    r = _runner(rx_corrupt_rate=0.05)  # ~5 % of the bytes the gateway receives are corrupted
+    r = _runner(radio=replace(FAST_RESET, rx_corrupt_rate=0.05))  # ~5 % of the bytes the gateway receives are corrupted
     r.start()
-    link = _link([r.ports()["gw0"]], ack_timeout_s=0.05, telemetry_period_ms=55)
+    link = _link([r.ports()["gw0"]], LinkConfig(ack_timeout_s=0.05, telemetry_period_ms=55))
     try:
         assert link.wait_connected(5.0)
         wait_for(lambda: link.rate_confirmed, 5.0, what="the gateway's ACK of TELEMETRY_RATE")
@@ -190,7 +195,7 @@ def test_a_command_to_a_silent_module_fails_at_its_deadline_and_others_go_throug
     r = _runner()
     r.dropout = {2}
     r.start()
-    link = _link([r.ports()["gw0"]], command_timeout_s=0.6)
+    link = _link([r.ports()["gw0"]], LinkConfig(command_timeout_s=0.6))
     try:
         assert link.wait_connected(5.0)
         before = r.modules[2].servo_target
@@ -218,7 +223,7 @@ def test_reconnect_attempts_back_off_exponentially_up_to_the_limit(tmp_path: obj
         calls.append(time.monotonic())
         return [pattern]
 
-    link = _link(candidates, backoff_initial_s=0.1, backoff_max_s=0.4)
+    link = _link(candidates, LinkConfig(backoff_initial_s=0.1, backoff_max_s=0.4))
     try:
         wait_for(lambda: len(calls) >= 7, 5.0, what="seven connection attempts")
     finally:
@@ -239,8 +244,8 @@ def test_no_command_is_replayed_after_a_link_loss_only_a_hold_waits_for_the_link
     r = _runner(ports_file=ports)
     r.dropout = {2}  # M2 never acks: its command stays in flight, retried
     r.start()
-    link = _link(lambda: [read_ports_file(ports).get("gw0", "")], backoff_initial_s=0.05,
-                 backoff_max_s=0.2)
+    link = _link(lambda: [read_ports_file(ports).get("gw0", "")],
+                 LinkConfig(backoff_initial_s=0.05, backoff_max_s=0.2))
     outcomes: dict[str, tuple[bool, str]] = {}
     try:
         assert link.wait_connected(5.0)

@@ -244,3 +244,8 @@ def test_fuzz_totals_are_reported(capsys: pytest.CaptureFixture[str]) -> None:
         print(f"\n[protocol fuzz] frames={FUZZ['frames']} corrupted_cases={FUZZ['corrupted']} "
               f"garbage_bytes={FUZZ['garbage_bytes']}")
     assert FUZZ["frames"] > 0 or FUZZ["corrupted"] > 0
+
+
+def test_a_magnet_command_has_exactly_four_actions() -> None:
+    with pytest.raises(ValueError, match="needs 4 actions"):
+        p.MagnetCmd((p.MagnetAction.KEEP,) * 3)

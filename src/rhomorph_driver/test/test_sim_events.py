@@ -6,9 +6,11 @@ every 4 ms, geometry every 50 ms, radio and serial every 1 ms), so the assertion
 """
 from __future__ import annotations
 
+import inspect
 import math
 import random
 from pathlib import Path
+from typing import Any
 
 import pytest
 from rhomorph_kinematics import tree as tree_module
@@ -27,11 +29,12 @@ C13 = Connection(1, 2, 3, 3)  # module 1's P2 meets module 3's P3 at θ = (120°
 def _count_builds(monkeypatch: pytest.MonkeyPatch) -> list[int]:
     """Wrap KinematicTree.build (the real one is still called); returns a one-element counter."""
     calls = [0]
-    real = tree_module.KinematicTree.build.__func__  # type: ignore[attr-defined]
+    real = inspect.getattr_static(tree_module.KinematicTree, "build").__func__  # the classmethod's function
 
-    def counting(cls, *args, **kwargs):  # type: ignore[no-untyped-def]
+    def counting(cls: type[tree_module.KinematicTree], *args: Any, **kwargs: Any) -> tree_module.KinematicTree:
         calls[0] += 1
-        return real(cls, *args, **kwargs)
+        result: tree_module.KinematicTree = real(cls, *args, **kwargs)
+        return result
 
     monkeypatch.setattr(tree_module.KinematicTree, "build", classmethod(counting))
     return calls

@@ -173,10 +173,15 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     return int(hit.min()) if len(hit) else None
 
 
-def require_collision_free(config: Configuration, thetas_from: Mapping[int, float],
-                           thetas_to: Mapping[int, float], **kwargs: object) -> None:
-    """Raise CollisionError (naming the pair and fraction) if the path collides."""
-    hit = check_morph_path(config, thetas_from, thetas_to, **kwargs)  # type: ignore[arg-type]
+def require_collision_free(
+    config: Configuration, thetas_from: Mapping[int, float], thetas_to: Mapping[int, float], *,
+    samples: int = 40, tol_mm: float = 0.5, tree: KinematicTree | None = None, refine: int = 20,
+    path: str = "theta", ignore: Collection[tuple[int, int]] = (),
+) -> None:
+    """Raise CollisionError (naming the pair and fraction) if the path collides (the keyword
+    arguments are check_morph_path's)."""
+    hit = check_morph_path(config, thetas_from, thetas_to, samples=samples, tol_mm=tol_mm, tree=tree,
+                           refine=refine, path=path, ignore=ignore)
     if hit is not None:
         raise CollisionError(
             f"modules {hit.module_a} and {hit.module_b} overlap by {hit.depth_mm:.1f} mm "

@@ -5,7 +5,10 @@ Model: mm, rad. Messages: m, rad (REP 103).
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
+
+import numpy as np
+import numpy.typing as npt
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point, Pose, PoseArray, TransformStamped
@@ -67,9 +70,9 @@ def configuration_to_msg(config: Configuration, stamp: Time | None = None) -> rm
     return out
 
 
-def _point(xy_mm: object) -> Point:
+def _point(xy_mm: Sequence[float] | npt.NDArray[np.float64]) -> Point:
     """Return a Point [m] from (x, y) [mm]."""
-    x, y = xy_mm  # type: ignore[misc]
+    x, y = xy_mm
     return Point(x=float(x) * MM_TO_M, y=float(y) * MM_TO_M, z=0.0)
 
 
@@ -105,10 +108,10 @@ def tree_to_msg(tree: KinematicTree, poses: Poses, stale: Mapping[int, bool], st
     centres = poses.center_array
     verts = poses.vertex_array
     for n, mid in enumerate(tree.order):
-        parent = tree.parent[mid]
+        parent, parent_id = tree.parent[mid], tree.parent_id[mid]
         node = rm.TreeNode(module_id=mid, is_root=parent is None,
-                           parent_id=mid if parent is None else int(tree.parent_id[mid]),  # type: ignore[arg-type]
-                           parent_edge=0 if parent is None else parent.edge_of(int(tree.parent_id[mid])),  # type: ignore[arg-type]
+                           parent_id=mid if parent_id is None else parent_id,
+                           parent_edge=0 if parent is None or parent_id is None else parent.edge_of(parent_id),
                            e0_edge=tree.e0_edge[mid], theta=float(poses.theta_array[n]),
                            sigma=float(poses.sigma_array[n]), theta_stale=bool(stale.get(mid, False)))
         node.pose = pose_from_frame(complex(poses.u[n]), complex(poses.z[n]))

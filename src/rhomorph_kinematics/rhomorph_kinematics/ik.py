@@ -813,10 +813,10 @@ def _range_error(connect: Connection, out: list[tuple[int, float]]) -> Unreachab
 
 
 def _explain(problem: _Problem, connect: Connection, constraints: list[Connection], err_mm: float,
-             err_deg: float, solve: object) -> UnreachableError:
+             err_deg: float, solve: Callable[[_Problem, bool], npt.NDArray[np.float64]]) -> UnreachableError:
     """Build the UnreachableError saying why the bounded solve failed; solve(problem, bounded) -> θ."""
     tree = problem.tree
-    th_u = solve(problem, False)  # type: ignore[operator]
+    th_u = solve(problem, False)
     u_mm, u_deg = problem.errors(th_u)
     loops = constraints[1:]
     if u_mm < 1e-3 and u_deg < 1e-3:
@@ -827,7 +827,7 @@ def _explain(problem: _Problem, connect: Connection, constraints: list[Connectio
     if loops:
         # can the new connection close if the loops were free to open?
         alone = _Problem(tree, [connect], [tree.order[i] for i in problem.var_idx])
-        th_a = solve(alone, True)  # type: ignore[operator]
+        th_a = solve(alone, True)
         a_mm, a_deg = alone.errors(th_a)
         if a_mm < 1e-3 and a_deg < 1e-3:
             return UnreachableError(

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import TYPE_CHECKING
 
 import numpy as np
 import numpy.typing as npt
@@ -16,6 +17,9 @@ from .constants import A_MM, EDGE_MM, NUM_EDGES, THETA_LATTICE
 from .configuration import Configuration, Connection, ModuleSpec
 from .errors import ConfigurationFileError, KinematicsError
 from .se2 import SE2, angle_of, transform
+
+if TYPE_CHECKING:  # tree.py is the heavier module; lattice needs only the type of its FK result
+    from .tree import Poses
 
 SOUTH, EAST, NORTH, WEST = 0, 1, 2, 3
 _SIDE_STEP = {SOUTH: (0, -1), EAST: (1, 0), NORTH: (0, 1), WEST: (-1, 0)}
@@ -119,11 +123,9 @@ def cells_from_frames(
     return out
 
 
-def cells_from_poses(config: Configuration, poses: object) -> dict[int, tuple[tuple[int, int], int]]:
+def cells_from_poses(config: Configuration, poses: Poses) -> dict[int, tuple[tuple[int, int], int]]:
     """Recover id -> (cell, orientation) from FK Poses (at θ = 90°), anchored at the root's cell."""
-    frames = poses.frames  # type: ignore[attr-defined]
-    e0 = poses.e0_edge  # type: ignore[attr-defined]
-    return cells_from_frames(frames, e0, base_to_lattice(config))
+    return cells_from_frames(poses.frames, poses.e0_edge, base_to_lattice(config))
 
 
 def lattice_centers_mm(config: Configuration) -> dict[int, npt.NDArray[np.float64]]:

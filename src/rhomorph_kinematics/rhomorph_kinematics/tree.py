@@ -257,8 +257,8 @@ class KinematicTree:
         """Return [module, parent, ..., root]."""
         self.index_of(module)
         out = [module]
-        while self.parent_id[out[-1]] is not None:
-            out.append(self.parent_id[out[-1]])  # type: ignore[arg-type]
+        while (parent := self.parent_id[out[-1]]) is not None:
+            out.append(parent)
         return out
 
     def path(self, a: int, b: int) -> list[int]:

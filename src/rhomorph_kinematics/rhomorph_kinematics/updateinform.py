@@ -39,7 +39,7 @@ def remap_sigma(sigma: float, old_e0: int, new_e0: int) -> float:
 def relabel_edges(old_e0: int, new_e0: int) -> tuple[int, int, int, int]:
     """Return the map old tree label k -> new tree label."""
     j = (check_edge(new_e0, "new e0") - check_edge(old_e0, "old e0")) % 4
-    return tuple((k - j) % 4 for k in range(4))  # type: ignore[return-value]
+    return (-j) % 4, (1 - j) % 4, (2 - j) % 4, (3 - j) % 4
 
 
 def relabel_transform(sigma_old: float, old_e0: int, new_e0: int) -> SE2:

@@ -2,15 +2,16 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import pytest
 from rhomorph_kinematics.configuration import Connection
 
-from rhomorph_planner.algorithm import Planner
+from rhomorph_planner.algorithm import Plan, Planner
 from rhomorph_planner.errors import ErrorCode
 from rhomorph_planner.executor import Executor
-from rhomorph_planner.fleet_io import ExecutionSettings, FkOnly, LatchTopic, Magnet, ThetaReading
+from rhomorph_planner.fleet_io import ExecutionResult, ExecutionSettings, FkOnly, LatchTopic, Magnet, ThetaReading
 from rhomorph_planner.timing import physical_minimum_s, synchronised_speeds
 
 from planner_fleets import PAIR_A, demo, three
@@ -25,7 +26,9 @@ class SimFleet:
         self.th = dict(thetas)
         self.target = dict(thetas)
         self.speed = {m: 0.0 for m in thetas}
-        self.log: list[tuple[float, str, int, object]] = []
+        self.log: list[tuple[float, str, int, object]] = []  # every command, in order
+        self.theta_log: list[tuple[float, str, int, float]] = []  # (t, "servo" | "hold", module, θ)
+        self.magnet_log: list[tuple[float, int, tuple[Magnet, ...]]] = []  # (t, module, edges)
         self.silent_after: dict[int, float] = {}
         self.stuck: set[int] = set()
         self.latches: frozenset[Connection] | None = None
@@ -35,6 +38,10 @@ class SimFleet:
 
     def now(self) -> float:
         return self.t
+
+    def add_latch(self, connection: Connection) -> None:
+        """The latch sensor sees `connection` from now on."""
+        self.latches = (self.latches or frozenset()) | {connection}
 
     def sleep(self, seconds: float) -> None:
         end = self.t + max(seconds, 1e-6)
@@ -55,13 +62,16 @@ class SimFleet:
         assert max_speed > 0
         self.target[module], self.speed[module] = target_theta, max_speed
         self.log.append((self.t, "servo", module, target_theta))
+        self.theta_log.append((self.t, "servo", module, target_theta))
 
     def send_hold(self, module: int) -> None:
         self.target[module] = self.th[module]  # stops where it is
         self.log.append((self.t, "hold", module, self.th[module]))
+        self.theta_log.append((self.t, "hold", module, self.th[module]))
 
     def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
         self.log.append((self.t, "magnet", module, tuple(edges)))
+        self.magnet_log.append((self.t, module, tuple(edges)))
 
     def theta(self, module: int) -> ThetaReading | None:
         return ThetaReading(self.th[module], self.stamp[module])
@@ -73,19 +83,26 @@ class SimFleet:
         if self.magnet_report_delay_s is None:
             return None  # modules that report no magnet states: the planner waits magnet_switch_s
         state = [True] * 4
-        for t, kind, m, edges in self.log:
-            if kind == "magnet" and m == module and self.t >= t + self.magnet_report_delay_s:
-                for k, e in enumerate(edges):  # type: ignore[arg-type]
+        for t, m, edges in self.magnet_log:
+            if m == module and self.t >= t + self.magnet_report_delay_s:
+                for k, e in enumerate(edges):
                     if e != Magnet.KEEP and k not in self.magnet_stuck.get(module, ()):
                         state[k] = e == Magnet.HOLD
         return tuple(state)
 
     def releases(self) -> list[tuple[int, int]]:
-        return [(m, e.index(Magnet.RELEASE)) for _, k, m, e in self.log
-                if k == "magnet" and Magnet.RELEASE in e]  # type: ignore[union-attr, operator]
+        return [(m, e.index(Magnet.RELEASE)) for _, m, e in self.magnet_log if Magnet.RELEASE in e]
+
+    def first_release_t(self) -> float:
+        """When the first RELEASE was sent (StopIteration if none was)."""
+        return next(t for t, _, e in self.magnet_log if Magnet.RELEASE in e)
+
+    def last_magnets(self, module: int) -> tuple[Magnet, ...]:
+        """The last magnet command sent to `module`."""
+        return [e for _, m, e in self.magnet_log if m == module][-1]
 
 
-def _run(fleet: SimFleet, plan, **kw):  # type: ignore[no-untyped-def]
+def _run(fleet: SimFleet, plan: Plan, **kw: Any) -> ExecutionResult:
     return Executor(fleet, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2)).run(plan, **kw)
 
 
@@ -113,7 +130,7 @@ def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
 
     def confirm_latch_when_aligned() -> bool:  # the "sensor": the new latch appears at 120°
         if all(abs(fleet.th[m] - math.radians(120)) < 0.01 for m in (1, 2, 3)):
-            fleet.latches = frozenset(fleet.latches | {PAIR_A.connect})  # type: ignore[operator]
+            fleet.add_latch(PAIR_A.connect)
         if fleet.releases():
             fleet.latches = frozenset(plan.final.connections)
         return False
@@ -122,9 +139,9 @@ def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
     assert result.success, result.message
     assert result.configuration.connections == plan.final.connections
     assert fleet.releases() == [(3, 3)]  # single-sided: the child's own magnet on P3
-    kinds = [(k, m, e) for _, k, m, e in fleet.log if k == "magnet"]
-    i_release = next(i for i, (_, _, e) in enumerate(kinds) if Magnet.RELEASE in e)  # type: ignore[operator]
-    i_holds = [i for i, (_, m, e) in enumerate(kinds) if Magnet.HOLD in e and m in (2, 3)]  # type: ignore[operator]
+    kinds = [(m, e) for _, m, e in fleet.magnet_log]
+    i_release = next(i for i, (_, e) in enumerate(kinds) if Magnet.RELEASE in e)
+    i_holds = [i for i, (m, e) in enumerate(kinds) if Magnet.HOLD in e and m in (2, 3)]
     assert len(i_holds) >= 2 and sorted(i_holds)[1] < i_release  # both new connectors first
     phases = [f.phase.name for f in feedback]
     assert phases.index("CONNECT") < phases.index("DISCONNECT") < phases.index("MORPH_BACK")
@@ -135,13 +152,13 @@ def test_three_module_plan_runs_and_releases_only_after_the_latch() -> None:
     assert physical_minimum_s(plan, 0.5, 0.05) == pytest.approx(2 * phase + 0.1)
 
 
-def _three_with_latch_sensor(plan):  # type: ignore[no-untyped-def]
+def _three_with_latch_sensor(plan: Plan) -> tuple[SimFleet, Callable[[], bool]]:
     fleet = SimFleet(three().thetas())
     fleet.latches = frozenset(three().connections)
 
     def sensor() -> bool:  # the new latch appears at 120°, the old one goes with the release
         if all(abs(fleet.th[m] - math.radians(120)) < 0.01 for m in (1, 2, 3)):
-            fleet.latches = frozenset(fleet.latches | {PAIR_A.connect})  # type: ignore[operator]
+            fleet.add_latch(PAIR_A.connect)
         if fleet.releases() and fleet.magnets(3) != (True,) * 4:
             fleet.latches = frozenset(plan.final.connections)
         return False
@@ -159,7 +176,7 @@ def test_the_morph_back_starts_once_the_module_reports_the_release() -> None:
     fleet.dt = 0.001
     result = Executor(fleet, settings).run(plan, cancel_requested=sensor)
     assert result.success, result.message
-    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    t_release = fleet.first_release_t()
     t_back = min(t for t, k, m, _ in fleet.log if k == "servo" and t > t_release)
     assert 0.02 + 0.005 <= t_back - t_release < 0.04, t_back - t_release
     assert dict((ph, d) for _, ph, d in result.timings)["disconnect"] < 0.04
@@ -173,7 +190,7 @@ def test_a_release_the_module_never_reports_stops_safely() -> None:
     settings = ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2, latch_timeout_s=0.3)
     result = Executor(fleet, settings).run(plan, cancel_requested=sensor)
     assert result.code == ErrorCode.SEPARATION_FAILED and "M3" in result.message, result.message
-    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    t_release = fleet.first_release_t()
     assert not [1 for t, k, _, _ in fleet.log if k == "servo" and t > t_release]  # no morph back
     last_m3 = [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1]
     assert last_m3[3] == Magnet.HOLD  # the safe stop sets the connector back to holding
@@ -185,11 +202,11 @@ def test_cancel_mid_morph_holds_theta_and_releases_nothing() -> None:
     result = _run(fleet, plan, cancel_requested=lambda: fleet.t > 0.3)
     assert result.code == ErrorCode.CANCELED and not result.success
     assert fleet.releases() == []
-    holds = [(m, th) for t, k, m, th in fleet.log if k == "hold" and t > 0.3]
+    holds = [(m, th) for t, k, m, th in fleet.theta_log if k == "hold" and t > 0.3]
     assert sorted(m for m, _ in holds) == [1, 2, 3]
     assert not [1 for t, k, *_ in fleet.log if k == "servo" and t >= min(t for t, k, *_ in fleet.log if k == "hold")]
     for m, th in holds:  # each module stopped where it was, between 90° and 120°
-        assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]
+        assert math.radians(90) < th < math.radians(120)
     assert result.configuration.connections == three().connections
 
 
@@ -330,7 +347,7 @@ def test_cancel_after_the_release_starts_no_morph_back_and_holds_the_connector()
     fleet = SimFleet(three().thetas())
     result = _run(fleet, plan, cancel_requested=lambda: bool(fleet.releases()))
     assert result.code == ErrorCode.CANCELED, result.message
-    t_release = next(t for t, k, m, e in fleet.log if k == "magnet" and Magnet.RELEASE in e)  # type: ignore[operator]
+    t_release = fleet.first_release_t()
     assert not [1 for t, k, _, _ in fleet.log if k == "servo" and t >= t_release]
     assert fleet.releases() == [(3, 3)]  # only the one before the cancel
     last_m3 = [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1]
@@ -351,10 +368,10 @@ def test_cancel_mid_morph_back_holds_theta_and_the_released_connector() -> None:
     result = _run(fleet, plan, cancel_requested=cancel)
     assert result.code == ErrorCode.CANCELED and "morph_back" in result.message.replace(" ", "_"), result.message
     t_cancel = marks[0] + 0.2
-    holds = [(m, th) for t, k, m, th in fleet.log if k == "hold" and t > t_cancel]
+    holds = [(m, th) for t, k, m, th in fleet.theta_log if k == "hold" and t > t_cancel]
     assert sorted(m for m, _ in holds) == [1, 2, 3]
     for m, th in holds:  # held where measured: on the way back from 120° to 90°
-        assert math.radians(90) < th < math.radians(120)  # type: ignore[operator]
+        assert math.radians(90) < th < math.radians(120)
     assert fleet.releases() == [(3, 3)]
     assert [e for _, k, m, e in fleet.log if k == "magnet" and m == 3][-1][3] == Magnet.HOLD
 

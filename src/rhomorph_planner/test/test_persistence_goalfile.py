@@ -26,7 +26,7 @@ def test_round_trip_keeps_topology_cells_theta_and_tree_parents(tmp_path: Path) 
     assert [p.name for p in tmp_path.iterdir()] == ["state.yaml"]  # no temp file left
 
 
-def test_a_failed_replace_leaves_the_old_file_intact(tmp_path: Path, monkeypatch) -> None:  # type: ignore[no-untyped-def]
+def test_a_failed_replace_leaves_the_old_file_intact(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     path = tmp_path / "state.yaml"
     save_configuration(path, three())
     before = path.read_text()
