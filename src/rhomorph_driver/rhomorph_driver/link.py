@@ -30,13 +30,19 @@ from collections import Counter, deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any
+from typing import Any, cast
 
 import serial
 
 from . import protocol as p
 from .link_stats import LinkStatistics, latency_bin, quantiles
 from .peer import PeerExpectation, refusal
+
+def _in_waiting(ser: serial.SerialBase) -> int:
+    """Bytes ready to read. Every port serial_for_url opens (device, pty, socket://, loop://) has
+    `in_waiting`; pyserial's stubs declare it only on the concrete classes, hence the one cast."""
+    return cast("serial.Serial", ser).in_waiting
+
 
 class CommandOutcome(Enum):
     """How a queued command ended (the reason string beside it is for people)."""
@@ -350,7 +356,7 @@ class GatewayLink:
                 with self._tx_lock:
                     ser.write(b"\x00" + p.encode_frame(0, 0, p.Ping()))
                 pinged = True
-            data = ser.read(max(1, ser.in_waiting))
+            data = ser.read(max(1, _in_waiting(ser)))
             if not data:
                 continue
             self.stats.bytes_rx += len(data)
@@ -508,7 +514,7 @@ class GatewayLink:
                     continue
             ser = self._serial
             try:
-                data = ser.read(max(1, ser.in_waiting)) if ser is not None else b""
+                data = ser.read(max(1, _in_waiting(ser))) if ser is not None else b""
             except (serial.SerialException, OSError, TypeError, AttributeError) as err:
                 self._disconnect(f"read failed: {err}")
                 continue

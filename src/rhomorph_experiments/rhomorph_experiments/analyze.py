@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from .errors import AnalysisError, ExperimentsError
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> tuple[dict[str, str], list[Path], list[str]
     skipped: list[str] = []
     sections["Bag"] = "\n".join(f"- `{t}`: {n} messages" for t, n in sorted(data.topics.items()))
 
-    def attempt(name: str, title: str, fn) -> None:  # type: ignore[no-untyped-def]
+    def attempt(name: str, title: str, fn: Callable[[], tuple[str, list[Path]]]) -> None:
         if name not in only:
             return
         try:

@@ -5,6 +5,7 @@ import os
 from dataclasses import dataclass, field
 from io import StringIO
 from pathlib import Path
+from typing import Any
 
 from rosbags.interfaces import Qos
 from rosbags.rosbag2.metadata import dump_qos_v9
@@ -51,7 +52,7 @@ def qos_yaml(qos: list[Qos]) -> str:
 
 
 def metadata_dict(topics: list[TopicInfo], files: list[FileInfo],
-                  custom_data: dict[str, str] | None = None) -> dict:
+                  custom_data: dict[str, str] | None = None) -> dict[str, Any]:
     """The 'rosbag2_bagfile_information' mapping of a v9 bag over `files` (in order)."""
     counted = [f for f in files if f.message_count]
     start = min((f.start_ns for f in counted), default=0)
@@ -93,14 +94,14 @@ def metadata_dict(topics: list[TopicInfo], files: list[FileInfo],
     }
 
 
-def dump_yaml(data: dict) -> str:
+def dump_yaml(data: dict[str, Any]) -> str:
     """Block-style YAML text of `data` (PyYAML's libyaml emitter: the metadata is rewritten
     while recording, and ruamel's pure-Python one took 0.8 s for 38 topics on a busy machine)."""
     dumper = getattr(pyyaml, "CSafeDumper", pyyaml.SafeDumper)
     return pyyaml.dump(data, Dumper=dumper, default_flow_style=False, sort_keys=False)
 
 
-def write_metadata(bag_dir: Path, info: dict, durable: bool = True) -> Path:
+def write_metadata(bag_dir: Path, info: dict[str, Any], durable: bool = True) -> Path:
     """Atomically (tmp + rename) write <bag_dir>/metadata.yaml from an information mapping.
 
     `durable`: fsync before the rename (survives a power cut; at a split and the close). The

@@ -10,6 +10,8 @@ import re
 from collections.abc import Callable, Iterable
 from pathlib import Path
 
+from rosbags.interfaces import Nodetype
+from rosbags.interfaces.typing import FieldDesc, Typesdict
 from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
@@ -89,13 +91,12 @@ def definition_source(msgtype: str, share: ShareLookup = ament_share_lookup) -> 
     raise MessageDefinitionError(f"{msgtype}: only message and action topic types can be recorded")
 
 
-def _nested_names(fielddesc: object) -> Iterable[str]:
+def _nested_names(fielddesc: FieldDesc) -> Iterable[str]:
     """Type names referenced by one rosbags field description (nested, array or sequence)."""
-    kind, arg = fielddesc  # type: ignore[misc]
-    if kind.name == "NAME":
-        yield arg
-    elif kind.name in ("ARRAY", "SEQUENCE"):
-        yield from _nested_names(arg[0])
+    if fielddesc[0] == Nodetype.NAME:
+        yield fielddesc[1]
+    elif fielddesc[0] == Nodetype.ARRAY or fielddesc[0] == Nodetype.SEQUENCE:
+        yield from _nested_names(fielddesc[1][0])
 
 
 def _header_name(msgtype: str) -> str:
@@ -123,7 +124,7 @@ class MessageDefinitions:
                 continue
             sources = definition_source(typ, self._share)
             try:
-                types: dict = {}
+                types: Typesdict = {}
                 for full, text in sources.items():
                     types.update(get_types_from_msg(text, full))
             except Exception as err:  # rosbags' parser raises its own error types
@@ -163,7 +164,7 @@ def typestore_from_schemas(schemas: Iterable[tuple[str, str]]) -> Typestore:
     store = get_typestore(Stores.EMPTY)
     for msgtype, text in schemas:
         sections = text.split("=" * 80 + "\n")
-        types: dict = dict(get_types_from_msg(sections[0], msgtype))
+        types: Typesdict = dict(get_types_from_msg(sections[0], msgtype))
         for sec in sections[1:]:
             header, _, body = sec.partition("\n")
             if not header.startswith("MSG: "):

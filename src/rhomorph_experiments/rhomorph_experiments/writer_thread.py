@@ -28,7 +28,9 @@ class WriterStats:
         return sum(self.written.values())
 
 
-_STOP = object()
+# the queue's items: a topic registration, a message, or None (stop)
+_TopicItem = tuple[str, str, str, str, str, list[Qos]]  # ("topic", name, type, schema, rihs01, qos)
+_MessageItem = tuple[str, int, bytes]  # (topic, timestamp [ns], serialized message)
 
 
 class QueuedBagWriter:
@@ -38,7 +40,7 @@ class QueuedBagWriter:
                  on_error: Callable[[str], None] | None = None) -> None:
         """Wrap `writer` (not yet opened); `idle_tick_s` is how often an idle writer flushes."""
         self._writer = writer
-        self._queue: queue.SimpleQueue[object] = queue.SimpleQueue()
+        self._queue: queue.SimpleQueue[_TopicItem | _MessageItem | None] = queue.SimpleQueue()
         self._idle_tick_s = idle_tick_s
         self._on_error = on_error
         self.stats = WriterStats()
@@ -73,15 +75,15 @@ class QueuedBagWriter:
             except queue.Empty:
                 w.tick()
                 continue
-            if item is _STOP:
+            if item is None:
                 break
             try:
-                if item[0] == "topic":  # type: ignore[index]
-                    _, topic, msgtype, text, rihs01, qos = item  # type: ignore[misc]
+                if len(item) == 6:  # a registration (a message is a 3-tuple)
+                    _, topic, msgtype, text, rihs01, qos = item
                     w.add_topic(topic, msgtype, text, rihs01, qos)
                     self.stats.written.setdefault(topic, 0)
                 else:
-                    topic, t_ns, data = item  # type: ignore[misc]
+                    topic, t_ns, data = item
                     w.write(w.connection(topic), t_ns, data)
                     self.stats.written[topic] += 1
                     depth = self._queue.qsize()
@@ -99,7 +101,7 @@ class QueuedBagWriter:
         """Write everything queued, close the bag (metadata.yaml) and return its path."""
         if not self._started:
             raise BagWriteError(f"{self._writer.path}: writer was never started")
-        self._queue.put(_STOP)
+        self._queue.put(None)
         self._thread.join(timeout=timeout_s)
         if self._thread.is_alive():
             raise BagWriteError(f"{self._writer.path}: writer thread did not drain within {timeout_s} s")

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from collections.abc import Set as AbstractSet
 from dataclasses import dataclass, field
 
 import networkx as nx
@@ -76,7 +77,7 @@ class World:
         self._e0: dict[int, int] = {}
         self._trees: dict[object, KinematicTree] = {}
         self._poses: list[tuple[Configuration, KinematicTree, Poses, _Component]] = []
-        self._structure: frozenset[Connection] | None = None
+        self._structure: AbstractSet[Connection] | None = None  # a frozenset; compared with the set below
         self._sorted: list[Connection] = []  # of _structure
         self._parts: list[_Part] = []
         self._ids: list[int] = []  # row order of _vb: the parts' BFS orders one after the other
@@ -238,7 +239,8 @@ class World:
     def _edge_mid(self, module: int, physical_edge: int) -> np.ndarray:
         k = (physical_edge - self._e0[module]) % 4
         v = self._vb[self._row[module]]
-        return (v[k] + v[(k + 1) % 4]) / 2.0
+        mid: np.ndarray = (v[k] + v[(k + 1) % 4]) / 2.0  # numpy types the row arithmetic as Any
+        return mid
 
     def _edge_distance_mm(self, c: Connection) -> float:
         """Distance between the midpoints of a connection's two edges [mm]."""

@@ -6,9 +6,10 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any, Protocol
 
 import numpy as np
 from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
@@ -77,21 +78,56 @@ class BagData:
         return int(min(ts)) if ts else 0
 
 
-def _yaw(q: object) -> float:
-    return 2.0 * math.atan2(q.z, q.w)  # type: ignore[attr-defined]  # planar: rotation about z only
+# The fields this module reads of the messages a bag holds (rosbags deserialises them into
+# dataclasses of its own, made at run time from the definitions in the bag: typed here by shape).
+class _Quaternion(Protocol):
+    z: float
+    w: float
 
 
-def config_from_msg(msg: object) -> Configuration:
+class _ModuleStateMsg(Protocol):
+    id: int
+    theta: float
+    cell_x: int
+    cell_y: int
+    orientation: int
+
+
+class _ConnectionMsg(Protocol):
+    module_a: int
+    edge_a: int
+    module_b: int
+    edge_b: int
+
+
+class _FleetConfigurationMsg(Protocol):
+    """rhomorph_msgs/FleetConfiguration (also the fake hardware's ground-truth latches)."""
+
+    @property
+    def modules(self) -> Sequence[_ModuleStateMsg]: ...
+    @property
+    def connections(self) -> Sequence[_ConnectionMsg]: ...
+    root_module: int
+    root_edge: int
+
+
+def _yaw(q: _Quaternion) -> float:
+    return 2.0 * math.atan2(q.z, q.w)  # planar: rotation about z only
+
+
+def config_from_msg(msg: _FleetConfigurationMsg) -> Configuration:
     """A FleetConfiguration message (SI) as a kinematics Configuration (rad)."""
     mods = {}
-    for m in msg.modules:  # type: ignore[attr-defined]
+    for m in msg.modules:
         mods[int(m.id)] = ModuleSpec(int(m.id), float(m.theta), (int(m.cell_x), int(m.cell_y)), int(m.orientation))
     conns = frozenset(Connection(int(c.module_a), int(c.edge_a), int(c.module_b), int(c.edge_b))
-                      for c in msg.connections)  # type: ignore[attr-defined]
-    return Configuration(mods, conns, int(msg.root_module), int(msg.root_edge))  # type: ignore[attr-defined]
+                      for c in msg.connections)
+    return Configuration(mods, conns, int(msg.root_module), int(msg.root_edge))
 
 
-def _messages(path: Path) -> Iterator[tuple[str, int, object]]:
+def _messages(path: Path) -> Iterator[tuple[str, int, Any]]:
+    """(topic, receive time [ns], message) of every message in the bag. The message's type is
+    known only at run time (the bag's own definitions): Any, at this one boundary."""
     from rosbags.rosbag2 import Reader
 
     try:
@@ -117,10 +153,10 @@ def load_bag(path: Path | str) -> BagData:
         m = TELEMETRY_RE.match(topic)
         if m:
             tel.setdefault(int(m.group(1)), []).append(
-                (t_ns, float(msg.theta), int(msg.servo_position), float(msg.target_theta)))  # type: ignore[attr-defined]
+                (t_ns, float(msg.theta), int(msg.servo_position), float(msg.target_theta)))
         elif topic == GROUND_TRUTH:
-            rows = [(p.position.x * 1000.0, p.position.y * 1000.0, _yaw(p.orientation)) for p in msg.poses]  # type: ignore[attr-defined]
-            data.ground_truth.append(GroundTruthSample(t_ns, np.array(rows, dtype=float).reshape(-1, 3)))
+            poses = [(p.position.x * 1000.0, p.position.y * 1000.0, _yaw(p.orientation)) for p in msg.poses]
+            data.ground_truth.append(GroundTruthSample(t_ns, np.array(poses, dtype=float).reshape(-1, 3)))
         elif topic == GROUND_TRUTH_LATCHES:
             data.latches.append(ConfigSample(t_ns, config_from_msg(msg)))
         elif topic == CONFIGURATION:
@@ -128,7 +164,7 @@ def load_bag(path: Path | str) -> BagData:
         elif topic == KINEMATIC_TREE:
             mods = [(int(n.module_id), int(n.e0_edge), int(n.parent_id),
                      np.array([[v.x * 1000.0, v.y * 1000.0] for v in n.vertices]))
-                    for n in msg.modules]  # type: ignore[attr-defined]
+                    for n in msg.modules]
             data.trees.append(TreeSample(t_ns, mods))
     for mid, rows in tel.items():
         data.telemetry[mid] = TelemetrySeries(

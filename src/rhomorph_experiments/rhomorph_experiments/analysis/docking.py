@@ -84,7 +84,8 @@ def docking_trials(topology: list[ConfigSample], telemetry: dict[int, TelemetryS
         for m in (pair.module_a, pair.module_b):
             inside = [s for s in (latches or []) if h.start_ns <= s.t_ns <= h.end_ns and m in s.config.modules]
             true[m] = inside[-1].config.modules[m].theta if inside else None
-        meas, pred = [], []
+        meas: list[dict[str, float]] = []
+        pred: list[dict[str, float]] = []
         for t in h.times:
             th = {m: theta_at(telemetry[m], t) for m in ids}
             poses = tree.forward(th)
@@ -97,7 +98,9 @@ def docking_trials(topology: list[ConfigSample], telemetry: dict[int, TelemetryS
             eb = edge_from_frame(gt[row_of[pair.module_b]], sig[pair.module_b],
                                  tree.tree_edge_of(pair.module_b, pair.edge_b))
             meas.append(connector_offset(ea, eb))
-        med = lambda rows: {k: float(np.median([r[k] for r in rows])) for k in rows[0]}  # noqa: E731
+
+        def med(rows: list[dict[str, float]]) -> dict[str, float]:
+            return {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
         trials.append(DockingTrial(len(trials) + 1, (h.start_ns - t0) / 1e9, pair,
                                    {m: math.degrees(v) for m, v in h.thetas.items()}, len(h.times),
                                    med(meas), med(pred)))

@@ -18,7 +18,8 @@ def to_base(pose: np.ndarray, pts: np.ndarray) -> np.ndarray:
     """Points (N,2) of a frame with pose (x [mm], y [mm], yaw [rad]) in the base frame."""
     x, y, yaw = pose
     c, s = math.cos(yaw), math.sin(yaw)
-    return pts @ np.array([[c, s], [-s, c]]) + np.array([x, y])
+    out: np.ndarray = pts @ np.array([[c, s], [-s, c]]) + np.array([x, y])  # numpy types `@` as Any
+    return out
 
 
 def edge_from_frame(pose: np.ndarray, sigma: float, tree_edge: int) -> tuple[np.ndarray, np.ndarray]:

@@ -3,12 +3,15 @@ from __future__ import annotations
 
 import csv
 import math
+from collections.abc import Sequence
 from pathlib import Path
 
 import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.typing import ColorType  # noqa: E402
 import numpy as np  # noqa: E402
 from rhomorph_kinematics.tree import KinematicTree  # noqa: E402
 
@@ -20,7 +23,7 @@ from .frames import Frame  # noqa: E402
 PAPER_RMSE_MM = (4.77, 14.96)
 
 
-def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> Path:
+def _write_csv(path: Path, header: list[str], rows: Sequence[Sequence[object]]) -> Path:
     with path.open("w", newline="", encoding="utf-8") as f:
         w = csv.writer(f)
         w.writerow(header)
@@ -28,8 +31,10 @@ def _write_csv(path: Path, header: list[str], rows: list[list[object]]) -> Path:
     return path
 
 
-def _outline(ax: plt.Axes, v: np.ndarray, **kw: object) -> None:
-    ax.fill(v[:, 0], v[:, 1], **kw)
+def _outline(ax: Axes, v: np.ndarray, facecolor: ColorType, edgecolor: ColorType, alpha: float,
+             linewidth: float) -> None:
+    """A module's outline (vertices `v`, mm) filled."""
+    ax.fill(v[:, 0], v[:, 1], facecolor=facecolor, edgecolor=edgecolor, alpha=alpha, linewidth=linewidth)
 
 
 def accuracy_outputs(res: AccuracyResult, out: Path) -> list[Path]:
