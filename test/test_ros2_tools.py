@@ -189,7 +189,11 @@ def test_param_set_fault_parameters(graph3: Graph, probe3: Probe) -> None:
 
     node = "/rhomorph/fake_hardware"
     retries: dict[int, int] = {}
-    sub = probe3.ros.node.create_subscription(
+    # Not destroyed afterwards: destroying an entity of the probe's node while its executor
+    # spins killed the spin thread now and then (rclpy 7.1: InvalidHandle while the executor
+    # added the subscription's event handlers to its wait set), and every later test of the
+    # module then saw a probe frozen in time. It lives as long as the probe.
+    probe3.ros.node.create_subscription(
         ModuleTelemetry, "/rhomorph/module_1/telemetry",
         lambda m: retries.__setitem__(0, m.link.retries + m.link.lost), 10)
     try:
@@ -202,7 +206,6 @@ def test_param_set_fault_parameters(graph3: Graph, probe3: Probe) -> None:
         assert "Setting parameter failed" in refused, refused
     finally:
         ros2(["param", "set", node, "loss_rate", "0.0"], check=False)
-        probe3.ros.node.destroy_subscription(sub)
     assert "Double value is: 0.0" in retry_ros2(["param", "get", node, "loss_rate"],
                                                 "Double value is")
 
