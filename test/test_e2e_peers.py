@@ -25,7 +25,7 @@ import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import IO
+from typing import IO, TYPE_CHECKING
 
 import pytest
 
@@ -33,6 +33,9 @@ from rhomorph_bringup import graph
 from rhomorph_bringup.supervisor import ros_args
 from ros_testing import ProcessGroup, RosTestNode, executable, wait_for
 from test_e2e_support import CONFIG_DIR, start_node
+
+if TYPE_CHECKING:
+    from diagnostic_msgs.msg import DiagnosticArray
 
 THREE = CONFIG_DIR / "three_module.yaml"
 SESSION_A, SESSION_B = 0x0A0A0A0A, 0x0B0B0B0B
@@ -71,8 +74,8 @@ class HardwareStatus:
         self.samples: list[dict[str, str]] = []
         node.node.create_subscription(DiagnosticArray, topics.FAKE_HARDWARE_STATUS, self._on, 10)
 
-    def _on(self, msg: object) -> None:
-        for s in msg.status:  # type: ignore[attr-defined]
+    def _on(self, msg: DiagnosticArray) -> None:
+        for s in msg.status:
             if s.name == "fake_hardware: gateway gw0":
                 with self._lock:
                     self.samples.append({kv.key: kv.value for kv in s.values})

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import logging
 import random
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 import pytest
@@ -132,8 +132,9 @@ def runners() -> Iterator[list[SimRunner]]:
         r.close()
 
 
-def _link(urls: object, expect: PeerExpectation, logger: logging.Logger) -> GatewayLink:
-    link = GatewayLink("gw0", urls, LinkConfig(backoff_initial_s=0.05, backoff_max_s=0.2),  # type: ignore[arg-type]
+def _link(urls: Sequence[str] | Callable[[], Sequence[str]], expect: PeerExpectation,
+          logger: logging.Logger) -> GatewayLink:
+    link = GatewayLink("gw0", urls, LinkConfig(backoff_initial_s=0.05, backoff_max_s=0.2),
                        logger=logger, peer=expect)
     link.start()
     return link
