@@ -139,6 +139,14 @@ def test_a_fleet_given_another_domains_ports_file_refuses_its_gateway_and_comman
     processes.start("fleet_a", [executable("rhomorph_driver", "fleet")] + ros_args(params), env=processes_env)
     port_b = json.loads(ports_b.read_text())["gw0"]
     _assert_untouched_while_refused(status, processes, "fleet_a", port_b)
+    # the control: a fleet that does hold B's token is B's own, connects, and B counts its
+    # commands (the zero above is a live counter, not a silent one)
+    processes.stop("fleet_a")
+    params = graph.parameters(graph.FLEET, THREE, True, ports_b, "", {}, SESSION_B)
+    processes.start("fleet_b", [executable("rhomorph_driver", "fleet")] + ros_args(params), env=processes_env)
+    wait_for(lambda: any(_commands(x) > 0 for x in status.since(0)), 60.0,
+             what="fake hardware B counting the commands of its own fleet")
+    assert _connects(processes, "fleet_b") == 1 and not _refusals(processes, "fleet_b")
 
 
 @pytest.mark.slow
