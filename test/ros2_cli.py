@@ -183,7 +183,8 @@ class Launch:
         return self.returncode
 
     def kill(self) -> None:
-        """Last resort at teardown: SIGKILL the group (nodes stay in it: launch does not setsid)."""
+        """Last resort at teardown: SIGKILL the group (nodes stay in it: launch does not setsid),
+        and remove the launch's own ports directory, which a killed launch cannot (bug 14.2)."""
         if self.proc.poll() is None:
             try:
                 os.killpg(self.proc.pid, signal.SIGKILL)
@@ -191,6 +192,9 @@ class Launch:
                 pass
             self.proc.wait(timeout=10.0)
         self._log.close()
+        m = re.search(r"gateway ports from (\S+)", self.text())
+        if m and Path(m.group(1)).parent.name.startswith("rhomorph_launch_"):
+            shutil.rmtree(Path(m.group(1)).parent, ignore_errors=True)
 
 
 def unclean_stop_lines(text: str) -> list[str]:

@@ -122,6 +122,7 @@ def test_sigint_stops_the_launch_cleanly(ros2_tools: Any, tmp_path: Path, whole_
         ports = launch_ports_file(launch.text())
         assert ports.exists(), ports
         assert_clean_stop(launch, whole_group=whole_group, nodes=4)
+        # before kill(), which would remove it for a killed launch
+        assert not ports.parent.exists(), f"{ports.parent} left behind by the launch"
     finally:
         launch.kill()
-    assert not ports.parent.exists(), f"{ports.parent} left behind by the launch"
