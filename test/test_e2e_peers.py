@@ -94,8 +94,11 @@ def _commands(sample: dict[str, str]) -> int:
     return int(sample["commands_received"]) + int(sample["rate_commands_received"])
 
 
-def _refusals(processes: ProcessGroup, name: str) -> list[str]:
-    return [ln for ln in processes.log_text(name).splitlines() if "refusing the peer" in ln]
+def _refusals(processes: ProcessGroup, name: str, port: str = "") -> list[str]:
+    """The fleet's refusal lines; with `port`, only those of that port (on a shared machine a
+    freed pty can be reused by another session's process at once, and refused too)."""
+    return [ln for ln in processes.log_text(name).splitlines()
+            if "refusing the peer" in ln and (not port or f" on {port}:" in ln)]
 
 
 def _connects(processes: ProcessGroup, name: str) -> int:
@@ -106,8 +109,8 @@ def _assert_untouched_while_refused(status: HardwareStatus, processes: ProcessGr
                                     port: str, connects_before: int = 0) -> None:
     """The fleet opened `port` and refused it, retrying with backoff; over the next 3 s of
     retries the fake hardware there never received a command."""
-    wait_for(lambda: _refusals(processes, fleet), 60.0, what=f"{fleet} refusing the wrong gateway")
-    line = _refusals(processes, fleet)[0]
+    wait_for(lambda: _refusals(processes, fleet, port), 60.0, what=f"{fleet} refusing the wrong gateway")
+    line = _refusals(processes, fleet, port)[0]
     assert "[ERROR]" in line and port in line, line
     assert f"session {SESSION_B:#010x}, not the expected gateway id 'gw0', session {SESSION_A:#010x}" in line
     assert "no command written" in line
@@ -119,7 +122,7 @@ def _assert_untouched_while_refused(status: HardwareStatus, processes: ProcessGr
     assert samples and all(_commands(s) == 0 for s in samples), samples[-1]
     # it was opened (a HELLO was sent for each retry), so the refusal is what kept it untouched
     assert _connects(processes, fleet) == connects_before
-    assert len(_refusals(processes, fleet)) == 1, "logged once, not at every retry"
+    assert len(_refusals(processes, fleet, port)) == 1, "logged once, not at every retry"
 
 
 @pytest.mark.slow

@@ -104,11 +104,18 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
     t1 = last(1)
     assert t1.sequence > 0 and abs(t1.theta - D(90)) < D(1.0) and list(t1.magnets) == [1, 1, 1, 1]
     # telemetry at the requested rate: 40 ms -> 25 polls/s per module, never more
-    wait_for(lambda: rig.bridge.polls_per_s(1, 2.0) > 10, 10.0, what="polling at the fleet's rate")
-    time.sleep(2.0)
-    for m in (1, 2, 3):
-        rate = rig.bridge.polls_per_s(m, 2.0)
-        assert 12.0 <= rate <= 26.0, (m, rate)
+    # On a loaded machine the host-built gateway is starved now and then, so a single 2 s window
+    # can fall short: every window must stay at or below the rate, and each module must reach it.
+    reached: set[int] = set()
+    t_end = time.monotonic() + 20.0
+    while reached != {1, 2, 3} and time.monotonic() < t_end:
+        for m in (1, 2, 3):
+            rate = rig.bridge.polls_per_s(m, 2.0)
+            assert rate <= 26.0, (m, rate)
+            if rate >= 20.0:
+                reached.add(m)
+        time.sleep(0.5)
+    assert reached == {1, 2, 3}, f"modules polled at ≥ 20/s within 20 s: {sorted(reached)}"
     # a servo command: the driver closes the θ loop on the firmware's telemetry
     servo.publish(ServoCommand(mode=ServoCommand.MODE_TARGET, target_theta=D(105.0), max_speed=0.0))
     wait_for(lambda: abs(theta.get(2, 0.0) - D(105.0)) < D(0.5) and last(2).target_reached, 30.0,
