@@ -132,3 +132,32 @@ def test_a_fleet_killed_and_restarted_mid_morph_tears_nothing_and_the_state_is_t
         Reconfigure.Result.ERROR_SEPARATION_FAILED), result.error_msg
     _still(probe, range(1, 4))
     _assert_truth(probe, result, state, range(1, 4))
+
+
+@pytest.mark.slow
+def test_with_fk_latches_an_outage_mid_morph_re_reads_the_connections_from_fk(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    """latch_source fk (a real fleet, no latch sensor): after a fault the re-read took fresh θ
+    but kept the model's connections. Paper (a) with the link unplugged for 3 s in the morph
+    (M2 past 100°): the planner aborts MODULE_SILENT, its holds are lost with the link, the
+    modules finish the morph on their last targets and M2.P1-M3.P0 latches. The connections
+    judged from FK of the fresh θ must say so: result = state file = ground truth."""
+    from rhomorph_msgs.action import Reconfigure
+
+    state = tmp_path / "state.yaml"
+    start_hardware(processes, THREE, tmp_path, {"servo_speed_counts_s": DEMO_SERVO})
+    start_planner(processes, THREE, state, max_speed=DEMO_PLANNER, latch_source="fk")
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    feedback: list = []
+    handle = probe.send(probe.goal(_pairs("three_module_pairs.yaml")), feedback)
+    wait_for(_when(feedback, 0, 1, 2, 100.0), 60.0, what="the morph past 100°")
+    set_sim_params(ros_node, unplug_s=3.0)
+    result = probe.result(handle, 120.0)
+    assert result.error_code == Reconfigure.Result.ERROR_MODULE_SILENT, result.error_msg
+    _still(probe, range(1, 4))
+    wait_for(lambda: probe.latches is not None and (2, 1, 3, 0) in probe.latches, 10.0,
+             what="the ground truth's new latch")
+    assert "re-read from FK of the measured θ: latched but not in the model: M2.P1–M3.P0" \
+        in result.error_msg, result.error_msg
+    _assert_truth(probe, result, state, range(1, 4))

@@ -24,6 +24,7 @@ from .algorithm import Plan, Planner, StepPlan, describe, edge_alignment
 from .errors import ErrorCode, ExecutionError
 from .fleet_io import (ExecutionResult, ExecutionSettings, Feedback, FleetIO, LatchConfirmation, LatchTopic, Magnet,
                        Phase, ThetaReading)
+from .measure import compare_reported, measure_configuration
 from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
 
 
@@ -417,21 +418,34 @@ class Executor:
 
     def _measured_config(self) -> Configuration:
         """After a stop: the real configuration, re-read (see `_await_fresh`): measured θ, and
-        the latch source's connections when there is one. Nothing sent yet: the model's."""
+        the connections from the latch source when there is one, else judged from FK of the
+        fresh θ and the reported magnets (`measure.measure_configuration`: a loop pulled apart
+        is torn, coincident powered edges are latched). Nothing sent yet: the model's."""
         if not self._commanded:
             return self._current
         self._await_fresh()
-        try:
-            config = self._current.with_thetas(self._measured_thetas())
-        except kerr.KinematicsError:
-            config = self._current
         latched = self.latches.reported()
-        if latched is not None and latched != config.connections:
+        try:
+            if latched is not None:
+                config = compare_reported(self._current.with_thetas(self._measured_thetas()),
+                                          latched).config
+            else:
+                ps = self.planner.settings
+                magnets = {m: tuple(v) for m in self._current.modules
+                           if (v := self.io.magnets(m)) is not None}
+                measured = measure_configuration(
+                    self._current, self._measured_thetas(), prefer=self._parents, magnets=magnets,
+                    apart_mm=self.settings.separation_mm, meet_mm=ps.contact_tol_mm,
+                    meet_deg=ps.contact_tol_deg)
+                if not measured.agrees:
+                    self.reread_note += f"; re-read from FK of the measured θ: {measured.describe()}"
+                config = measured.config
+        except kerr.KinematicsError:
             try:
-                config = Configuration(config.modules, latched, config.root, config.root_edge,
-                                       name=config.name, base_frame=config.base_frame).validate()
+                config = self._current.with_thetas(self._measured_thetas())
             except kerr.KinematicsError:
-                pass  # keep the planner's own view if the sensor's is not a valid fleet
+                config = self._current
+        self._parents = {m: c for m, c in self._parents.items() if c is None or c in config.connections}
         return config
 
     def _prefer(self, config: Configuration) -> dict[int, Connection]:

@@ -42,17 +42,24 @@ from .round_executor import RoundExecutor
 from .rounds import describe_rounds, plan_rounds
 from .search import CANCELED, FOUND, Search, SearchResult
 from .target import TargetShape
+from .measure import MeasuredConfiguration, compare_reported, measure_configuration
 from .persistence import load_configuration, save_configuration
 
 
 # a servo target the module's telemetry does not show after this long is published again [s]
 SERVO_RESEND_S = 0.25
+# a goal is refused for a mismatch between the model and the measured fleet only if it lasts
+# this long (a latch report or θ of the last goal's final motion may still be in flight) [s]
+STATE_SETTLE_S = 1.0
 
 PARAMS: tuple[ParamSpec, ...] = (
     # read at start (read-only): a goal's own limits come with the goal
     ParamSpec("fleet_file", "", "fleet configuration YAML the planner starts from (required)"),
     ParamSpec("state_file", "", "where the current configuration is persisted atomically; if it "
               "exists at start the planner resumes from it ('' = no persistence)"),
+    ParamSpec("discard_state", False, "ignore an existing state_file at start: begin from "
+              "fleet_file and overwrite it (after ERROR_STATE_MISMATCH, when the fleet was "
+              "restarted or rearranged)"),
     ParamSpec("max_speed", 0.5, "default θ speed limit of a morph [rad/s]", 0.01, 5.0),
     ParamSpec("max_speed_limit", 2.0, "largest max_speed a goal may ask for [rad/s]", 0.01, 10.0),
     ParamSpec("theta_tol_deg", 0.5, "θ convergence tolerance [deg]", 0.01, 10.0),
@@ -114,7 +121,12 @@ class PlannerNode(Node):
         fleet_file = str(self._p["fleet_file"])
         state_file = str(self._p["state_file"])
         self._state_file = Path(state_file) if state_file else None
-        if self._state_file is not None and self._state_file.exists():
+        discard = bool(self._p["discard_state"]) and self._state_file is not None \
+            and self._state_file.exists()
+        if discard and not fleet_file:
+            raise ParameterError("discard_state needs a fleet_file to start from")
+        if self._state_file is not None and self._state_file.exists() and not discard:
+            self._origin = f"state file {self._state_file}"
             self._config, self._parents = load_configuration(self._state_file)
             if fleet_file:
                 # a state file left by another fleet (a shared default path) must not be resumed
@@ -128,15 +140,18 @@ class PlannerNode(Node):
         else:
             if not fleet_file:
                 raise ParameterError("parameter fleet_file is required")
+            self._origin = f"fleet file {fleet_file}"
             self._config, self._parents = load_configuration(fleet_file)
-            self.get_logger().info(f"configuration from fleet file {fleet_file}")
+            self.get_logger().info(f"configuration from fleet file {fleet_file}"
+                                   + (f" (discard_state: {self._state_file} overwritten)" if discard else ""))
         self._planner = Planner(PlannerSettings(
             collision_samples=int(self._p["collision_samples"]),
             separation_mm=float(self._p["separation_mm"]),
             release_either_end=bool(self._p["release_either_end"])))
         self._tree_parents()
-        if self._state_file is not None and not self._state_file.exists():
+        if self._state_file is not None and (discard or not self._state_file.exists()):
             save_configuration(self._state_file, self._config, self._parents)  # from now on
+        self._fleet_checked = False  # the startup comparison with the measured fleet was logged
         slack_file = fleet_file or state_file
         try:
             slack_counts = load_slack_counts(slack_file)
@@ -291,7 +306,60 @@ class PlannerNode(Node):
                 self.get_logger().error(str(err))
         self._publish_configuration()
 
+    def _check_fleet_once(self) -> None:
+        """At start, once every module has been heard (and the latch source): say whether the
+        measured fleet matches the configuration the planner starts from (issue 14.3)."""
+        if self._fleet_checked or self._busy:
+            return
+        with self._lock:
+            config, parents = self._config, dict(self._parents)
+        measured = self._measure_fleet(config, parents, 0.0)
+        if measured is None:
+            return
+        self._fleet_checked = True
+        if measured.agrees:
+            self.get_logger().info(f"the measured fleet matches the configuration from {self._origin}")
+        else:
+            self.get_logger().warning(self._mismatch_message(measured, "goals are refused with "
+                                                             "ERROR_STATE_MISMATCH"))
+
+    def _mismatch_message(self, measured: MeasuredConfiguration, what: str) -> str:
+        return (f"the measured fleet does not match the configuration from {self._origin} "
+                f"({'the latch source' if self._latch_confirmation.reported() is not None else 'FK of the measured θ'}): "
+                f"{measured.describe()}; {what}. If the fleet was restarted or rearranged, restart "
+                "the planner with discard_state:=true (start from fleet_file) or fix the state file")
+
+    def _measure_fleet(self, config: Configuration, parents: Mapping[int, Connection | None],
+                       wait_s: float) -> MeasuredConfiguration | None:
+        """The fleet as measured now: fresh θ of every module (within silent_timeout_s) and the
+        latch source, waiting up to `wait_s` for them; None if they are not all there."""
+        deadline = time.monotonic() + wait_s
+        fresh_s = float(self._p["silent_timeout_s"])
+        while True:
+            now = time.monotonic()
+            with self._lock:
+                readings = {m: r for m, r in self._thetas.items() if now - r.stamp <= fresh_s}
+                magnets = {m: v for m, v in self._magnets.items() if m in config.modules}
+            if set(config.modules) <= set(readings) and self._latch_confirmation.ready():
+                break
+            if now >= deadline:
+                return None
+            time.sleep(0.05)
+        thetas = {m: readings[m].theta for m in config.modules}
+        reported = self._latch_confirmation.reported()
+        try:
+            if reported is not None:
+                return compare_reported(config, reported)
+            ps = self._planner.settings
+            return measure_configuration(config, thetas, prefer=parents, magnets=magnets,
+                                         apart_mm=self._exec_settings.separation_mm,
+                                         meet_mm=ps.contact_tol_mm, meet_deg=ps.contact_tol_deg)
+        except KinematicsError as err:
+            self.get_logger().warning(f"cannot judge the measured fleet: {err}")
+            return None
+
     def _publish_configuration(self) -> None:
+        self._check_fleet_once()
         with self._lock:
             config = self._config
         try:
@@ -424,6 +492,18 @@ class PlannerNode(Node):
                 raise PlanningError(f"max_speed {goal.max_speed} rad/s exceeds the limit "
                                     f"{self._p['max_speed_limit']} rad/s", None,
                                     ErrorCode.INVALID_GOAL)
+            # the persisted topology against the measured fleet, before anything is planned
+            # (a dry run judges what is measured now, a real goal waits for it; issue 14.3)
+            measured = self._measure_fleet(config, parents, 0.0 if goal.dry_run
+                                           else float(self._p["ready_timeout_s"]))
+            settle = time.monotonic() + STATE_SETTLE_S
+            while measured is not None and not measured.agrees and time.monotonic() < settle:
+                time.sleep(0.1)  # a latch report or θ in flight from the last goal: look again
+                measured = self._measure_fleet(config, parents, 0.0) or measured
+            if measured is not None and not measured.agrees:
+                self._fleet_checked = True
+                raise PlanningError(self._mismatch_message(measured, "nothing moved"), None,
+                                    ErrorCode.STATE_MISMATCH)
             target = conversions.target_from_goal(goal, float(self._p["planning_deadline_s"]),
                                                   float(self._p["planning_deadline_max_s"]))
             if target is not None:

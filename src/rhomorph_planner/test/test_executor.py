@@ -429,3 +429,53 @@ def test_a_required_latch_source_that_never_spoke_aborts_not_ready() -> None:
                       latches=LatchTopic(fleet.latched)).run(plan)
     assert result.code == ErrorCode.NOT_READY and "latch source" in result.message
     assert fleet.log == []
+
+
+class OutageFleet(SimFleet):
+    """A link outage from `t0` to `t1`: no telemetry, commands lost (nothing replayed after);
+    the modules go on towards their last targets, as real ones do."""
+
+    def __init__(self, thetas: dict[int, float], t0: float, t1: float) -> None:
+        super().__init__(thetas)
+        self.t0, self.t1 = t0, t1
+
+    def _down(self) -> bool:
+        return self.t0 <= self.t < self.t1
+
+    def sleep(self, seconds: float) -> None:
+        end = self.t + max(seconds, 1e-6)
+        while self.t < end:
+            super().sleep(self.dt)
+            if self._down():
+                for m in self.stamp:
+                    self.stamp[m] = min(self.stamp[m], self.t0)
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        if not self._down():
+            super().send_servo(module, target_theta, max_speed)
+
+    def send_hold(self, module: int) -> None:
+        if not self._down():
+            super().send_hold(module)
+
+    def send_magnets(self, module: int, edges: Sequence[Magnet]) -> None:
+        if not self._down():
+            super().send_magnets(module, edges)
+
+
+def test_after_an_outage_fk_only_re_reads_the_connections_from_fresh_theta() -> None:
+    """Issue 17 (rest): with latch_source fk the re-read after a fault took fresh θ but the
+    model's connections. An outage mid-morph: the modules finish the morph on their last
+    targets and M2.P1-M3.P0 closes (latches); the result must say so."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = OutageFleet(three().thetas(), t0=0.2, t1=4.0)
+    fleet.magnet_report_delay_s = 0.0
+    result = Executor(fleet, ExecutionSettings(max_speed=0.5, silent_timeout_s=0.2),
+                      latches=FkOnly()).run(plan)
+    assert result.code == ErrorCode.MODULE_SILENT, result.message
+    assert all(abs(fleet.th[m] - plan.steps[0].morph_targets[m]) < 1e-6 for m in (1, 2, 3))
+    assert result.configuration.connections == three().connections | {PAIR_A.connect}
+    assert "latched but not in the model: M2.P1–M3.P0" in result.message
+    assert fleet.releases() == []
+    # θ in the result: the fresh ones
+    assert result.configuration.modules[2].theta == pytest.approx(fleet.th[2])
