@@ -56,6 +56,9 @@ def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float
         # machine the simulator of 50-100 modules runs behind real time while a round moves
         # two dozen of them (comb_50 round 1 stopped 0.7° short of 120° at the 2.9 s deadline)
         spec.planner_params["deadline_margin_s"] = DEADLINE_MARGIN_S
+        # the same for the latch / release confirmations (comb_100 at a load of 14: "M40 did not
+        # report connector P3 released within 2.0 s" in the sequential run)
+        spec.planner_params["latch_timeout_s"] = DEADLINE_MARGIN_S
         spec.fleet_params["telemetry_period_ms"] = TELEMETRY_MS
         with Supervisor(spec) as sup:
             client = ReconfigureClient("rhomorph_bench_parallel")
@@ -70,8 +73,13 @@ def _execute(fleet: Path, module_ids: list[int], goal: object, timeout: float
                 warn = [ln for name in ("planner", "fleet", "fake_hardware")
                         for ln in sup.log_tail(name, 200000).splitlines() if "WARN" in ln or "ERROR" in ln]
                 return None, f"FAILED: {o.result.error_msg}; " + " | ".join(warn[-4:])
-    rounds = next((ln.split("rounds: ")[1] for ln in log.splitlines() if "rounds: " in ln), "")
-    return o.wall_s, f"{o.result.steps_executed} steps, {o.result.rounds_executed} rounds {rounds}"
+    lines = log.splitlines()
+    rounds = next((ln.split("rounds: ")[1] for ln in lines if "rounds: " in ln), "")
+    # where the wall went, from the planner's own log: the dry run in the node, each round
+    dry = next((ln.split("(")[-1].split(")")[0] for ln in lines if "dry run: " in ln), "?")
+    times = next((ln.split("round times: ")[1] for ln in lines if "round times: " in ln), "?")
+    return o.wall_s, (f"{o.result.steps_executed} steps, {o.result.rounds_executed} rounds; dry run "
+                      f"{dry}; round times {times}; {rounds}")
 
 
 def main() -> int:
