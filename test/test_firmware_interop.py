@@ -104,6 +104,8 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
     t1 = last(1)
     assert t1.sequence > 0 and abs(t1.theta - D(90)) < D(1.0) and list(t1.magnets) == [1, 1, 1, 1]
     # telemetry at the requested rate: 40 ms -> 25 polls/s per module, never more
+    wait_for(lambda: rig.bridge.polls_per_s(1, 2.0) > 10, 10.0, what="polling at the fleet's rate")
+    time.sleep(2.0)  # the windows below start after the fleet's TELEMETRY_RATE took effect
     # On a loaded machine the host-built gateway is starved now and then, so a single 2 s window
     # can fall short: every window must stay at or below the rate, and each module must reach it.
     reached: set[int] = set()
