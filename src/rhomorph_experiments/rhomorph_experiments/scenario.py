@@ -39,6 +39,8 @@ RECORD_REGEX = r"^/rhomorph/|^/diagnostics$"
 class FleetClient:
     """rclpy node sending servo/magnet commands and watching telemetry and latches (own context)."""
 
+    RESEND_S = 0.25     # a command the telemetry does not show yet is published again after this
+
     def __init__(self, modules: list[int]) -> None:
         """Create the node and spin it in a thread."""
         from rhomorph_common.background import BackgroundNode
@@ -52,6 +54,8 @@ class FleetClient:
         qos, latched = SENSOR_QOS, LATCHED_QOS
         self.modules = modules
         self.published: dict[str, int] = {}
+        self.resent = 0                          # commands published again (resend_*_unshown)
+        self._sent_at: dict[int, float] = {}     # module -> when its current command last went out
         self._lock = threading.Lock()
         self.telemetry: dict[int, Any] = {}
         # (receive time [s, monotonic], θ [rad]) per module, for the steadiness check
@@ -88,27 +92,74 @@ class FleetClient:
         with self._lock:
             self.latches = {(c.module_a, c.edge_a, c.module_b, c.edge_b) for c in msg.connections}
 
-    def wait(self, pred: Callable[[], object], timeout_s: float, what: str, procs: ProcessGroup) -> None:
-        """Poll `pred` until true; ScenarioError after `timeout_s` or if a process died."""
+    def wait(self, pred: Callable[[], object], timeout_s: float, what: str, procs: ProcessGroup,
+             tick: Callable[[], object] | None = None) -> None:
+        """Poll `pred` until true (calling `tick` between polls); ScenarioError after `timeout_s`
+        or if a process died."""
         deadline = time.monotonic() + timeout_s
         while not pred():
             procs.check_alive()
             if time.monotonic() > deadline:
                 raise ScenarioError(f"timed out after {timeout_s:.0f} s waiting for {what}")
+            if tick is not None:
+                tick()
             time.sleep(0.02)
+
+    def subscribers_missing(self, count: int) -> list[str]:
+        """The command topics whose publisher has matched fewer than `count` subscriptions."""
+        pubs = [*self.servo.values(), *self.magnet.values()]
+        return [p.topic_name for p in pubs if p.get_subscription_count() < count]
+
+    def wait_subscribed(self, count: int, timeout_s: float, procs: ProcessGroup) -> None:
+        """Wait until every command publisher has matched `count` subscriptions (driver, recorder).
+
+        Telemetry flowing from a driver says the client matched the driver's publisher, not that
+        the client's command publisher matched the driver's subscription: a volatile sample
+        published before that is never delivered (a CI run lost the first swing's targets so and
+        timed out after 39 s with no module moving)."""
+        self.wait(lambda: not self.subscribers_missing(count), timeout_s,
+                  f"{count} subscriptions on every command topic (missing: {self.subscribers_missing(count)})",
+                  procs)
+
+    def _servo_msg(self, rad: float, speed_deg_s: float) -> Any:
+        msg = self._ServoCommand()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        msg.target_theta = rad
+        msg.max_speed = math.radians(speed_deg_s)
+        return msg
 
     def send_thetas(self, thetas_deg: dict[int, float], speed_deg_s: float = 0.0) -> dict[int, float]:
         """Publish θ targets (deg in, rad on the topic); returns the targets in rad."""
         targets = {}
         for m, deg in thetas_deg.items():
-            msg = self._ServoCommand()
-            msg.header.stamp = self.node.get_clock().now().to_msg()
-            msg.target_theta = math.radians(deg)
-            msg.max_speed = math.radians(speed_deg_s)
+            msg = self._servo_msg(math.radians(deg), speed_deg_s)
             self.servo[m].publish(msg)
             self._count(self.servo[m].topic_name)
             targets[m] = msg.target_theta
+        self._sent_at = dict.fromkeys(targets, time.monotonic())
         return targets
+
+    def resend_unshown(self, targets: dict[int, float], speed_deg_s: float) -> list[int]:
+        """Publish a target again to each module whose telemetry does not show it yet, at most
+        every RESEND_S; returns the modules re-sent to.
+
+        A target is absolute and still the latest one, so sending it again is idempotent and
+        never stale; it covers a sample lost while the driver's subscription had not yet matched
+        this publisher (reliable delivery then waits for a heartbeat, seconds under load)."""
+        now = time.monotonic()
+        again = []
+        with self._lock:
+            shown = {m: (tel := self.telemetry.get(m)) is not None and abs(tel.target_theta - tgt) < 1e-6
+                     for m, tgt in targets.items()}
+        for m, tgt in targets.items():
+            if shown[m] or now - self._sent_at.get(m, 0.0) < self.RESEND_S:
+                continue
+            self.servo[m].publish(self._servo_msg(tgt, speed_deg_s))
+            self._count(self.servo[m].topic_name)
+            self._sent_at[m] = now
+            again.append(m)
+        self.resent += len(again)
+        return again
 
     def reached(self, targets: dict[int, float]) -> bool:
         """Every module reports the given target and that it reached it."""
@@ -122,14 +173,31 @@ class FleetClient:
     def send_magnets(self, magnets: dict[int, dict[int, str]]) -> None:
         """Publish HOLD/RELEASE for the named physical edges (others KEEP)."""
         for m, edges in magnets.items():
-            msg = self._MagnetCommand()
-            msg.header.stamp = self.node.get_clock().now().to_msg()
-            arr = [self._MagnetCommand.KEEP] * 4
-            for e, state in edges.items():
-                arr[e] = self._MagnetCommand.HOLD if state == "hold" else self._MagnetCommand.RELEASE
-            msg.edges = arr
-            self.magnet[m].publish(msg)
-            self._count(self.magnet[m].topic_name)
+            self._send_magnet(m, edges)
+        self._sent_at = dict.fromkeys(magnets, time.monotonic())
+
+    def _send_magnet(self, m: int, edges: dict[int, str]) -> None:
+        msg = self._MagnetCommand()
+        msg.header.stamp = self.node.get_clock().now().to_msg()
+        arr = [self._MagnetCommand.KEEP] * 4
+        for e, state in edges.items():
+            arr[e] = self._MagnetCommand.HOLD if state == "hold" else self._MagnetCommand.RELEASE
+        msg.edges = arr
+        self.magnet[m].publish(msg)
+        self._count(self.magnet[m].topic_name)
+
+    def resend_magnets_unshown(self, magnets: dict[int, dict[int, str]]) -> list[int]:
+        """Like `resend_unshown` for magnet commands (HOLD/RELEASE of named edges is idempotent)."""
+        now = time.monotonic()
+        again = []
+        for m, edges in magnets.items():
+            if self.magnets_are({m: edges}) or now - self._sent_at.get(m, 0.0) < self.RESEND_S:
+                continue
+            self._send_magnet(m, edges)
+            self._sent_at[m] = now
+            again.append(m)
+        self.resent += len(again)
+        return again
 
     def _count(self, topic: str) -> None:
         self.published[topic] = self.published.get(topic, 0) + 1
@@ -164,11 +232,15 @@ def run_steps(client: FleetClient, steps: list[Step], procs: ProcessGroup, log: 
         if st.kind == "theta":
             targets = client.send_thetas(st.thetas, st.speed_deg_s)
             span = max(abs(math.degrees(t)) for t in targets.values())
+            speed = st.speed_deg_s
             client.wait(lambda: client.reached(targets), 30.0 + span / max(st.speed_deg_s, 10.0),
-                        f"θ targets {st.thetas} (deg)", procs)
+                        f"θ targets {st.thetas} (deg)", procs,
+                        tick=lambda: client.resend_unshown(targets, speed))
         elif st.kind == "magnet":
             client.send_magnets(st.magnets)
-            client.wait(lambda: client.magnets_are(st.magnets), 10.0, f"magnets {st.magnets}", procs)
+            magnets = st.magnets
+            client.wait(lambda: client.magnets_are(magnets), 10.0, f"magnets {st.magnets}", procs,
+                        tick=lambda: client.resend_magnets_unshown(magnets))
         elif st.kind == "hold":
             # "Reached" is the driver's tolerance; a module still settles around its target for
             # a while after it (most after a reversal, which takes up the cable slack), longer on a
@@ -217,7 +289,11 @@ def run_one(name: str, fleet: dict, steps: list[Step], out: Path, noise_mm: floa
                     "the recorder to subscribe to telemetry and ground truth", procs)
         client.wait(lambda: len(client.telemetry) == len(modules) and client.latches is not None, 30.0,
                     "telemetry from every module", procs)
+        client.wait_subscribed(2, 30.0, procs)      # the module's driver and the recorder
         run_steps(client, steps, procs, log)
+        if client.resent:
+            log(f"{name}: {client.resent} command(s) published again: their telemetry did not show them "
+                f"within {client.RESEND_S} s")
         # the commands this run published, for a count-for-count check against the bag
         (run_dir / "published.json").write_text(json.dumps(client.published, indent=1, sort_keys=True))
         time.sleep(0.5)   # let the last commands reach the recorder
