@@ -9,14 +9,14 @@ import shutil
 import socket
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
 from rhomorph_bringup.processes import ProcessGroup
 
 __all__ = ["INSTALL", "WORKSPACE", "ProcessGroup", "RosTestNode", "executable", "free_tcp_port", "have",
-           "python", "wait_for"]
+           "python", "wait_for", "wait_subscribed"]
 
 WORKSPACE = Path(__file__).resolve().parent.parent
 INSTALL = WORKSPACE / "install"
@@ -33,6 +33,18 @@ def wait_for(predicate: Callable[[], Any], timeout: float, interval: float = 0.0
         if time.monotonic() > deadline:
             raise TimeoutError(f"timed out after {timeout:.1f} s waiting for {what}")
         time.sleep(interval)
+
+
+def wait_subscribed(publishers: Iterable[Any], count: int = 1, timeout: float = 20.0) -> None:
+    """Wait until every publisher has matched `count` subscriptions.
+
+    Telemetry arriving from a driver says this node matched the driver's publisher, not that a
+    command publisher matched the driver's subscription; a volatile sample published before
+    that is lost (a CI run lost a scenario's first command so)."""
+    pubs = list(publishers)
+    wait_for(lambda: all(p.get_subscription_count() >= count for p in pubs), timeout,
+             what=f"{count} subscription(s) on "
+                  f"{[p.topic_name for p in pubs if p.get_subscription_count() < count]}")
 
 
 def free_tcp_port() -> int:

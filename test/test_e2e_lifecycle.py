@@ -17,7 +17,7 @@ from typing import Any
 
 import pytest
 
-from ros_testing import ProcessGroup, RosTestNode, executable, free_tcp_port, wait_for
+from ros_testing import ProcessGroup, RosTestNode, executable, free_tcp_port, wait_for, wait_subscribed
 
 DATA = Path(__file__).resolve().parent.parent / "src" / "rhomorph_driver" / "test" / "data"
 L_FLEET = DATA / "l_three.yaml"
@@ -132,6 +132,7 @@ def test_driver_transitions_open_publish_stop_resume_and_close(managed_driver: L
     assert lc.change("activate")
     assert lc.state() == "active"
     lc.flowing(2)
+    wait_subscribed([lc.servo[2]])
     lc.servo[2].publish(ServoCommand(target_theta=math.radians(100.0)))
     wait_for(lambda: float(lc.sim_value("fake_hardware: module 2", "theta") or "nan") > math.radians(99.0),
              30.0, what="module 2 moving to 100°")

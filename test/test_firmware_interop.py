@@ -21,7 +21,7 @@ from typing import Any
 import pytest
 import yaml
 
-from ros_testing import WORKSPACE, ProcessGroup, RosTestNode, executable, wait_for
+from ros_testing import WORKSPACE, ProcessGroup, RosTestNode, executable, wait_for, wait_subscribed
 from test_e2e_support import CONFIG_DIR, Probe, cells, connections, start_planner
 
 sys.path.insert(0, str(WORKSPACE / "firmware" / "host"))
@@ -98,6 +98,7 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
 
     # connect: HELLO from the firmware, then telemetry of every module
     wait_for(lambda: all(last(m) is not None for m in (1, 2, 3)), 30.0, what="telemetry of modules 1-3")
+    wait_subscribed([servo, magnet])
     assert "firmware RMGW1.1" in processes.log_text("fleet")
     assert "reset, HELLO sent" in processes.log_text("gateway_host")
     # the sequence numbers come from the module firmware; the θ from its AS5600 counts
@@ -148,6 +149,7 @@ def test_fleet_driver_over_the_firmware_gateway(rig_factory: Any, processes: Pro
     magnet.publish(MagnetCommand(edges=[2, 0, 0, 0]))
     wait_for(lambda: rig.fw(3).coils == 0b0001, 10.0, what="P0 of module 3 released")
     servo3 = node.create_publisher(ServoCommand, "/rhomorph/module_3/servo_command", 10)
+    wait_subscribed([servo3])
     servo3.publish(ServoCommand(mode=ServoCommand.MODE_TARGET, target_theta=D(130.0), max_speed=0.3))
     wait_for(lambda: rig.sim(3).theta > D(92.0), 20.0, what="module 3 moving")
     rig.bridge.modules[3].online = False

@@ -19,7 +19,7 @@ from rcl_interfaces.msg import ParameterType, ParameterValue
 from rcl_interfaces.srv import SetParameters
 
 from rhomorph_msgs.msg import FleetConfiguration, MagnetCommand, ModuleTelemetry, ServoCommand
-from ros_testing import ProcessGroup, RosTestNode, executable, free_tcp_port, wait_for
+from ros_testing import ProcessGroup, RosTestNode, executable, free_tcp_port, wait_for, wait_subscribed
 
 DATA = Path(__file__).parent / "data"
 L_FLEET = DATA / "l_three.yaml"
@@ -95,6 +95,7 @@ class Rig:
                      what=f"telemetry from modules {modules}")
         except TimeoutError as err:
             raise TimeoutError(f"{err} (got {[len(self.tel[m]) for m in modules]})") from None
+        wait_subscribed([p for m in modules for p in (self.servo[m], self.magnet[m])], timeout=timeout)
 
     # ---------------------------------------------------------------- views
     def true_theta(self, m: int) -> float:
