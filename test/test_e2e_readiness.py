@@ -9,6 +9,7 @@ with zero commands.
 """
 from __future__ import annotations
 
+import re
 import time
 from pathlib import Path
 
@@ -70,7 +71,13 @@ def test_a_goal_before_the_first_telemetry_waits_for_it_and_a_silent_module_is_n
     result = probe.run(back, timeout=60.0)
     assert result.error_code == Reconfigure.Result.ERROR_NOT_READY, result.error_msg
     assert result.error_msg.startswith("not ready: no telemetry from M2 yet"), result.error_msg
-    assert time.monotonic() - t0 >= READY_S - 0.5
+    elapsed = time.monotonic() - t0
+    assert elapsed >= READY_S - 0.5
+    # one readiness budget per goal: the fleet measurement's wait and the executor's add up to
+    # ready_timeout_s, not twice it (it took 2 x READY_S + 0.4 s before; the slack is for load)
+    assert elapsed < 2 * READY_S - 2.0, elapsed
+    waited = re.search(r"\(waited ([0-9.]+) s\)", result.error_msg)
+    assert waited and READY_S - 0.1 <= float(waited.group(1)) < READY_S + 2.0, result.error_msg
     assert result.steps_executed == 0
     assert connections(result.final_configuration) == A_FINAL
     from test_e2e_support import settle

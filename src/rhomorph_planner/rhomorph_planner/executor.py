@@ -323,7 +323,7 @@ class Executor:
                     what.append("no driver subscribed to the commands of "
                                 + ", ".join(f"M{m}" for m in unmatched) + " yet")
                 raise ExecutionError(f"not ready: {'; '.join(what)} (waited "
-                                     f"{s.ready_timeout_s:.1f} s); nothing moved", 0,
+                                     f"{s.ready_waited_s + now - t0:.1f} s); nothing moved", 0,
                                      ErrorCode.NOT_READY)
             self._check_cancel(0, Phase.MORPH)
             self.io.wait_update(s.poll_s)

@@ -157,6 +157,9 @@ class ExecutionSettings:
     # right after bringup may come before the planner's subscriptions are matched (DDS
     # discovery takes seconds on a loaded machine), which is not a module gone silent
     ready_timeout_s: float = 15.0
+    # of ready_timeout_s, how much the caller already waited for the same readiness before
+    # handing over (the planner node measures the fleet first): reported in NOT_READY's message
+    ready_waited_s: float = 0.0
     # after a fault or a cancel, before the result and the state file: wait this long for
     # telemetry of every module newer than the stop, with the modules standing still for
     # `still_s` (θ within theta_tol), then read the configuration from it and the latch source

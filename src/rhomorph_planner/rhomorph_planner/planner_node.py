@@ -7,6 +7,8 @@ anything moves when the model says no (a ROS goal rejection cannot carry a reaso
 """
 from __future__ import annotations
 
+import dataclasses
+
 import math
 import threading
 import time
@@ -48,6 +50,9 @@ from .persistence import load_configuration, save_configuration
 
 # a servo target the module's telemetry does not show after this long is published again [s]
 SERVO_RESEND_S = 0.25
+# the executor's own readiness wait never drops below this, so a goal whose fleet measurement
+# used the whole budget still sees a telemetry period or two before NOT_READY
+READY_FLOOR_S = 0.5
 # a goal is refused for a mismatch between the model and the measured fleet only if it lasts
 # this long (a latch report or θ of the last goal's final motion may still be in flight) [s]
 STATE_SETTLE_S = 1.0
@@ -494,8 +499,10 @@ class PlannerNode(Node):
                                     ErrorCode.INVALID_GOAL)
             # the persisted topology against the measured fleet, before anything is planned
             # (a dry run judges what is measured now, a real goal waits for it; issue 14.3)
+            ready_t0 = time.monotonic()
             measured = self._measure_fleet(config, parents, 0.0 if goal.dry_run
                                            else float(self._p["ready_timeout_s"]))
+            ready_waited = time.monotonic() - ready_t0
             settle = time.monotonic() + STATE_SETTLE_S
             while measured is not None and not measured.agrees and time.monotonic() < settle:
                 time.sleep(0.1)  # a latch report or θ in flight from the last goal: look again
@@ -548,7 +555,12 @@ class PlannerNode(Node):
             # a cancel, or the node shutting down (SIGINT) mid-goal: stop safely either way
             return bool(goal_handle.is_cancel_requested) or not self.context.ok()
 
-        result = RoundExecutor(self, self._exec_settings, self._planner, self._wind_dir,
+        # One readiness budget per goal: what the fleet measurement above already waited for a
+        # silent module counts (else NOT_READY came after twice ready_timeout_s)
+        budget = self._exec_settings.ready_timeout_s
+        settings = dataclasses.replace(self._exec_settings, ready_waited_s=min(ready_waited, budget),
+                                       ready_timeout_s=max(READY_FLOOR_S, budget - ready_waited))
+        result = RoundExecutor(self, settings, self._planner, self._wind_dir,
                                self._latch_confirmation).run_rounds(
             plan, max_speed=goal.max_speed, on_feedback=on_feedback,
             cancel_requested=stop_requested, on_configuration=self._set_configuration)
