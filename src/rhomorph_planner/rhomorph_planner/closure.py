@@ -187,6 +187,34 @@ def chain_pose_array(signature: Signature, thetas: FloatArray) -> tuple[ComplexA
     return u, z
 
 
+# exit edge o of a module entered through edge 0, w = e^{iθ}: direction α_o + β_o·w,
+# midpoint a·(γ_o + δ_o·w) (`_edge`: 1, 0 | w, a(1 + w) | −1, 2a·w | −w, a(w − 1))
+_ALPHA = np.array([1.0, 0.0, -1.0, 0.0])
+_BETA = np.array([0.0, 1.0, 0.0, -1.0])
+_GAMMA = np.array([0.0, 1.0, 0.0, -1.0])
+_DELTA = np.array([0.0, 1.0, 2.0, 1.0])
+
+
+def _canonical_pose_array(outs: Sequence[int], thetas: FloatArray
+                          ) -> tuple[ComplexArray, ComplexArray]:
+    """`chain_pose_array` of a canonical chain (every module entered through its edge 0, exit
+    edges `outs`), in a handful of numpy operations for the whole batch instead of a dozen per
+    module.
+
+    Entered through edge 0 (direction 1, midpoint 0: the module frame is the entry edge's
+    frame), module j's exit edge has direction e_j and midpoint m_j (table above). The next
+    module is mated face to face, so its frame is the exit edge's frame turned by π: with
+    R_0 = 1 and R_{j+1} = −R_j·e_j, the far edge's midpoint is Σ_j R_j·m_j and its direction
+    R_{k−1}·e_{k−1} = −R_k."""
+    o = np.asarray(outs, dtype=np.intp)
+    w = np.exp(1j * thetas)                                   # (N, k)
+    e = _ALPHA[o] + _BETA[o] * w
+    m = (A_MM * _GAMMA[o]) + (A_MM * _DELTA[o]) * w
+    r = np.cumprod(-e, axis=1)                                # R_1 .. R_k
+    r_prev = r * -np.conj(e)                                  # R_0 .. R_{k−1} (|e| = 1)
+    return -r[:, -1], (r_prev * m).sum(axis=1)
+
+
 def can_close(signature: Signature, tol_mm: float, tol_deg: float,
               max_boxes: int = MAX_BOXES) -> bool:
     """False only if no θ ∈ [THETA_MIN, THETA_MAX]^k brings the chain's end edges within
@@ -203,13 +231,16 @@ def can_close(signature: Signature, tol_mm: float, tol_deg: float,
     lo = np.full((1, k), THETA_MIN - _BOX_SLACK)
     hi = np.full((1, k), THETA_MAX + _BOX_SLACK)
     boxes = 0
+    fast = all(inn == 0 for inn, _ in signature)  # canonical (closure.canonical): closed form
+    outs = [out for _, out in signature]
     while lo.shape[0]:
         boxes += lo.shape[0]
         if boxes > max_boxes or lo.shape[0] > MAX_LIVE:
             return True  # undecided: keep the candidate
         c = (lo + hi) / 2.0
         h = (hi - lo) / 2.0
-        u, z = chain_pose_array(signature, c)
+        u, z = (_canonical_pose_array(outs, c) if fast
+                else chain_pose_array(signature, c))
         # deviation from antiparallel, π − angle(u): linear in θ with slopes ±1 / 0
         dev = math.pi - np.angle(u)
         spread = h @ slope

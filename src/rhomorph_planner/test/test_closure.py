@@ -79,6 +79,19 @@ def test_chain_model_is_the_kinematic_trees_geometry() -> None:
     assert checked > 150
 
 
+def test_closed_form_of_a_canonical_chain_is_the_chain_model() -> None:
+    # can_close evaluates canonical chains (every entry edge 0) by closure._canonical_pose_array;
+    # it must be chain_pose_array's pose for every exit-edge sequence, at random θ in the box
+    rng = np.random.default_rng(5)
+    for k in range(1, 6):
+        for outs in itertools.product(range(4), repeat=k):
+            sig = tuple((0, o) for o in outs)
+            th = rng.uniform(THETA_MIN, THETA_MAX, (7, k))
+            u, z = chain_pose_array(sig, th)
+            fu, fz = closure._canonical_pose_array(outs, th)
+            assert np.max(np.abs(fu - u)) < 1e-12 and np.max(np.abs(fz - z)) < 1e-9, sig
+
+
 def test_canonical_signature_is_the_same_chain() -> None:
     rng = random.Random(3)
     for _ in range(150):
