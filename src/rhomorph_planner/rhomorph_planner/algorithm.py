@@ -242,15 +242,7 @@ class Planner:
                                 index, ErrorCode.TORQUE_INSUFFICIENT) from err
 
         # DetermineChild / AssignNewParent / UpdateInform / RebuildConns.
-        new_parents = dict(tree_parents(tree_c))
-        new_parent: int | None = None
-        if child is not None:
-            new_parent, conn = self.assign_new_parent(tree_c, released, child, pair.disconnect)
-            new_parents[child] = conn
-            if conn is None:  # no neighbour qualifies: let RebuildConns re-hang the whole subtree
-                for m in tree_c.order:
-                    if child in tree_c.path_to_root(m):
-                        new_parents[m] = None
+        new_parents, new_parent = self._new_parents(tree_c, released, child, pair.disconnect)
         tree_r = self.rebuild(released, new_parents)
         sigma_before = tree_c.forward(goal_thetas).sigma
         sigma_after = tree_r.forward(goal_thetas).sigma
@@ -266,14 +258,7 @@ class Planner:
                          allowed=None, capture=True)
         back_config = released.with_thetas(back_thetas)
         self._check_separated(index, back_config, tree_r, pair.disconnect)
-        # Normally-on magnets capture free edges that meet: the model latches them too.
-        auto = tuple(c for c in contacts.find_contacts(
-            back_config, tree_r.forward(back_thetas), self.settings.contact_tol_mm,
-            self.settings.contact_tol_deg) if c != pair.disconnect)
-        for c in auto:
-            back_config = back_config.connect(c)
-        if auto:
-            tree_r = self.rebuild(back_config, tree_parents(tree_r))
+        auto, back_config, tree_r = self._auto_latch(back_config, tree_r, pair.disconnect)
         after = self._with_cells(back_config, tree_r)
         return StepPlan(
             index=index, pair=pair, before=config, morph_targets=dict(targets),
@@ -283,7 +268,63 @@ class Planner:
             sigma_before=dict(sigma_before), sigma_after=dict(sigma_after),
             back_targets=back, auto_latched=auto, after=after, parents=tree_parents(tree_r))
 
+    def predict_lattice_step(self, config: Configuration, parents: Mapping[int, Connection | None],
+                             pair: Pair) -> tuple[Configuration, dict[int, Connection | None]] | None:
+        """The state `morphpivoting` ends in if it accepts `pair` from a lattice state, without
+        the morph: (after, parents), or None where its topology alone refuses it (the release
+        splits the structure, or the released edges still meet after the morph back).
+
+        From a lattice state every θ the morph changes is restored to 90° (every other θ never
+        changed), so the state at the end depends only on the connections: this runs the very
+        steps of `morphpivoting` that build it (Connect, Disconnect, DetermineChild,
+        AssignNewParent, RebuildConns, the separation check, the auto-latching, the cells from
+        FK) at the start θ, and skips the morph IK, the range, path, alignment and torque checks,
+        which can only refuse. It proves nothing: a search that uses it proves its plan with
+        `morphpivoting` (tests: the prediction is the dry run's state for every accepted move)."""
+        tree = self._build(config, parents)
+        connected = config.connect(pair.connect)
+        released = connected.disconnect(pair.disconnect)
+        if not released.is_connected():
+            return None
+        tree_c = self._build(connected, tree_parents(tree))
+        child = self.determine_child(tree_c, pair.disconnect)
+        new_parents, _ = self._new_parents(tree_c, released, child, pair.disconnect)
+        tree_r = self.rebuild(released, new_parents)
+        try:
+            self._check_separated(0, released, tree_r, pair.disconnect)
+        except PlanningError:
+            return None
+        _, back_config, tree_r = self._auto_latch(released, tree_r, pair.disconnect)
+        return self._with_cells(back_config, tree_r), tree_parents(tree_r)
+
     # ----------------------------------------------------------------- tree updates
+    def _new_parents(self, tree_c: KinematicTree, released: Configuration, child: int | None,
+                     disconnect: Connection) -> tuple[dict[int, Connection | None], int | None]:
+        """AssignNewParent / UpdateInform: the parents RebuildConns starts from, and the new
+        parent of the child (None if the release cut a loop or no neighbour qualifies)."""
+        new_parents = dict(tree_parents(tree_c))
+        new_parent: int | None = None
+        if child is not None:
+            new_parent, conn = self.assign_new_parent(tree_c, released, child, disconnect)
+            new_parents[child] = conn
+            if conn is None:  # no neighbour qualifies: let RebuildConns re-hang the whole subtree
+                for m in tree_c.order:
+                    if child in tree_c.path_to_root(m):
+                        new_parents[m] = None
+        return new_parents, new_parent
+
+    def _auto_latch(self, back_config: Configuration, tree_r: KinematicTree, disconnect: Connection,
+                    ) -> tuple[tuple[Connection, ...], Configuration, KinematicTree]:
+        """Normally-on magnets capture free edges that meet: the model latches them too."""
+        auto = tuple(c for c in contacts.find_contacts(
+            back_config, tree_r.forward(back_config.thetas()), self.settings.contact_tol_mm,
+            self.settings.contact_tol_deg) if c != disconnect)
+        for c in auto:
+            back_config = back_config.connect(c)
+        if auto:
+            tree_r = self.rebuild(back_config, tree_parents(tree_r))
+        return auto, back_config, tree_r
+
     @staticmethod
     def determine_child(tree: KinematicTree, disconnect: Connection) -> int | None:
         """DetermineChild: the module whose tree parent link is released (None: a cut link)."""

@@ -98,6 +98,8 @@ class MoveStats:
     ik_solved: int = 0           # IK runs (cache misses)
     ik_cached: int = 0           # IK answers taken from the cache
     accepted: int = 0            # moves the dry run accepted
+    proofs_refused: int = 0      # lazy search: moves of a candidate plan the dry run refused
+    predicted: int = 0           # lazy search: successor states predicted without a dry run
 
     def as_dict(self) -> dict[str, int]:
         """The counters as a plain dict."""
@@ -317,13 +319,16 @@ class MoveGenerator:
 
     # ------------------------------------------------------------------ candidates
     def candidates(self, config: Configuration, tree: KinematicTree,
-                   landing: Callable[[dict[int, Cell]], bool] | None = None) -> list[Pair]:
+                   landing: Callable[[dict[int, Cell]], bool] | None = None,
+                   defer_closure: bool = False) -> list[Pair]:
         """(connect, disconnect) pairs that pass the lattice-level necessary conditions.
 
         On a configuration that is not on the lattice (θ ≠ 90° somewhere) only the graph
         conditions apply (every free edge pair × every bridge between them). `landing`, when
         given, keeps only the pairs whose predicted cells it accepts (the goal test of the
-        search's last layer), before the dearer closure proof."""
+        search's last layer), before the dearer closure proof. `defer_closure` leaves the
+        closure proof out and records each pair's chain signature instead (`signature`), for a
+        caller that runs `closes` only on the pairs it is about to use."""
         on_lattice = lattice_state(config)
         latched = {end for c in config.connections for end in c.ends()}
         free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
@@ -338,6 +343,7 @@ class MoveGenerator:
         bridge_set = {frozenset(b) for b in nx.bridges(graph)} - multi
         out: list[Pair] = []
         self._predictions: dict[Pair, dict[int, tuple[tuple[int, int], int]]] = {}
+        self._signatures: dict[Pair, Signature] = {}
         subtrees: dict[int, set[int]] = {}
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
         for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
@@ -366,12 +372,29 @@ class MoveGenerator:
                     if landing is not None and not landing(self.predicted_cells(config, pair)):
                         continue
                 mine.append(pair)
+            if mine and defer_closure:
+                sig = chain_signature(tree, path, ea, eb)
+                self._signatures.update((pair, sig) for pair in mine)
             # the closure proof last: it is the dearest of the necessary conditions
-            if mine and self.closure_filter and not self._can_close(chain_signature(tree, path, ea, eb)):
+            elif mine and self.closure_filter and not self._can_close(chain_signature(tree, path, ea, eb)):
                 self.stats.closure_rejected += 1
                 continue
             out.extend(mine)
         return out
+
+    def signature(self, pair: Pair) -> Signature:
+        """The chain signature of a pair of the last `candidates(..., defer_closure=True)`."""
+        return self._signatures[pair]
+
+    def closes(self, signature: Signature) -> bool:
+        """The closure proof (`candidates` runs it itself unless deferred): False only if the
+        chain provably cannot close the connect (closure.py); True when the filter is off."""
+        if not self.closure_filter:
+            return True
+        if self._can_close(signature):
+            return True
+        self.stats.closure_rejected += 1
+        return False
 
     def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
         """Cells after `pair` as `predict` lands it (for a pair of the last `candidates`)."""

@@ -8,6 +8,17 @@ same only if cells, orientations, latches and parents all agree. Every step cost
   legal moves; the first plan found is the shortest there is (proven_shortest), and a search
   that runs dry has visited every reachable configuration ("no sequence exists"). When the
   deadline ends it, every depth completed is a proven lower bound.
+  It runs *lazily* (`_lazy_bfs`): breadth-first over the candidate moves (`MoveGenerator.
+  candidates`: a superset of the legal moves, since its conditions only drop moves the dry
+  run refuses), each leading to the state `Planner.predict_lattice_step` says the dry run
+  would end in; only the moves of the shortest candidate plan are run through the plain
+  `Planner.morphpivoting`, step by step from the start, as `Planner.plan` does. A refused
+  move is dropped and the shortest path is searched again (the expansions are kept). The
+  first plan whose every step is proven is the shortest: no path of the superset is shorter,
+  and the superset holds every legal move with its exact successor (tests:
+  test_lazy_search.py). If a proven step ever ended elsewhere than predicted, or the superset
+  holds no path at all (no sequence, no legal move: the answer counts what the dry run
+  reaches), the eager search (`_bfs`: every move of every expanded state proven) decides.
 - `greedy` (larger fleets): best-first on the number of target cells left empty, ties by
   depth, over the local moves only (connect edges at most GREEDY_MAX_GAP apart: every
   3-module pivot, subtree pivot and 4- or 5-module loop; not a long chain closing a wide gap);
@@ -21,6 +32,7 @@ all, canceled. A found plan has been re-proven by the plain `Planner.plan` (no c
 """
 from __future__ import annotations
 
+import dataclasses
 import heapq
 import itertools
 import math
@@ -33,6 +45,7 @@ from rhomorph_kinematics.configuration import Configuration, Connection
 
 from .algorithm import Pair, Plan, Planner, PlannerSettings, StepPlan, tree_parents
 from .errors import ErrorCode, PlannerError, PlanningError
+from .closure import Signature
 from .moves import MoveGenerator, lattice_state
 from .target import TargetError, TargetShape
 
@@ -99,6 +112,24 @@ def cells_of(config: Configuration) -> dict[int, tuple[int, int]]:
     return {m: s.cell for m, s in config.modules.items() if s.cell is not None}
 
 
+@dataclass
+class _Edge:
+    """A candidate move of the lazy search: its pair, whether the landing it predicts forms
+    the target, and (once asked for) the state `Planner.predict_lattice_step` says it leads
+    to (None: the prediction refused it)."""
+
+    pair: Pair
+    goal: bool
+    signature: Signature
+    closes: bool | None = None  # the closure proof, once run
+    predicted: bool = False
+    succ: StateKey | None = None
+
+
+class _Eager(Exception):
+    """The lazy search hands over to the eager one (see Search._lazy_bfs)."""
+
+
 class _Stop(Exception):
     def __init__(self, outcome: str) -> None:
         super().__init__(outcome)
@@ -114,7 +145,7 @@ class Search:
                  cancel: Callable[[], bool] | None = None,
                  progress: Callable[[int, int], None] | None = None,
                  progress_period_s: float = 0.2, generator: MoveGenerator | None = None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, lazy: bool = True) -> None:
         if not deadline_s > 0.0 or math.isnan(deadline_s):
             raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
         if method not in ("auto", "bfs", "greedy"):
@@ -138,6 +169,7 @@ class Search:
         self.generator = generator or MoveGenerator(
             settings, max_gap=None if self.method == "bfs" else GREEDY_MAX_GAP)
         self.clock = clock
+        self.lazy = lazy
         self._t0 = 0.0
         self._last_progress = -1e9
         self.best_depth = 0
@@ -167,7 +199,7 @@ class Search:
             return self._result(FOUND, [], plan, True, 0, 1,
                                 "the fleet already forms the target: nothing to do")
         if self.method == "bfs":
-            return self._bfs()
+            return self._lazy_bfs() if self.lazy else self._bfs()
         return self._greedy()
 
     def _result(self, outcome: str, pairs: list[Pair], plan: Plan | None, proven: bool,
@@ -177,8 +209,11 @@ class Search:
                             self.generator.stats.as_dict(), self.best_depth)
 
     def _found(self, pairs: list[Pair], bound: int, states: int, proven: bool,
-               last: tuple[StateKey, StepPlan] | None = None) -> SearchResult:
-        plan = self._prove(pairs, last)
+               last: tuple[StateKey, StepPlan] | None = None,
+               proven_plan: Plan | None = None) -> SearchResult:
+        # proven_plan: every step already run by the plain morphpivoting, each from the state
+        # the one before ended in (what Planner.plan does)
+        plan = proven_plan if proven_plan is not None else self._prove(pairs, last)
         if not self.target.matches(cells_of(plan.final)):
             raise PlannerError("internal: the re-proven plan does not end in the target",
                                None, ErrorCode.INTERNAL)
@@ -277,6 +312,125 @@ class Search:
             # every plan of `depth` steps or fewer was looked at and none ends in the target
             return self._stopped(stop.outcome, len(nodes), depth + 1)
         return self._exhausted(len(nodes), first_moves)
+
+    def _lazy_bfs(self) -> SearchResult:
+        """Breadth-first over the candidate moves with predicted successors; only the moves of
+        a plan are proven (module docstring). Falls back to the eager `_bfs` where the answer
+        is not a plan (no path in the superset: its messages count the states the dry run
+        reaches) or if a proven step ever ends elsewhere than predicted."""
+        gen = self.generator
+        plain = Planner(self.settings)
+        start = state_key(self.config, self.parents)
+        states: dict[StateKey, tuple[Configuration, Parents]] = {start: (self.config, self.parents)}
+        expanded: dict[StateKey, list[_Edge]] = {}
+        refused: set[tuple[StateKey, Pair]] = set()
+        proven: dict[tuple[StateKey, Pair], StepPlan] = {}
+        bound = 1  # no plan shorter than this exists (every depth below it was looked at)
+
+        def expand(key: StateKey) -> list[_Edge]:
+            edges = expanded.get(key)
+            if edges is None:
+                self._check(len(states))
+                config, parents = states[key]
+                if not lattice_state(config):
+                    raise _Eager()  # predictions hold for lattice states only
+                tree = gen.planner._build(config, parents)
+                gen.stats.states_expanded += 1
+                # the closure proof deferred to the edges the search uses (`usable`)
+                edges = expanded[key] = [
+                    _Edge(pair, self.target.matches(gen.predicted_cells(config, pair)),
+                          gen.signature(pair))
+                    for pair in gen.candidates(config, tree, defer_closure=True)]
+            return edges
+
+        def usable(key: StateKey, edge: _Edge) -> bool:
+            if (key, edge.pair) in refused:
+                return False
+            if edge.closes is None:
+                edge.closes = gen.closes(edge.signature)
+            return edge.closes
+
+        def successor(key: StateKey, edge: _Edge) -> StateKey | None:
+            if not edge.predicted:
+                self._check(len(states))
+                config, parents = states[key]
+                after = plain.predict_lattice_step(config, parents, edge.pair)
+                gen.stats.predicted += 1
+                edge.predicted = True
+                if after is not None:
+                    edge.succ = state_key(*after)
+                    states.setdefault(edge.succ, after)
+            return edge.succ
+
+        try:
+            while True:
+                # one round: the shortest path in the superset minus the refused moves
+                prev: dict[StateKey, tuple[StateKey, Pair] | None] = {start: None}
+                frontier = [start]
+                depth = 0
+                goal: tuple[StateKey, Pair] | None = None
+                while frontier and goal is None:
+                    self.best_depth = depth
+                    for key in frontier:
+                        for edge in expand(key):
+                            if edge.goal and usable(key, edge):
+                                goal = key, edge.pair
+                                break
+                        if goal is not None:
+                            break
+                    if goal is not None:
+                        break
+                    bound = max(bound, depth + 2)
+                    nxt = []
+                    for key in frontier:
+                        for edge in expand(key):
+                            if not usable(key, edge):
+                                continue
+                            k = successor(key, edge)
+                            if k is not None and k not in prev:
+                                prev[k] = key, edge.pair
+                                nxt.append(k)
+                    frontier = nxt
+                    depth += 1
+                if goal is None:
+                    raise _Eager()  # no plan exists; the eager search counts what is reachable
+                path = [goal]
+                while (link := prev[path[-1][0]]) is not None:
+                    path.append(link)
+                path.reverse()
+                steps: list[StepPlan] = []
+                config: Configuration = self.config
+                parents: Parents = self.parents
+                for index, (key, pair) in enumerate(path):
+                    step = proven.get((key, pair))
+                    if step is None:
+                        self._check(len(states))
+                        gen.stats.candidates += 1
+                        try:
+                            step = plain.morphpivoting(index, config, parents, pair)
+                        except PlanningError:
+                            gen.stats.proofs_refused += 1
+                            refused.add((key, pair))
+                            break
+                        gen.stats.accepted += 1
+                        proven[key, pair] = step
+                    elif step.index != index:
+                        step = dataclasses.replace(step, index=index)
+                    nxt_key = state_key(step.after, step.parents)
+                    want = path[index + 1][0] if index + 1 < len(path) else None
+                    if want is not None and nxt_key != want:
+                        raise _Eager()  # a prediction was wrong: prove everything eagerly
+                    steps.append(step)
+                    config, parents = step.after, step.parents
+                else:
+                    states.setdefault(state_key(config, parents), (config, parents))  # the goal
+                    plan = Plan(initial=self.config, steps=tuple(steps), initial_parents=self.parents)
+                    return self._found([p for _, p in path], len(path), len(states), True,
+                                       proven_plan=plan)
+        except _Stop as stop:
+            return self._stopped(stop.outcome, len(states), bound)
+        except _Eager:
+            return self._bfs()
 
     def _goal_first(self, nodes: dict[StateKey, _Node], frontier: list[StateKey], depth: int,
                     ) -> tuple[StateKey, tuple[StateKey, StepPlan]] | None:
