@@ -14,6 +14,7 @@ from rhomorph_kinematics.configuration import Connection, load_fleet_file
 from rhomorph_driver import protocol as p
 from rhomorph_driver.control import Calibration
 from rhomorph_driver.fake.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.fake.sim_runner import SimRunner
 from rhomorph_driver.fake.world import World
 
 DATA = Path(__file__).parent / "data"
@@ -85,6 +86,48 @@ def test_hello_first_then_commands_are_acked_and_applied_once() -> None:
     frames = _run(gw, 0.1)
     assert [f.seq for f in frames if f.type == p.MsgType.ACK] == [77]
     assert gw.modules[2].commands_applied == 1
+
+
+def test_next_due_is_the_reply_time_so_the_runner_need_not_poll_for_acks() -> None:
+    """Issue 15, bench_link B: the runner waited a fixed 2 ms between loops, so an ACK due 1 ms
+    after its radio slot reached the PC up to 2 ms late. next_due names the slot and the reply."""
+    gw = _gateway(32, 0.01)  # the radio at its limit, as in bench_link B
+    _run(gw, 0.5)
+    assert gw.next_due() == math.inf  # telemetry alone does not wake the runner (it goes in batches)
+    t = _now(gw)
+    gw.receive(p.encode_frame(500, 7, p.ServoTarget(4321, 0)), t)
+    slot = gw.next_due()
+    assert t <= slot <= t + 1.0 / 1200 + 1e-9  # the next radio slot: commands go before polls
+    gw.advance(slot)
+    assert gw.modules[7].servo_target == 4321
+    due = gw.next_due()
+    assert due == pytest.approx(slot + RadioParams().latency_s, abs=1e-6)  # the ACK, after the radio's latency
+    early = p.Decoder().feed(gw.transmit(due - 1e-4))
+    assert not [f for f in early if f.type == p.MsgType.ACK]
+    acks = [f for f in p.Decoder().feed(gw.transmit(due)) if f.type == p.MsgType.ACK]
+    assert [f.seq for f in acks] == [500]
+    assert gw.next_due() == math.inf
+
+
+def test_the_runner_sleeps_until_a_reply_is_due_not_a_fixed_period() -> None:
+    mods = build_modules({i: D(90) for i in range(1, 33)}, {}, PhysicsParams(), seed=1)
+    gw = SimGateway("gw", mods, RadioParams(telemetry_period_s=0.01, reset_delay_s=0.0, latency_s=0.0002),
+                    random.Random(1))
+    runner = SimRunner(mods, {"gw": gw}, None)  # not started: its thread's wait is computed here
+    try:
+        assert runner.wait_s() == SimRunner.LOOP_S  # nothing open: the longest wait
+        t = runner.now()
+        gw.open(t - 0.5)  # opened half a second ago (HELLO, polls): its clock is the runner's
+        for k in range(500, -1, -1):
+            gw.advance(t - k * 0.001)
+            gw.transmit(t - k * 0.001)
+        assert runner.wait_s() == SimRunner.LOOP_S  # telemetry only: the longest wait
+        gw.receive(p.encode_frame(9, 3, p.ServoTarget(100, 0)), t)
+        gw.advance(t + 1.0 / 1200)  # its radio slot
+        assert gw.next_due() < t + 1.0 / 1200 + 0.0002 + 1e-6
+        assert runner.wait_s() <= gw.next_due() - t + SimRunner.WAKE_SLACK_S < SimRunner.LOOP_S
+    finally:
+        runner.close()
 
 
 def test_unknown_module_and_full_queue_are_nacked() -> None:

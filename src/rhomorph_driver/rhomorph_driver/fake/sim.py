@@ -283,9 +283,10 @@ class SimGateway:
         self.ready = False
         self._rx_dropped_base = 0
         self._decoder = p.Decoder(accept=p.PC_TO_GATEWAY)
-        self._tx: deque[tuple[float, bytes]] = deque()
+        self._tx: deque[tuple[float, bytes, bool]] = deque()  # (due, bytes, a reply the PC waits for)
         self._tx_budget = 0.0
         self._tx_last = 0.0
+        self._tx_resume = 0.0  # when the UART's pacing lets the frame at the head out
         self._garbage_debt = 0.0
         self._queue: deque[_Queued] = deque()
         self._done: OrderedDict[tuple[int, int], None] = OrderedDict()
@@ -333,10 +334,10 @@ class SimGateway:
         if seq is None:
             self._seq = (self._seq + 1) & 0xFFFF
             seq = self._seq
-        self._tx.append((now, p.encode_frame(seq, module, body)))
+        self._tx.append((now, p.encode_frame(seq, module, body), isinstance(body, _REPLIES)))
 
     def _hello(self, now: float, reason: p.HelloReason, seq: int = 0) -> None:
-        self._tx.append((now, b"\x00"))
+        self._tx.append((now, b"\x00", True))
         self._emit(now, 0, p.Hello(p.PROTOCOL_VERSION, reason, self.FIRMWARE_ID,
                                    round(self.radio.packets_per_s), self.radio.queue_slots,
                                    tuple(sorted(self.modules)),
@@ -393,8 +394,12 @@ class SimGateway:
         self._tx_budget = min(self._tx_budget + dt * self.radio.baud / 10.0, 4096.0)
         self._tx_last = now
         out = bytearray()
-        while self._tx and self._tx[0][0] <= now and len(self._tx[0][1]) + 1 <= self._tx_budget:
-            _, chunk = self._tx.popleft()
+        while self._tx and self._tx[0][0] <= now:
+            need = len(self._tx[0][1]) + 1
+            if need > self._tx_budget:
+                self._tx_resume = now + (need - self._tx_budget) / (self.radio.baud / 10.0)
+                break
+            _, chunk, _ = self._tx.popleft()
             if not out:
                 out.append(0)  # a delimiter opens every burst: noise on the idle line cannot merge into it
                 self._tx_budget -= 1
@@ -412,6 +417,25 @@ class SimGateway:
             out = bytearray(_corrupt(bytes(out), self.radio.corrupt_rate, self.rng))
         self.tx_bytes += len(out)
         return bytes(out)
+
+    def next_due(self) -> float:
+        """When this gateway next has something the PC is waiting for [s, the time base of `now`;
+        inf: nothing]: the HELLO after the boot delay, a queued command's radio slot, a reply
+        (ACK, NACK, HELLO) due on the wire. The runner sleeps until then (or until bytes arrive,
+        or its longest wait): a reply leaves when it is due, not at the next periodic pass, while
+        telemetry is still sent in batches."""
+        if not self.is_open:
+            return math.inf
+        if not self.ready:
+            return self._boot_at
+        due = math.inf
+        if self._queue:
+            due = max(self._slot_t, self._queue[0].arrival)
+        for t, _, reply in self._tx:  # a few frames: those of the last radio latency
+            if reply:
+                due = min(due, max(t, self._tx_resume))
+                break
+        return due
 
     @property
     def rx_dropped(self) -> int:
@@ -535,6 +559,9 @@ class SimGateway:
     def _emit_telemetry(self, t: float, mod: SimModule) -> None:
         self.telemetry_sent[mod.module_id] += 1
         self._emit(t, mod.module_id, mod.telemetry())
+
+
+_REPLIES = (p.Ack, p.Nack, p.Hello)  # frames the PC waits for (its command window, its handshake)
 
 
 def _corrupt(data: bytes, rate: float, rng: random.Random) -> bytes:

@@ -2,11 +2,15 @@
 
 SimRunner owns the endpoints (one per gateway), the SimGateways, the SimModules and the
 World, and steps them against the wall clock: physics every 4 ms, geometry every 50 ms,
-radio slots and serial bytes every loop (at most 2 ms apart; at once when the PC sends). Used
-by the fake_hardware node, the link tests and the benchmarks (bench/bench_sim.py: its cost).
+radio slots and serial bytes every loop. A loop runs at once when the PC sends, when a gateway
+has something due that the PC waits for (a queued command's radio slot, an ACK/NACK/HELLO:
+SimGateway.next_due), and otherwise at most LOOP_S after the last (telemetry goes out in
+those batches). Used by the fake_hardware node, the link tests and the benchmarks
+(bench/bench_sim.py: its cost and the command -> ACK round trip).
 """
 from __future__ import annotations
 
+import math
 import os
 import select
 import socket
@@ -156,8 +160,9 @@ class SimRunner:
     """The simulation loop over endpoints; `lock` guards modules/world/gateways for readers."""
 
     PHYSICS_DT = 0.004
-    LOOP_S = 0.002  # longest wait for bytes from the PC: the radio's slots are simulated in between
+    LOOP_S = 0.002  # longest wait between loops (telemetry batches); replies wake it when due
     WORLD_DT = 0.05  # latching / release checks (and at once after a magnet switched)
+    WAKE_SLACK_S = 2e-5  # past a due time: select's timeout is rounded, an early wake-up is a wasted loop
 
     def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
                  transport: str = "pty", tcp_port: int = 0, ports_file: str = "",
@@ -213,6 +218,14 @@ class SimRunner:
         """Simulation time [s] since start."""
         return time.monotonic() - self.t0
 
+    def wait_s(self) -> float:
+        """How long the loop may sleep if no bytes arrive [s]: until a gateway has a reply or a
+        command slot due (SimGateway.next_due), at most LOOP_S. A wait of a fixed period delayed
+        every ACK by up to that period (bench_link B's p99 over 2 ms, issue 15)."""
+        with self.lock:  # unplug() clears a gateway's queues from another thread
+            due = min((gw.next_due() for gw in self.gateways.values()), default=math.inf)
+        return min(self.LOOP_S, max(0.0, due - self.now()) + self.WAKE_SLACK_S)
+
     def _run(self) -> None:
         last_phys = time.monotonic()
         last_world = last_phys
@@ -221,11 +234,12 @@ class SimRunner:
             # waiting on it would spin; whether it opened is checked every loop (peer_open)
             fds = [ep.fileno() for name, ep in self.endpoints.items()
                    if ep.plugged and ep.fileno() >= 0 and (self.gateways[name].is_open or isinstance(ep, TcpEndpoint))]
+            wait = self.wait_s()
             readable: set[int] = set()
             try:
-                readable = set(select.select(fds, [], [], self.LOOP_S)[0])
+                readable = set(select.select(fds, [], [], wait)[0])
             except (OSError, ValueError):
-                time.sleep(self.LOOP_S)
+                time.sleep(wait)
             wall = time.monotonic()
             now = wall - self.t0
             with self.lock:
