@@ -130,6 +130,24 @@ def test_the_runner_sleeps_until_a_reply_is_due_not_a_fixed_period() -> None:
         runner.close()
 
 
+def test_an_idle_radio_sends_a_command_at_once_not_at_the_next_poll() -> None:
+    """Between two polls the radio is idle; the firmware (rm_gw_next_radio) sends a queued command
+    in the next free slot. The model used to hold it until the next poll was due (up to a
+    telemetry period: 20 ms), which every command's ACK then waited for."""
+    gw = _gateway(2, 0.02)  # two polls per 20 ms: idle ~92 % of the time
+    _run(gw, 0.1)
+    late = []
+    for k in range(20):
+        t = _now(gw) + 0.0013 * (k % 7)  # arrivals spread over the telemetry period
+        _run(gw, t - _now(gw))
+        gw.receive(p.encode_frame(600 + k, 1 + k % 2, p.ServoTarget(1000 + k, 0)), t)
+        gw.advance(t)
+        if gw.modules[1 + k % 2].servo_target != 1000 + k:
+            late.append(k)
+        _run(gw, 0.01)
+    assert late == []
+
+
 def test_unknown_module_and_full_queue_are_nacked() -> None:
     gw = _gateway(1, 0.02)
     _run(gw, 0.01)

@@ -293,7 +293,8 @@ class SimGateway:
         self._stats = {m: _RadioStats() for m in modules}
         self._period = {m: radio.telemetry_period_s for m in modules}
         self._next_poll = {m: 0.0 for m in modules}
-        self._slot_t = 0.0
+        self._slot_t = 0.0  # the next radio slot to simulate (jumps ahead over idle time to the next poll)
+        self._free_at = 0.0  # when the slot in use ends
         self._busy: deque[float] = deque()
         self._seq = 0
         self._boot_at = 0.0
@@ -384,6 +385,10 @@ class SimGateway:
             self.queue_overflows += 1
             self._emit(now, frame.module, p.Nack(p.NackReason.QUEUE_FULL), frame.seq)
             return
+        if not self._queue:
+            # an idle radio sends a command at once, as the firmware does (rm_gw_next_radio: a
+            # queued command first, whenever a slot is free), not at the next poll's time
+            self._slot_t = min(self._slot_t, max(now, self._free_at))
         self._queue.append(_Queued(frame, now))
 
     def transmit(self, now: float) -> bytes:
@@ -505,7 +510,7 @@ class SimGateway:
     def _use_slot(self, s: float) -> None:
         self._busy.append(s)
         self.busy_slots_total += 1
-        self._slot_t = s + 1.0 / self.radio.packets_per_s
+        self._slot_t = self._free_at = s + 1.0 / self.radio.packets_per_s
 
     def _command_slot(self, s: float) -> None:
         q = self._queue[0]
