@@ -2,11 +2,13 @@
 """Cost of the fake hardware's simulation loop for the comb fleets of 25, 50 and 100 modules.
 
 The real SimRunner thread (physics every 4 ms, world every 50 ms and at every magnet switch,
-radio slots and serial bytes every ~1 ms) behind real ptys, one per gateway (3, 5 and 9), with
+radio slots and serial bytes at most 2 ms apart, replies when due) behind real ptys, one per gateway (3, 5 and 9), with
 this script as the PC: it opens every pty, reads every byte, and sends servo targets over the
 wire protocol. Two phases per fleet: at rest, then a round's worth of motion (every module
 that is not on the spine gets a new servo target every 0.5 s, so half or more of the fleet
-moves at once). Figures per phase: the sim thread's CPU time per wall second (its own
+moves at once), then round trips (one command in flight per gateway, at rest: the time from
+writing a SERVO_TARGET to reading its ACK, which the PC's command window waits for; the
+model's radio latency is 1 ms of it). Figures per phase: the sim thread's CPU time per wall second (its own
 /proc/self/task/<tid>/stat, so other processes on the machine do not count; 1.0 = one core)
 and the telemetry it delivered (frames per module per second; the radio's schedule is 50 Hz):
 a loop that costs more than a core, or more than the CPU share a loaded machine leaves it,
@@ -94,6 +96,47 @@ def _phase(runner: SimRunner, fds: dict[int, str], decoders: dict[str, p.Decoder
     return (_thread_cpu_s(tid) - cpu0) / wall, counts / wall / len(runner.modules)
 
 
+def _round_trips(runner: SimRunner, fds: dict[int, str], decoders: dict[str, p.Decoder],
+                 seconds: float) -> tuple[float, list[float]]:
+    """One command in flight per gateway for `seconds` (a SERVO_TARGET to where the servo is, so
+    nothing moves; the next one 0-4 ms after the ACK, so the sends do not lock onto the sim's
+    loop): (CPU s per s, command -> ACK round trips [s])."""
+    tid = runner._thread.native_id
+    assert tid is not None
+    rng = random.Random(3)
+    by_name = {name: fd for fd, name in fds.items()}
+    target = {name: min(gw.modules) for name, gw in runner.gateways.items()}
+    inflight: dict[str, tuple[int, float]] = {}  # gateway -> (seq, sent at)
+    next_send = dict.fromkeys(by_name, 0.0)
+    rtts: list[float] = []
+    seq = 20000
+    cpu0, t0 = _thread_cpu_s(tid), time.monotonic()
+    while (now := time.monotonic()) < t0 + seconds:
+        for name, at in next_send.items():
+            if name not in inflight and now >= at:
+                m = target[name]
+                with runner.lock:
+                    pos = round(runner.modules[m].servo_target)
+                seq = (seq + 1) & 0xFFFF
+                inflight[name] = (seq, time.monotonic())
+                os.write(by_name[name], p.encode_frame(seq, m, p.ServoTarget(pos, 0)))
+        wait = min((at for name, at in next_send.items() if name not in inflight), default=now + 0.01)
+        ready, _, _ = select.select(list(fds), [], [], max(0.0, min(0.01, wait - time.monotonic())))
+        for fd in ready:
+            try:
+                data = os.read(fd, 65536)
+            except BlockingIOError:
+                continue
+            got = time.monotonic()
+            name = fds[fd]
+            for f in decoders[name].feed(data):
+                if f.type == p.MsgType.ACK and name in inflight and f.seq == inflight[name][0]:
+                    rtts.append(got - inflight.pop(name)[1])
+                    next_send[name] = got + rng.uniform(0.0, 0.004)
+    wall = time.monotonic() - t0
+    return (_thread_cpu_s(tid) - cpu0) / wall, rtts
+
+
 def _unit_costs(n: int) -> tuple[float, float]:
     """Median cost of one World.step with every module just moved, and of one telemetry frame [ms]."""
     runner, _, movers = _build(n)
@@ -116,8 +159,8 @@ def _unit_costs(n: int) -> tuple[float, float]:
     return 1e3 * statistics.median(steps), 1e3 * statistics.median(tel)
 
 
-def _run_once(n: int) -> tuple[tuple[float, float], tuple[float, float], int, int]:
-    """One fresh runner behind its ptys: (rest, moving) figures, gateways, moving modules."""
+def _run_once(n: int) -> tuple[tuple[float, float], tuple[float, float], tuple[float, list[float]], int, int]:
+    """One fresh runner behind its ptys: (rest, moving, round-trip) figures, gateways, moving modules."""
     runner, gws, movers = _build(n)
     fds: dict[int, str] = {}
     for name, ep in runner.endpoints.items():
@@ -130,11 +173,20 @@ def _run_once(n: int) -> tuple[tuple[float, float], tuple[float, float], int, in
         _phase(runner, fds, decoders, set(), 1.0)  # the reset delay, HELLO, first polls
         rest = _phase(runner, fds, decoders, set(), PHASE_S)
         moving = _phase(runner, fds, decoders, movers, PHASE_S)
+        _phase(runner, fds, decoders, set(), 1.0)  # the movers come to rest
+        trips = _round_trips(runner, fds, decoders, PHASE_S)
     finally:
         runner.close()
         for fd in fds:
             os.close(fd)
-    return rest, moving, len(gws), len(movers)
+    return rest, moving, trips, len(gws), len(movers)
+
+
+def _median_p99(xs: list[float]) -> tuple[float, float]:
+    if not xs:
+        return float("nan"), float("nan")
+    xs = sorted(xs)
+    return statistics.median(xs), xs[int(0.99 * (len(xs) - 1))]
 
 
 def main() -> int:
@@ -145,21 +197,29 @@ def main() -> int:
     for n in SIZES:
         world_ms, tel_ms = _unit_costs(n)
         runs = []
+        trip_runs = []
         for _ in range(RUNS):
-            rest, moving, gateways, movers = _run_once(n)
+            rest, moving, (trip_cpu, rtts), gateways, movers = _run_once(n)
             runs.append((rest, moving))
+            rtt_med, rtt_p99 = _median_p99(rtts)
+            trip_runs.append((trip_cpu, rtt_med, rtt_p99))
             print(f"comb_{n}: rest {rest[0]:.3f} CPU, {rest[1]:.1f} Hz; {movers} moving "
-                  f"{moving[0]:.3f} CPU, {moving[1]:.1f} Hz", flush=True)
+                  f"{moving[0]:.3f} CPU, {moving[1]:.1f} Hz; round trips {trip_cpu:.3f} CPU, "
+                  f"{len(rtts)} ACKs, median {1e3 * rtt_med:.2f} ms, p99 {1e3 * rtt_p99:.2f} ms", flush=True)
         med = [statistics.median(r[ph][k] for r in runs) for ph in (0, 1) for k in (0, 1)]
-        rows.append((n, gateways, movers, (med[0], med[1]), (med[2], med[3]), world_ms, tel_ms))
+        trip = tuple(statistics.median(r[k] for r in trip_runs) for k in range(3))
+        rows.append((n, gateways, movers, (med[0], med[1]), (med[2], med[3]), trip, world_ms, tel_ms))
         print(f"comb_{n}: World.step {world_ms:.2f} ms; telemetry frame {1e3 * tel_ms:.1f} µs", flush=True)
     print()
     print(f"{'fleet':<9} {'gateways':>8} {'moving':>6} {'rest CPU':>9} {'rest Hz':>8} {'move CPU':>9} "
-          f"{'move Hz':>8} {'World.step':>11} {'telemetry':>10}")
-    for n, g, mv, rest, moving, world_ms, tel_ms in rows:
+          f"{'move Hz':>8} {'RTT CPU':>8} {'RTT med':>8} {'RTT p99':>8} {'World.step':>11} {'telemetry':>10}")
+    for n, g, mv, rest, moving, trip, world_ms, tel_ms in rows:
         print(f"comb_{n:<4} {g:>8} {mv:>6} {rest[0]:9.3f} {rest[1]:8.1f} {moving[0]:9.3f} {moving[1]:8.1f} "
+              f"{trip[0]:8.3f} {1e3 * trip[1]:6.2f}ms {1e3 * trip[2]:6.2f}ms "
               f"{world_ms:9.2f}ms {1e3 * tel_ms:8.1f}µs")
-    print("(Hz: telemetry frames per module per second delivered to the PC; the schedule is 50 Hz)")
+    print("(Hz: telemetry frames per module per second delivered to the PC; the schedule is 50 Hz;\n"
+          " RTT: SERVO_TARGET written -> its ACK read, one in flight per gateway, the radio's latency 1 ms of it;\n"
+          " medians over the runs of each run's median and p99)")
     print(f"load average at the end: {os.getloadavg()[0]:.1f}")
     return 0
 
