@@ -10,7 +10,9 @@ for most, `exact` for some.
 - n = 3..10: the planner (`plan_to_target`, BFS over the filtered, cached move generator)
   and the reference: BFS where every free edge pair × every latched connection goes through
   `Planner.morphpivoting` (no filter, no cache). Per n: share of plans of optimal length,
-  planning time median / max, speed-up (reference time / planner time: median of the
+  planning time median / max (the wall clock around the whole `plan_to_target` call, its
+  set-up included, as the reference's time includes its own; one untimed run of each side
+  first, so neither pays the process's first calls), speed-up (reference time / planner time: median of the
   per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
   and left out of the ratios. The planner runs cold (closure.MEMO empty: the headline) and
   warm (the memo the earlier cases' cold runs filled, as in a planner node that planned
@@ -43,7 +45,7 @@ from rhomorph_planner.algorithm import Pair, Planner, tree_parents
 from rhomorph_planner.errors import PlanningError
 from rhomorph_planner.moves import MoveGenerator
 from rhomorph_planner.persistence import load_configuration
-from rhomorph_planner.search import FOUND, cells_of, plan_to_target, state_key
+from rhomorph_planner.search import FOUND, SearchResult, cells_of, plan_to_target, state_key
 from rhomorph_planner.target import EXACT, TRANSLATE, TargetShape, load_target
 
 from rhomorph_kinematics import lattice
@@ -127,6 +129,25 @@ def plain_bfs(config: Configuration, target: TargetShape, budget_s: float
     return None, len(seen), time.perf_counter() - t0, runs
 
 
+def timed_plan(config: Configuration, target: TargetShape, deadline_s: float
+               ) -> tuple[SearchResult, float]:
+    """The planner on one case, timed by the wall clock around the whole call (its set-up
+    included: the reference's time includes its own), [s]."""
+    t0 = time.perf_counter()
+    res = plan_to_target(config, target, deadline_s=deadline_s, method="bfs")
+    return res, time.perf_counter() - t0
+
+
+def warm_up() -> None:
+    """One untimed run of each side, so that neither pays the process's first calls (imports
+    done lazily, numpy's first dispatches) inside a timed region."""
+    config, _ = load_configuration(CONFIG / "three_module.yaml")
+    target = load_target(CONFIG / "three_module_target.yaml")
+    plan_to_target(config, target, deadline_s=60.0, method="bfs")
+    plain_bfs(config, target, 60.0)
+    closure.MEMO.clear()
+
+
 def small_cases(n: int, count: int, rng: random.Random) -> list[tuple[str, Configuration, TargetShape]]:
     out = []
     if n == 3:
@@ -167,6 +188,7 @@ def main() -> int:
           "(a lower bound) | dry runs reference / planner (median) | warm memo: planner median [s], "
           "speed-up median |")
     print("|---|---|---|---|---|---|---|---|---|---|")
+    warm_up()
     learned: dict = {}  # closure answers of the earlier cases' cold runs (the warm runs' memo)
     for n in sizes:
         cases = small_cases(n, per_n, rng)
@@ -175,19 +197,19 @@ def main() -> int:
         for label, config, target in cases:
             before = dict(learned)
             closure.MEMO.clear()  # cold: no chain shape known yet
-            res = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
+            res, plan_t = timed_plan(config, target, max(ref_budget, 60.0))
             learned.update(closure.MEMO)
             closure.MEMO.clear()
             closure.MEMO.update(before)  # warm: what the earlier cases taught the process
-            warm = plan_to_target(config, target, deadline_s=max(ref_budget, 60.0), method="bfs")
-            warm_times.append(warm.planning_time_s)
+            warm, warm_t = timed_plan(config, target, max(ref_budget, 60.0))
+            warm_times.append(warm_t)
             ref_len, ref_states, ref_t, ref_cands = plain_bfs(config, target, ref_budget)
-            times.append(res.planning_time_s)
+            times.append(plan_t)
             found = res.outcome == FOUND
             st = res.stats
             print(f"#   n={n} {label}: planner {res.outcome} {len(res.pairs) if found else '-'} steps "
-                  f"{res.planning_time_s:.2f} s {res.states_searched} states; reference "
-                  f"{ref_len if ref_len is not None else 'over budget'} {ref_t:.2f} s {ref_states} states, "
+                  f"{plan_t:.3f} s {res.states_searched} states; reference "
+                  f"{ref_len if ref_len is not None else 'over budget'} {ref_t:.3f} s {ref_states} states, "
                   f"{ref_cands} dry runs | planner: {st['edge_pairs']} edge pairs, "
                   f"{st['after_lattice_filter']} after rotation/reach, {st['closure_rejected']} closure-"
                   f"rejected ({st['closure_proofs']} proofs, {st['closure_cached']} memo hits), "
@@ -196,15 +218,15 @@ def main() -> int:
             run_ratios.append(ref_cands / max(st['candidates'], 1))
             if ref_len is None:
                 over += 1
-                bounded.append(ref_t / max(res.planning_time_s, 1e-6))
+                bounded.append(ref_t / max(plan_t, 1e-6))
                 continue
             compared += 1
             optimal += int(found and len(res.pairs) == ref_len)
-            ratios.append(ref_t / max(res.planning_time_s, 1e-6))
+            ratios.append(ref_t / max(plan_t, 1e-6))
             bounded.append(ratios[-1])
-            warm_ratios.append(ref_t / max(warm.planning_time_s, 1e-6))
+            warm_ratios.append(ref_t / max(warm_t, 1e-6))
             ref_times.append(ref_t)
-            sum_p += res.planning_time_s
+            sum_p += plan_t
             sum_r += ref_t
         med = statistics.median(times) if times else float("nan")
         print(f"| {n} | {len(cases)} | {optimal}/{compared} | {med:.2f} / {max(times, default=0):.2f} | "
@@ -237,10 +259,11 @@ def main() -> int:
         found, times, lengths, bounds, walks = 0, [], [], [], []
         for config, target, k in cases:
             closure.MEMO.clear()  # cold
+            t0 = time.perf_counter()
             res = plan_to_target(config, target, deadline_s=deadline, method="greedy")
-            times.append(res.planning_time_s)
+            times.append(time.perf_counter() - t0)
             print(f"#   n={n}: {res.outcome} {len(res.pairs)} steps (walk {k}, lower bound "
-                  f"{res.lower_bound}) {res.planning_time_s:.2f} s {res.states_searched} states, "
+                  f"{res.lower_bound}) {times[-1]:.2f} s {res.states_searched} states, "
                   f"{res.stats['candidates']} dry runs", flush=True)
             if res.outcome == FOUND:
                 found += 1

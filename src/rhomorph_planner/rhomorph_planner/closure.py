@@ -263,11 +263,38 @@ def can_close(signature: Signature, tol_mm: float, tol_deg: float,
     return False
 
 
+# `can_close` of every canonical chain of 2..TABLE_MAX_LEN modules at the dry run's default
+# contact tolerances (PlannerSettings: 6 mm, 4°), computed once by the function itself
+# (710 chain shapes, 1.6 s) and shipped: the exit edges of the chains it answers True for
+# (closes, or undecided within the budget); every other chain of that length is proven unable
+# to close. test_closure.py recomputes the whole table.
+TABLE_TOL = (6.0, 4.0)
+TABLE_MAX_LEN = 5
+TABLE_CLOSABLE = frozenset({
+    "00", "0000", "00111", "00333", "0103", "01033", "01103", "01110", "01302", "01332",
+    "02013", "0202", "02031", "02112", "02113", "02331", "02332", "0301", "03011", "03102",
+    "03112", "03301", "10011", "10203", "10233", "10301", "11001", "111", "1111", "11111",
+    "11202", "11212", "11302", "12021", "12031", "12112", "12121", "13021", "20211", "20311",
+    "21121", "21211", "30201", "30211"})
+USE_TABLE = True
+"""False: every chain is proven at run time (the benchmark's "no table" figures)."""
+
+
+def table_answer(signature: Signature, tol_mm: float, tol_deg: float) -> bool | None:
+    """The shipped table's can_close for a canonical signature, or None where it has none."""
+    if not USE_TABLE or (tol_mm, tol_deg) != TABLE_TOL or not 2 <= len(signature) <= TABLE_MAX_LEN:
+        return None
+    return "".join(str(out) for _, out in signature) in TABLE_CLOSABLE
+
+
 def can_close_memo(signature: Signature, tol_mm: float, tol_deg: float) -> tuple[bool, bool]:
-    """(can_close of the canonical signature, whether MEMO already had it)."""
+    """(can_close of the canonical signature, whether MEMO or the shipped table had it)."""
     key = (canonical(signature), tol_mm, tol_deg)
     hit = MEMO.get(key)
     if hit is not None:
         return hit, True
+    shipped = table_answer(key[0], tol_mm, tol_deg)
+    if shipped is not None:
+        return shipped, True
     answer = MEMO[key] = can_close(key[0], tol_mm, tol_deg)
     return answer, False

@@ -92,6 +92,22 @@ def test_closed_form_of_a_canonical_chain_is_the_chain_model() -> None:
             assert np.max(np.abs(fu - u)) < 1e-12 and np.max(np.abs(fz - z)) < 1e-9, sig
 
 
+def test_the_shipped_table_is_can_close_of_every_short_chain() -> None:
+    # closure.TABLE_CLOSABLE answers for every canonical chain of 2..TABLE_MAX_LEN modules at
+    # the default tolerances: recomputed here, chain by chain, by the proof itself
+    shapes = {canonical(tuple((0, o) for o in outs))
+              for k in range(2, closure.TABLE_MAX_LEN + 1)
+              for outs in itertools.product(range(4), repeat=k)}
+    closable = {"".join(str(o) for _, o in sig) for sig in shapes
+                if can_close(sig, *closure.TABLE_TOL)}
+    assert closable == closure.TABLE_CLOSABLE
+    assert len(shapes) == 710 and len(closable) == 44
+    assert closure.table_answer(tuple((0, 1) for _ in range(3)), *closure.TABLE_TOL) is True
+    assert closure.table_answer(((0, 1), (0, 2)), *closure.TABLE_TOL) is False
+    assert closure.table_answer(((0, 1), (0, 2)), 5.0, 4.0) is None  # other tolerances: proven
+    assert closure.table_answer(tuple((0, 1) for _ in range(6)), *closure.TABLE_TOL) is None
+
+
 def test_canonical_signature_is_the_same_chain() -> None:
     rng = random.Random(3)
     for _ in range(150):
@@ -248,11 +264,18 @@ def test_closure_filter_changes_no_move_on_the_benchmarks_own_fleets() -> None:
     assert fleets >= 21 and removed > 100
 
 
-def test_memo_answers_a_renumbered_chain_from_the_first_proof() -> None:
+def test_memo_answers_a_renumbered_chain_from_the_first_proof(monkeypatch: pytest.MonkeyPatch) -> None:
     sig = ((1, 2), (1, 2), (3, 0))            # paper (a)'s loop
     renumbered = ((0, 1), (3, 0), (0, 1))     # the same shape, other edge numbers
+    monkeypatch.setattr(closure, "USE_TABLE", False)  # the table would answer both
     closure.MEMO.clear()
     first = closure.can_close_memo(sig, TOL_MM, TOL_DEG)
     again = closure.can_close_memo(renumbered, TOL_MM, TOL_DEG)
     assert first == (True, False) and again == (True, True)
     assert closure.can_close_memo(sig, TOL_MM, TOL_DEG + 1.0)[1] is False  # tolerances are keyed
+
+
+def test_the_table_answers_without_a_proof() -> None:
+    closure.MEMO.clear()
+    assert closure.can_close_memo(((1, 2), (1, 2), (3, 0)), TOL_MM, TOL_DEG) == (True, True)
+    assert not closure.MEMO  # nothing proven, nothing memoised
