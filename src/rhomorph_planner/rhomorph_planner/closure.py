@@ -46,6 +46,8 @@ and so does the budget (undecided: the candidate is kept). `MEMO` keeps the answ
 process (a planner node plans many goals) by `canonical` signature (every module's edges counted from its entry edge, which
 the symmetry θ -> π − θ of the box allows): the same chain shape recurs across candidates,
 disconnects, orientations and states.
+For chains of up to six modules at the default tolerances the answers ship with the code
+(`closure_table`, computed by `can_close` itself, recomputed by the tests): no proof runs.
 `chain_residual` is the same chain's forward kinematics at given θ, tested against the
 kinematic tree's FK (`test_closure.py`).
 """
@@ -58,6 +60,8 @@ from collections.abc import Sequence
 import numpy as np
 import numpy.typing as npt
 from rhomorph_kinematics.constants import A_MM, THETA_MAX, THETA_MIN
+
+from . import closure_table
 
 Signature = tuple[tuple[int, int], ...]
 """(entry edge, exit edge) of every module of the chain, physical edges 0..3, near to far."""
@@ -264,18 +268,11 @@ def can_close(signature: Signature, tol_mm: float, tol_deg: float,
 
 
 # `can_close` of every canonical chain of 2..TABLE_MAX_LEN modules at the dry run's default
-# contact tolerances (PlannerSettings: 6 mm, 4°), computed once by the function itself
-# (710 chain shapes, 1.6 s) and shipped: the exit edges of the chains it answers True for
-# (closes, or undecided within the budget); every other chain of that length is proven unable
-# to close. test_closure.py recomputes the whole table.
-TABLE_TOL = (6.0, 4.0)
-TABLE_MAX_LEN = 5
-TABLE_CLOSABLE = frozenset({
-    "00", "0000", "00111", "00333", "0103", "01033", "01103", "01110", "01302", "01332",
-    "02013", "0202", "02031", "02112", "02113", "02331", "02332", "0301", "03011", "03102",
-    "03112", "03301", "10011", "10203", "10233", "10301", "11001", "111", "1111", "11111",
-    "11202", "11212", "11302", "12021", "12031", "12112", "12121", "13021", "20211", "20311",
-    "21121", "21211", "30201", "30211"})
+# contact tolerances (PlannerSettings: 6 mm, 4°), computed once by the function itself and
+# shipped (closure_table.py: 2790 chain shapes, 401 closable); test_closure.py recomputes it.
+TABLE_TOL = closure_table.TOL
+TABLE_MAX_LEN = closure_table.MAX_LEN
+TABLE_CLOSABLE = closure_table.CLOSABLE
 USE_TABLE = True
 """False: every chain is proven at run time (the benchmark's "no table" figures)."""
 

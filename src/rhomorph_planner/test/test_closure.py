@@ -101,11 +101,11 @@ def test_the_shipped_table_is_can_close_of_every_short_chain() -> None:
     closable = {"".join(str(o) for _, o in sig) for sig in shapes
                 if can_close(sig, *closure.TABLE_TOL)}
     assert closable == closure.TABLE_CLOSABLE
-    assert len(shapes) == 710 and len(closable) == 44
+    assert len(shapes) == 2790 and len(closable) == 401
     assert closure.table_answer(tuple((0, 1) for _ in range(3)), *closure.TABLE_TOL) is True
     assert closure.table_answer(((0, 1), (0, 2)), *closure.TABLE_TOL) is False
     assert closure.table_answer(((0, 1), (0, 2)), 5.0, 4.0) is None  # other tolerances: proven
-    assert closure.table_answer(tuple((0, 1) for _ in range(6)), *closure.TABLE_TOL) is None
+    assert closure.table_answer(tuple((0, 1) for _ in range(7)), *closure.TABLE_TOL) is None
 
 
 def test_canonical_signature_is_the_same_chain() -> None:
