@@ -7,14 +7,15 @@ root = the first cell) and targets made by a random walk of legal moves from the
 reachable), plus the hand-made cases of docs/demos.md ((a), μ -> F). Placement `translate`
 for most, `exact` for some.
 
-- n = 3..10: the planner (`plan_to_target`, BFS over the filtered, cached move generator)
+- n = 3..10: the planner (`plan_to_target`: the lazy BFS over the candidate moves, a plan's moves proven)
   and the reference: BFS where every free edge pair × every latched connection goes through
   `Planner.morphpivoting` (no filter, no cache). Per n: share of plans of optimal length,
   planning time median / max (the wall clock around the whole `plan_to_target` call, its
   set-up included, as the reference's time includes its own; one untimed run of each side
   first, so neither pays the process's first calls), speed-up (reference time / planner time: median of the
   per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
-  and left out of the ratios. The planner runs cold (closure.MEMO empty: the headline) and
+  and left out of the ratios. The planner runs cold (closure.MEMO empty, the shipped
+  closure_table in use: the headline), cold without the table (every chain proven in the run), and
   warm (the memo the earlier cases' cold runs filled, as in a planner node that planned
   before).
 - n = 20, 50, 100 (RHOMORPH_BENCH_LARGE, default "20,50,100"; RHOMORPH_BENCH_LARGE_CASES
@@ -186,14 +187,15 @@ def main() -> int:
     print("| n | cases | optimal | planner median / max [s] | plain BFS median [s] | speed-up median "
           "(sum ratio) | reference over budget | speed-up median, over-budget cases at budget/planner "
           "(a lower bound) | dry runs reference / planner (median) | warm memo: planner median [s], "
-          "speed-up median |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+          "speed-up median | no shipped table (every chain proven): planner median [s], speed-up median |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     warm_up()
     learned: dict = {}  # closure answers of the earlier cases' cold runs (the warm runs' memo)
     for n in sizes:
         cases = small_cases(n, per_n, rng)
         times, ratios, optimal, compared, over, ref_times, sum_p, sum_r = [], [], 0, 0, 0, [], 0.0, 0.0
         warm_times, warm_ratios, bounded, run_ratios = [], [], [], []
+        bare_times, bare_ratios = [], []
         for label, config, target in cases:
             before = dict(learned)
             closure.MEMO.clear()  # cold: no chain shape known yet
@@ -203,6 +205,13 @@ def main() -> int:
             closure.MEMO.update(before)  # warm: what the earlier cases taught the process
             warm, warm_t = timed_plan(config, target, max(ref_budget, 60.0))
             warm_times.append(warm_t)
+            closure.MEMO.clear()
+            closure.USE_TABLE = False  # cold and without closure_table: every chain proven here
+            bare, bare_t = timed_plan(config, target, max(ref_budget, 60.0))
+            closure.USE_TABLE = True
+            closure.MEMO.clear()
+            bare_times.append(bare_t)
+            assert len(bare.pairs) == len(res.pairs) == len(warm.pairs)
             ref_len, ref_states, ref_t, ref_cands = plain_bfs(config, target, ref_budget)
             times.append(plan_t)
             found = res.outcome == FOUND
@@ -225,18 +234,21 @@ def main() -> int:
             ratios.append(ref_t / max(plan_t, 1e-6))
             bounded.append(ratios[-1])
             warm_ratios.append(ref_t / max(warm_t, 1e-6))
+            bare_ratios.append(ref_t / max(bare_t, 1e-6))
             ref_times.append(ref_t)
             sum_p += plan_t
             sum_r += ref_t
         med = statistics.median(times) if times else float("nan")
-        print(f"| {n} | {len(cases)} | {optimal}/{compared} | {med:.2f} / {max(times, default=0):.2f} | "
+        print(f"| {n} | {len(cases)} | {optimal}/{compared} | {med:.3f} / {max(times, default=0):.3f} | "
               f"{statistics.median(ref_times) if ref_times else float('nan'):.2f} | "
               f"{statistics.median(ratios) if ratios else float('nan'):.1f}× "
               f"({sum_r / sum_p if sum_p else float('nan'):.1f}×) | {over} | "
               f"≥ {statistics.median(bounded) if bounded else float('nan'):.1f}× | "
               f"{statistics.median(run_ratios) if run_ratios else float('nan'):.0f} | "
-              f"{statistics.median(warm_times) if warm_times else float('nan'):.2f}, "
-              f"{statistics.median(warm_ratios) if warm_ratios else float('nan'):.1f}× |", flush=True)
+              f"{statistics.median(warm_times) if warm_times else float('nan'):.3f}, "
+              f"{statistics.median(warm_ratios) if warm_ratios else float('nan'):.1f}× | "
+              f"{statistics.median(bare_times) if bare_times else float('nan'):.3f}, "
+              f"{statistics.median(bare_ratios) if bare_ratios else float('nan'):.1f}× |", flush=True)
     if large:
         print()
         print(f"| n | cases | found | time median / max [s] (deadline {deadline:g}) | length / lower bound "
