@@ -165,6 +165,10 @@ class Probe:
     def wait_server(self, timeout: float = 30.0) -> None:
         """Wait for the action server and the planner's first configuration."""
         assert self.client.wait_for_server(timeout_sec=timeout), "no /rhomorph/reconfigure"
+        # its services are up; feedback published before the feedback topic matched is lost
+        # (a target goal's planning feedback follows the acceptance within milliseconds)
+        wait_for(lambda: self.ros.node.count_publishers("/rhomorph/reconfigure/_action/feedback") >= 1,
+                 timeout, what="the reconfigure action's feedback publisher")
         wait_for(lambda: self.configuration is not None, timeout, what="/rhomorph/configuration")
 
     def goal(self, pairs: Sequence[tuple[Sequence[int], Sequence[int]]], dry_run: bool = False,

@@ -73,10 +73,21 @@ class ReconfigureClient:
         self._bg.close(before_node=self._client.destroy)
 
     def wait_for_server(self, timeout: float) -> None:
-        """Raise ClientError if the action server does not appear within `timeout` s."""
+        """Raise ClientError if the action server does not appear within `timeout` s.
+
+        Also waits until the server's feedback publisher is discovered: `wait_for_server` only
+        sees its services, and feedback (volatile) published before our subscription matched is
+        lost — a target goal's planning feedback comes within milliseconds of the acceptance."""
+        t0 = time.monotonic()
         if not self._client.wait_for_server(timeout_sec=timeout):
             raise ClientError(f"no action server /rhomorph/reconfigure within {timeout:.0f} s",
                               EXIT_NO_SERVER)
+        feedback = f"{topics.RECONFIGURE}/_action/feedback"
+        while self.node.count_publishers(feedback) < 1:
+            if time.monotonic() - t0 > timeout:
+                raise ClientError(f"no feedback publisher on {feedback} within {timeout:.0f} s",
+                                  EXIT_NO_SERVER)
+            time.sleep(0.02)
 
     def wait_for_telemetry(self, module_ids: list[int], timeout: float) -> None:
         """Raise ClientError unless every module's telemetry arrives within `timeout` s.
