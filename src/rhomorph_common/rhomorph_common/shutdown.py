@@ -1,13 +1,10 @@
 """The shutdown pattern of every RhoMorph main (ROS 2 Jazzy): one or two SIGINTs, exit 0.
 
 A terminal's Ctrl-C under `ros2 launch` reaches every node twice: from the terminal (the
-whole process group) and forwarded by launch. rclpy's own SIGINT handler shuts the context
-down (spin ends with ExternalShutdownException) and then calls the handler that was
-installed before it, which for Python's default is the one raising KeyboardInterrupt: the
-second SIGINT raised it inside the node's cleanup, and the process exited -2 with a
-traceback. Here the handler installed before rclpy's never raises: rclpy's handler shuts the
-context down on the first signal (SIGINT or SIGTERM), this one only counts them (a signal
-before rclpy.init ends the main before the node starts). Use:
+whole process group) and forwarded by launch. The second one used to raise KeyboardInterrupt
+inside the node's cleanup (exit -2 with a traceback). Here the Python handlers of SIGINT and
+SIGTERM never raise: they only count the signals (`interrupted()`); a signal before rclpy.init
+ends the main before the node starts. Use:
 
     def main(args=None):
         with node_main(args):
@@ -17,29 +14,53 @@ before rclpy.init ends the main before the node starts). Use:
             finally:
                 ...cleanup...     # a second SIGINT cannot interrupt it
 
-`node_main` returns normally (exit 0) on ExternalShutdownException or an error raised
-because the context went away under a shutdown; any other error passes through. On leaving
-it ignores SIGINT and SIGTERM: the second signal of a pair may arrive while the interpreter
-finalises, when Python has put the default handlers back (which end the process with -2).
+Who shuts the context down on a signal: not rclpy's own signal handling, which node_main
+turns off (SignalHandlerOptions.NO), but a thread of ours, woken by the signal itself
+(`signal.set_wakeup_fd`), that calls `context.try_shutdown()`. rclpy's way had two faults:
+
+- Its signal thread wakes the executors (their SIGINT guard condition) *before* it shuts the
+  contexts down (rclpy 7.1 signal_handler.cpp: trigger_guard_conditions, then
+  shutdown_contexts). An executor that woke at once saw a live context and waited again; one
+  that serves only services (the drivers' `fleet` and `driver`) was never woken a second time
+  and the process hung for good after one SIGINT (issue 15; test_e2e_shutdown makes the main
+  thread win that race every time).
+- It shuts the rcl context down below rclpy's Context, whose `on_shutdown` callbacks then never
+  run (ros2/rclpy#532): the links, command and periodic threads that register theirs kept
+  running after Ctrl-C.
+
+`Context.try_shutdown()` shuts the context down first and then calls every on_shutdown callback
+(the executors' `wake` among them), so every executor wakes to a context that is down, and the
+threads stop the moment the signal arrives. The callbacks run in the watcher thread with the
+context's lock held: they must only set flags and wake (never call `context.ok()`).
+
+`node_main` returns normally (exit 0) on ExternalShutdownException or an error raised because
+the context went away under a shutdown; any other error passes through. On leaving it ignores
+SIGINT and SIGTERM: the second signal of a pair may arrive while the interpreter finalises,
+when Python has put the default handlers back (which end the process with -2).
 """
 from __future__ import annotations
 
+import logging
+import os
 import signal
 import sys
+import threading
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
 
 import rclpy
+from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
+from rclpy.signals import SignalHandlerOptions
 
 _signals: list[int] = []
+_SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:
-    # Only counted: rclpy's own handler (installed by rclpy.init, in C) shuts the context down
-    # and then calls this one. Calling into rclpy from here could re-enter a lock the main
-    # thread holds at that moment.
+    # Only counted (this runs in the main thread between two bytecodes, possibly inside a lock
+    # the main thread holds): the ShutdownWatcher, woken by the same signal, acts on it.
     _signals.append(signum)
 
 
@@ -49,19 +70,62 @@ def interrupted() -> bool:
 
 
 def install_signal_handlers() -> None:
-    """SIGINT and SIGTERM shut rclpy down and never raise KeyboardInterrupt (call before rclpy.init,
-    so that rclpy's own handler chains to this one)."""
+    """SIGINT and SIGTERM are counted and never raise KeyboardInterrupt (call before rclpy.init;
+    a ShutdownWatcher makes them shut the context down)."""
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
 
 
+class ShutdownWatcher:
+    """A thread that shuts `context` down when SIGINT or SIGTERM arrives (see the module doc).
+
+    Python's C-level signal handler writes every signal's number to the wakeup fd at once, in
+    whatever thread the signal interrupted; this thread sleeps on the other end of that pipe, so
+    it wakes even while the main thread blocks in a wait (where Python-level handlers cannot
+    run). Make it in the main thread (set_wakeup_fd requires it), after install_signal_handlers."""
+
+    def __init__(self, context: Context, logger: logging.Logger | None = None) -> None:
+        self.context = context
+        self._log = logger or logging.getLogger("rhomorph_common.shutdown")
+        self._read_fd, self._write_fd = os.pipe()
+        os.set_blocking(self._write_fd, False)  # the C handler must never block
+        self._previous_fd = signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
+        self._thread = threading.Thread(target=self._run, name="shutdown-on-signal", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            try:
+                data = os.read(self._read_fd, 64)
+            except OSError:
+                return
+            if not data:  # close(): the write end is gone
+                return
+            if any(b in _SHUTDOWN_SIGNALS for b in data):
+                try:
+                    self.context.try_shutdown()
+                except Exception as err:  # noqa: BLE001 - a failed callback must not end the watcher
+                    self._log.error(f"shutting the context down on a signal failed: {err!r}")
+
+    def close(self, timeout: float = 1.0) -> None:
+        """Give the wakeup fd back and end the thread."""
+        signal.set_wakeup_fd(self._previous_fd)
+        os.close(self._write_fd)
+        self._thread.join(timeout)
+        if not self._thread.is_alive():
+            os.close(self._read_fd)
+
+
 @contextmanager
 def node_main(args: Sequence[str] | None = None) -> Iterator[None]:
-    """rclpy.init with the handlers above; on leaving: rclpy.try_shutdown (see the module doc)."""
+    """rclpy.init with the handlers above and a ShutdownWatcher; on leaving: rclpy.try_shutdown
+    (see the module doc)."""
     install_signal_handlers()
-    rclpy.init(args=list(args) if args is not None else sys.argv)
+    rclpy.init(args=list(args) if args is not None else sys.argv,
+               signal_handler_options=SignalHandlerOptions.NO)
+    watcher = ShutdownWatcher(rclpy.get_default_context())
     try:
-        if interrupted():  # a signal before rclpy's handler existed: the node stops at once
+        if interrupted():  # a signal before the watcher existed: the node stops at once
             rclpy.try_shutdown()
         yield
     except (ExternalShutdownException, KeyboardInterrupt):
@@ -77,3 +141,4 @@ def node_main(args: Sequence[str] | None = None) -> Iterator[None]:
         # SIGINT then ends the process with -2) unless the handler is SIG_IGN.
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        watcher.close()

@@ -289,8 +289,8 @@ class ModuleDriver(Node):
         except Exception:
             if self.context.ok():
                 raise
-            # Ctrl-C: the context shut down while the link still delivers telemetry (the link
-            # stops after the executor); there is nothing left to publish to
+            # Ctrl-C: the context shut down while the link was delivering this telemetry (the
+            # link stops on the same shutdown); there is nothing left to publish to
 
     def _publish(self, tel: p.Telemetry, theta: float, target: float, reached: bool, flags: int) -> None:
         with self._pub_lock:

@@ -65,7 +65,9 @@ class DriverResources:
         """Start the links (and wait for them, connect_timeout_s > 0: DriverError with the
         reason), then the command thread."""
         for link in self.links:
-            # the links stop the moment the context does (SIGINT), before the peer vanishes
+            # the links stop the moment the context does (SIGINT: node_main's ShutdownWatcher
+            # runs the on_shutdown callbacks), before the peer vanishes. rclpy keeps a bound
+            # method weakly: the link lives in self.links as long as it may be called.
             self.owner.context.on_shutdown(link.stop_async)
             link.start()
         await_connected(self.links, connect_timeout_s)

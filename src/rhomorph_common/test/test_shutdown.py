@@ -1,0 +1,78 @@
+"""node_main on SIGINT, in a real process: an idle executor (services only, no timer) ends,
+the context's on_shutdown callbacks run, exit 0, also when the main thread wins the race with
+the thread that handles the signal (all threads on one CPU, the main thread SCHED_FIFO: the
+order in which rclpy's own signal handling left the executor waiting for good)."""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+NODE = r"""
+import sys
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rhomorph_common.shutdown import node_main
+
+
+class Flag:
+    def set(self):  # a bound method: rclpy keeps it as a WeakMethod
+        print("on_shutdown called", flush=True)
+
+
+flag = Flag()
+with node_main(sys.argv):
+    node = rclpy.create_node("idle_%d" % __import__("os").getpid())
+    node.create_service(__import__("std_srvs.srv", fromlist=["Trigger"]).Trigger, "nothing",
+                        lambda req, res: res)
+    node.context.on_shutdown(flag.set)
+    executor = SingleThreadedExecutor()
+    executor.add_node(node)
+    print("spinning", flush=True)
+    try:
+        executor.spin()
+    finally:
+        executor.shutdown(timeout_sec=2.0)
+        node.destroy_node()
+        print("spin ended", flush=True)
+"""
+
+
+def _pin_and_prioritise(pid: int) -> str:
+    cpu = min(os.sched_getaffinity(pid))
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        os.sched_setaffinity(int(tid), {cpu})
+    try:
+        os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(10))
+    except PermissionError:
+        return "pinned, SCHED_FIFO refused"
+    return "pinned, main thread SCHED_FIFO"
+
+
+@pytest.mark.parametrize("race", [False, True], ids=["plain", "main thread wins the race"])
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_one_signal_ends_an_idle_spin_and_runs_the_on_shutdown_callbacks(race: bool, signum: int) -> None:
+    proc = subprocess.Popen([sys.executable, "-c", NODE], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
+                            text=True, start_new_session=True)
+    try:
+        assert proc.stdout is not None
+        first = proc.stdout.readline()
+        assert first.strip() == "spinning", first
+        time.sleep(0.5)  # inside the executor's wait by now
+        note = _pin_and_prioritise(proc.pid) if race else "not pinned"
+        os.kill(proc.pid, signum)
+        try:
+            out, _ = proc.communicate(timeout=20.0)
+        except subprocess.TimeoutExpired:
+            pytest.fail(f"still spinning 20 s after one {signal.Signals(signum).name} ({note})")
+        assert proc.returncode == 0, (note, out)
+        assert "on_shutdown called" in out and "spin ended" in out, (note, out)
+        assert "Traceback" not in out, out
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
