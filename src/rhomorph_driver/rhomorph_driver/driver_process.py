@@ -2,10 +2,10 @@
 its own link on configure (see lifecycle.py for what each transition does)."""
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import rclpy
-from rclpy.lifecycle import LifecycleNodeMixin, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNodeMixin
 from rclpy.parameter import Parameter
 
 from .driver_node import ModuleDriver
@@ -71,26 +71,12 @@ class DriverProcess(Transitions, LifecycleNodeMixin, ModuleDriver):
         self._res: DriverResources | None = None
         self._own_link: GatewayLink | None = None
 
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("configure", self._configure, self._release)
+    # ------------------------------------------------------------ transitions (see Transitions)
+    def wants_autostart(self) -> bool:
+        return bool(self.link_params["autostart"])
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        def activate() -> None:
-            assert self._res is not None
-            self._res.activate(self.publish_diagnostics, self.diagnostics_period_s)
-        return self._transition("activate", activate)
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("deactivate", lambda: self._res.deactivate() if self._res else None)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("cleanup", self._release)
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("shutdown", self._release)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("error recovery", self._release)
+    def _diagnostics(self) -> tuple[Callable[[], None], float]:
+        return self.publish_diagnostics, self.diagnostics_period_s
 
     def _configure(self) -> None:
         lp = self.link_params
@@ -124,8 +110,3 @@ class DriverProcess(Transitions, LifecycleNodeMixin, ModuleDriver):
             self._own_link.close()
         self._own_link = None
         self.detach()
-
-    def close(self) -> None:
-        """Release everything and destroy the node (at exit)."""
-        self._release()
-        self.destroy_node()

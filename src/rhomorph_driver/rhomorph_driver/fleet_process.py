@@ -5,13 +5,13 @@ executor that sleeps otherwise); lifecycle.py says what each transition does."""
 from __future__ import annotations
 
 import gc
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.lifecycle import LifecycleNode
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rhomorph_common import topics
@@ -64,27 +64,12 @@ class FleetProcess(Transitions, LifecycleNode):
         self._diag_next = 0
         self.diagnostics_tick_s = 0.5
 
-    # ------------------------------------------------------------ transitions
-    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("configure", self._configure, self._release)
+    # ------------------------------------------------------------ transitions (see Transitions)
+    def wants_autostart(self) -> bool:
+        return bool(self.params["autostart"])
 
-    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        def activate() -> None:
-            assert self._res is not None
-            self._res.activate(self.publish_diagnostics, self.diagnostics_tick_s)
-        return self._transition("activate", activate)
-
-    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("deactivate", lambda: self._res.deactivate() if self._res else None)
-
-    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("cleanup", self._release)
-
-    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("shutdown", self._release)
-
-    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
-        return self._transition("error recovery", self._release)
+    def _diagnostics(self) -> tuple[Callable[[], None], float]:
+        return self.publish_diagnostics, self.diagnostics_tick_s
 
     def _configure(self) -> None:
         params = self.params
@@ -144,12 +129,6 @@ class FleetProcess(Transitions, LifecycleNode):
         self.links.clear()
         self.drivers.clear()
         self._diag_chunks = [[]]
-
-    def close(self) -> None:
-        """Release everything and destroy the node (at exit, after the executor stopped: no
-        transition, the context may be gone)."""
-        self._release()
-        self.destroy_node()
 
     # ------------------------------------------------------------ active
     def publish_diagnostics(self) -> None:

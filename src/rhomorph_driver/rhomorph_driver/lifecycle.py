@@ -106,10 +106,54 @@ class DriverResources:
 
 
 class Transitions:
-    """Mixin for the driver processes' lifecycle nodes: run a transition's body, log and keep
-    why it failed (rclpy turns an exception in a transition callback into ERROR, unlogged)."""
+    """Mixin for the driver processes' lifecycle nodes (before the rclpy lifecycle class in the
+    bases): the transition callbacks of lifecycle.py, the same for both processes; each gives
+    `_configure` (makes `_res`, the DriverResources), `_release` (closes what it made),
+    `_diagnostics` (what the active state ticks) and `wants_autostart`. A transition's body is
+    run, and why it failed is logged and kept (rclpy turns an exception in a transition
+    callback into ERROR, unlogged)."""
 
     last_transition_failure = ""
+    _res: DriverResources | None = None
+
+    # ------------------------------------------------------------ what each process gives
+    def _configure(self) -> None:
+        """Read the parameters, make the links and drivers, `_res`, and open them."""
+        raise NotImplementedError
+
+    def _release(self) -> None:
+        """Close and forget what `_configure` made (safe to call twice, or after a failed configure)."""
+        raise NotImplementedError
+
+    def _diagnostics(self) -> tuple[Callable[[], None], float]:
+        """(publish one tick of diagnostics, the tick [s]) of the active state."""
+        raise NotImplementedError
+
+    def wants_autostart(self) -> bool:
+        """Parameter autostart."""
+        raise NotImplementedError
+
+    # ------------------------------------------------------------ the transitions
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("configure", self._configure, self._release)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        def activate() -> None:
+            assert self._res is not None
+            self._res.activate(*self._diagnostics())
+        return self._transition("activate", activate)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("deactivate", lambda: self._res.deactivate() if self._res else None)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("cleanup", self._release)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("shutdown", self._release)
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        return self._transition("error recovery", self._release)
 
     def _transition(self, name: str, fn: Callable[[], None],
                     on_failure: Callable[[], None] | None = None) -> TransitionCallbackReturn:
@@ -141,6 +185,12 @@ class Transitions:
         for name in ("configure", "activate"):
             if getattr(self, f"trigger_{name}")() != SUCCESS:
                 raise DriverError(self.last_transition_failure or f"{name} failed")
+
+    def close(self) -> None:
+        """Release everything and destroy the node (at exit, after the executor stopped: no
+        transition, the context may be gone)."""
+        self._release()
+        self.destroy_node()
 
 
 __all__ = ["DriverResources", "LifecycleState", "Transitions", "await_connected", "SUCCESS", "FAILURE", "ERROR"]
