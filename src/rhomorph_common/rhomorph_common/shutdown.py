@@ -33,6 +33,9 @@ turns off (SignalHandlerOptions.NO), but a thread of ours, woken by the signal i
 threads stop the moment the signal arrives. The callbacks run in the watcher thread with the
 context's lock held: they must only set flags and wake (never call `context.ok()`).
 
+Should a node still be alive STACKS_AFTER_S after the first signal (a cleanup or an exit that
+hangs), faulthandler writes every thread's stack to stderr (its log), where the hang shows.
+
 `node_main` returns normally (exit 0) on ExternalShutdownException or an error raised because
 the context went away under a shutdown; any other error passes through. On leaving it ignores
 SIGINT and SIGTERM: the second signal of a pair may arrive while the interpreter finalises,
@@ -40,6 +43,7 @@ when Python has put the default handlers back (which end the process with -2).
 """
 from __future__ import annotations
 
+import faulthandler
 import logging
 import os
 import signal
@@ -56,6 +60,8 @@ from rclpy.signals import SignalHandlerOptions
 
 _signals: list[int] = []
 _SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+# ros2 launch escalates to SIGTERM 5 s after its SIGINT: the stacks come before that
+STACKS_AFTER_S = 4.0
 
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:
@@ -87,6 +93,7 @@ class ShutdownWatcher:
     def __init__(self, context: Context, logger: logging.Logger | None = None) -> None:
         self.context = context
         self._log = logger or logging.getLogger("rhomorph_common.shutdown")
+        self._armed = False
         self._read_fd, self._write_fd = os.pipe()
         os.set_blocking(self._write_fd, False)  # the C handler must never block
         self._previous_fd = signal.set_wakeup_fd(self._write_fd, warn_on_full_buffer=False)
@@ -102,6 +109,9 @@ class ShutdownWatcher:
             if not data:  # close(): the write end is gone
                 return
             if any(b in _SHUTDOWN_SIGNALS for b in data):
+                if not self._armed:  # still running then: where each thread waits (not cancelled)
+                    self._armed = True
+                    faulthandler.dump_traceback_later(STACKS_AFTER_S, exit=False)
                 try:
                     self.context.try_shutdown()
                 except Exception as err:  # noqa: BLE001 - a failed callback must not end the watcher

@@ -39,6 +39,13 @@ with node_main(sys.argv):
         executor.shutdown(timeout_sec=2.0)
         node.destroy_node()
         print("spin ended", flush=True)
+        if "--slow-cleanup" in sys.argv:
+            import time
+            from rhomorph_common.shutdown import STACKS_AFTER_S
+
+            def slow_cleanup():
+                time.sleep(STACKS_AFTER_S + 1.5)
+            slow_cleanup()
 """
 
 
@@ -56,8 +63,23 @@ def _pin_and_prioritise(pid: int) -> str:
 @pytest.mark.parametrize("race", [False, True], ids=["plain", "main thread wins the race"])
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_one_signal_ends_an_idle_spin_and_runs_the_on_shutdown_callbacks(race: bool, signum: int) -> None:
-    proc = subprocess.Popen([sys.executable, "-c", NODE], stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True, start_new_session=True)
+    out, note = _interrupt(signum, race)
+    assert "on_shutdown called" in out and "spin ended" in out, (note, out)
+    assert "Traceback" not in out and "most recent call first" not in out, out
+
+
+def test_a_node_still_alive_after_the_signal_writes_every_threads_stack() -> None:
+    """A cleanup (or an exit) that hangs shows where: the stacks, STACKS_AFTER_S after the signal."""
+    out, note = _interrupt(signal.SIGINT, False, "--slow-cleanup")
+    stacks = out[out.index("spin ended"):]
+    assert "most recent call first" in stacks and "in slow_cleanup" in stacks, out
+
+
+def _interrupt(signum: int, race: bool, *args: str) -> tuple[str, str]:
+    """Start NODE, send it one `signum` while it spins (after winning the race, see
+    _pin_and_prioritise, if `race`); its output once it exited 0, and how it ran."""
+    proc = subprocess.Popen([sys.executable, "-c", NODE, *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         assert proc.stdout is not None
         first = proc.stdout.readline()
@@ -70,8 +92,7 @@ def test_one_signal_ends_an_idle_spin_and_runs_the_on_shutdown_callbacks(race: b
         except subprocess.TimeoutExpired:
             pytest.fail(f"still spinning 20 s after one {signal.Signals(signum).name} ({note})")
         assert proc.returncode == 0, (note, out)
-        assert "on_shutdown called" in out and "spin ended" in out, (note, out)
-        assert "Traceback" not in out, out
+        return out, note
     finally:
         if proc.poll() is None:
             proc.kill()
