@@ -15,7 +15,11 @@ from rhomorph_driver import protocol as p
 from rhomorph_msgs.msg import LinkStats, ModuleTelemetry
 
 finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
-f32 = st.floats(allow_nan=False, allow_infinity=False, width=32)
+# rosidl's field check (ROS_PYTHON_CHECK_FIELDS=1) takes a float32 field's bound as
+# +-3.402823466e+38, just below FLT_MAX (3.4028234663852886e+38), which it refuses: the largest
+# float32 below that bound is the widest value a message takes.
+F32_MAX = 3.4028232635611926e+38
+f32 = st.floats(min_value=-F32_MAX, max_value=F32_MAX, width=32)
 u32 = st.integers(0, 2 ** 32 - 1)
 
 
