@@ -52,6 +52,11 @@ from .target import TargetError, TargetShape
 FOUND, NO_SEQUENCE, TIMEOUT, NO_LEGAL_MOVE, CANCELED = (
     "found", "no_sequence", "timeout", "no_legal_move", "canceled")
 BFS_MAX_MODULES = 10
+# the lazy search hands over to the eager one once its superset holds this many states: far
+# from the start the superset (moves the dry run may refuse, their successors' moves, ...)
+# grows much faster than the reachable set — μ and an unreachable line: 18 reachable states,
+# > 10000 in the superset — while the plans it finds fast are short (README, "Speed")
+LAZY_MAX_STATES = 400
 GREEDY_PLACEMENTS = 12  # placements of a translate/rigid target the greedy heuristic compares
 GREEDY_MAX_GAP = 1.5  # greedy's local moves: edge midpoints at most 1.5 × 2a apart
 _CODES = {FOUND: ErrorCode.NONE, NO_SEQUENCE: ErrorCode.NO_SEQUENCE,
@@ -145,7 +150,8 @@ class Search:
                  cancel: Callable[[], bool] | None = None,
                  progress: Callable[[int, int], None] | None = None,
                  progress_period_s: float = 0.2, generator: MoveGenerator | None = None,
-                 clock: Callable[[], float] = time.monotonic, lazy: bool = True) -> None:
+                 clock: Callable[[], float] = time.monotonic, lazy: bool = True,
+                 lazy_max_states: int = LAZY_MAX_STATES) -> None:
         if not deadline_s > 0.0 or math.isnan(deadline_s):
             raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
         if method not in ("auto", "bfs", "greedy"):
@@ -170,6 +176,7 @@ class Search:
             settings, max_gap=None if self.method == "bfs" else GREEDY_MAX_GAP)
         self.clock = clock
         self.lazy = lazy
+        self.lazy_max_states = lazy_max_states
         self._t0 = 0.0
         self._last_progress = -1e9
         self.best_depth = 0
@@ -360,6 +367,8 @@ class Search:
                 if after is not None:
                     edge.succ = state_key(*after)
                     states.setdefault(edge.succ, after)
+                    if len(states) > self.lazy_max_states:
+                        raise _Eager()  # the superset outgrows what the eager search would prove
             return edge.succ
 
         try:

@@ -144,3 +144,21 @@ def test_an_unreachable_target_is_still_searched_to_the_end() -> None:
     assert res.outcome == eager.outcome == NO_SEQUENCE
     assert res.states_searched == eager.states_searched == 8
     assert "all 8 reachable configurations" in res.message
+
+
+def test_a_superset_that_outgrows_the_cap_hands_over_to_the_eager_search() -> None:
+    # μ reaches 18 states; the superset towards an unreachable line holds thousands (moves the
+    # dry run would refuse spawn more): past LAZY_MAX_STATES the eager search decides, so
+    # "no sequence exists" stays an answer within the deadline instead of a timeout
+    from rhomorph_planner.persistence import load_configuration
+    from rhomorph_planner.search import LAZY_MAX_STATES
+
+    config, _ = load_configuration(ROOT / "src" / "rhomorph_bringup" / "config" / "mu_seven.yaml")
+    line = TargetShape(frozenset((x, 0) for x in range(7)), 1)
+    res = Search(config, line, method="bfs", deadline_s=120.0).run()
+    assert res.outcome == NO_SEQUENCE and res.states_searched == 18
+    assert LAZY_MAX_STATES < res.stats["predicted"] < 4 * LAZY_MAX_STATES
+    # with a cap of 40 superset states the hand-over comes sooner, with the same answer
+    small = Search(config, line, method="bfs", deadline_s=120.0, lazy_max_states=40).run()
+    assert (small.outcome, small.states_searched) == (NO_SEQUENCE, 18)
+    assert small.stats["predicted"] < res.stats["predicted"]
