@@ -1,8 +1,11 @@
 """Fleets shared by the planner's unit tests (lattice descriptions at θ = 90°)."""
 from __future__ import annotations
 
+import importlib.util
 import math
+import sys
 from pathlib import Path
+from types import ModuleType
 
 from rhomorph_kinematics import lattice
 from rhomorph_kinematics.configuration import Configuration, Connection
@@ -12,6 +15,19 @@ from rhomorph_planner.goalfile import load_goal
 from rhomorph_planner.persistence import load_configuration
 
 CONFIG_DIR = Path(__file__).resolve().parents[2] / "rhomorph_bringup" / "config"
+ROOT = Path(__file__).resolve().parents[3]
+
+
+def bench_module() -> ModuleType:
+    """bench/bench_shape_planner.py (its fleet grower, random walk, cases and plain BFS),
+    imported from the checkout."""
+    spec = importlib.util.spec_from_file_location("bench_shape_planner",
+                                                  ROOT / "bench" / "bench_shape_planner.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("bench_shape_planner", mod)
+    spec.loader.exec_module(mod)
+    return mod
 
 
 def three() -> Configuration:

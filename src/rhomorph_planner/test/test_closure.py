@@ -4,11 +4,9 @@ move generator with it against the generator without it (same accepted moves) on
 fleets and on the benchmark's fleets."""
 from __future__ import annotations
 
-import importlib.util
 import itertools
 import math
 import random
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -24,26 +22,15 @@ from rhomorph_planner.closure import (can_close, canonical, chain_pose, chain_po
                                       chain_residual)
 from rhomorph_planner.moves import MoveGenerator, chain_signature
 
-from planner_fleets import three
+from planner_fleets import bench_module, three
 
 ROOT = Path(__file__).resolve().parents[3]
 TOL_MM, TOL_DEG = 6.0, 4.0  # PlannerSettings' contact tolerances
 
 
-def _bench() -> ModuleType:
-    """bench/bench_shape_planner.py (its fleet grower and cases), imported from the checkout."""
-    spec = importlib.util.spec_from_file_location("bench_shape_planner",
-                                                  ROOT / "bench" / "bench_shape_planner.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_shape_planner", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def _random_chains(rng: random.Random, fleets: int, per_fleet: int
                    ) -> list[tuple[Configuration, list[int], Connection]]:
-    bench = _bench()
+    bench = bench_module()
     out = []
     for _ in range(fleets):
         config = bench.grow_fleet(rng.randint(3, 9), rng)
@@ -238,7 +225,7 @@ def _closure_rejections_the_dry_run_refuses(config: Configuration,
 
 @pytest.mark.parametrize("n", [3, 4, 5, 6, 7, 8, 9])
 def test_closure_filter_removes_only_pairs_the_dry_run_refuses(n: int) -> None:
-    bench = _bench()
+    bench = bench_module()
     rng = random.Random(1000 + n)
     removed = sum(_closure_rejections_the_dry_run_refuses(c, p)
                   for c, p in _states(bench, n, rng, 3))
@@ -249,7 +236,7 @@ def test_closure_filter_removes_only_pairs_the_dry_run_refuses(n: int) -> None:
 def test_closure_filter_changes_no_move_on_the_benchmarks_own_fleets() -> None:
     """The fleets bench_shape_planner draws with its default seed (n = 3..9, 3 per n): the
     same moves with and without the closure proof (checked in full on the smaller ones)."""
-    bench = _bench()
+    bench = bench_module()
     rng = random.Random(1)
     fleets = removed = 0
     for n in range(3, 10):

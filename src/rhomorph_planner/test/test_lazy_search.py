@@ -7,11 +7,8 @@ run ends in for every move it accepts, and the plans are as short as a plain bre
 search over the dry run finds. A move whose proof fails is dropped and the search goes on."""
 from __future__ import annotations
 
-import importlib.util
 import random
-import sys
 from pathlib import Path
-from types import ModuleType
 
 from rhomorph_kinematics import lattice
 
@@ -21,22 +18,13 @@ from rhomorph_planner.search import (FOUND, NO_LEGAL_MOVE, NO_SEQUENCE, Search, 
                                      plan_to_target, state_key)
 from rhomorph_planner.target import TargetShape
 
+from planner_fleets import bench_module
+
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def _bench() -> ModuleType:
-    """bench/bench_shape_planner.py (its fleet grower, random walk and plain BFS)."""
-    spec = importlib.util.spec_from_file_location("bench_shape_planner",
-                                                  ROOT / "bench" / "bench_shape_planner.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_shape_planner", mod)
-    spec.loader.exec_module(mod)
-    return mod
-
-
 def test_prediction_is_the_dry_runs_state_for_every_accepted_move() -> None:
-    bench = _bench()
+    bench = bench_module()
     rng = random.Random(21)
     gen, planner = MoveGenerator(), Planner()
     checked = 0
@@ -57,7 +45,7 @@ def test_prediction_is_the_dry_runs_state_for_every_accepted_move() -> None:
 
 
 def _cases(count: int, rng: random.Random, sizes: tuple[int, ...]):
-    bench = _bench()
+    bench = bench_module()
     gen = MoveGenerator()
     out = []
     while len(out) < count:
@@ -73,7 +61,7 @@ def _cases(count: int, rng: random.Random, sizes: tuple[int, ...]):
 
 
 def test_lazy_plans_are_as_short_as_the_plain_breadth_first_search() -> None:
-    bench = _bench()
+    bench = bench_module()
     rng = random.Random(4)
     lengths = []
     for config, target in _cases(10, rng, (3, 4, 5)):
