@@ -82,6 +82,12 @@ class ModuleDriver(Node):
         self.last_refusal = ""
         self.commands_failed = 0
         self._last_failure = ""
+        # Guards the two above, and nothing else is taken while it is held. A command's outcome
+        # (_on_done) can arrive in the thread that sent it, inside link.send, while that thread
+        # holds self._lock (a θ target while the link is down fails at once), or from the link's
+        # thread while it holds the link's lock: with self._lock there, the command thread
+        # deadlocked, and Ctrl-C then hung in set_active(False).
+        self._failure_lock = threading.Lock()
         self._pub_lock = threading.Lock()
         self.command_thread: CommandThread | None = None  # set by fleet_process.spin
         self._js_msg = JointState()
@@ -228,7 +234,7 @@ class ModuleDriver(Node):
 
     def _on_done(self, outcome: CommandOutcome, why: str) -> None:
         if outcome not in (CommandOutcome.ACKNOWLEDGED, CommandOutcome.SUPERSEDED):
-            with self._lock:
+            with self._failure_lock:  # not self._lock: see __init__
                 self.commands_failed += 1
                 self._last_failure = why
             self.get_logger().warning(f"module {self.module_id}: command failed: {why}")
@@ -338,6 +344,7 @@ class ModuleDriver(Node):
             tel, theta = self._tel, self._theta
             target, reached, failed = self.controller.target, self.controller.reached, self.controller.failed
             refusals, last_refusal = self.refusals, self.last_refusal
+        with self._failure_lock:
             cmd_failed, last_failure = self.commands_failed, self._last_failure
         if stale and tel is not None:
             # keep consumers informed: last values, flagged stale

@@ -162,7 +162,8 @@ class GatewayLink:
         """Stop the I/O thread and close the port; pending commands fail."""
         self._stop.set()
         self._wake.set()
-        self._thread.join(timeout)
+        if self._thread.ident is not None:  # started
+            self._thread.join(timeout)
         self._close_port()
         with self._lock:
             pend = list(self._inflight.values()) + list(self._queue)
@@ -209,15 +210,18 @@ class GatewayLink:
             else:
                 down = None
             kinds = {cmd.kind, "ServoTarget"} if isinstance(body, p.ServoHold) else {cmd.kind}
+            superseded = []
             if supersede and down is None:
-                for old in [c for c in self._queue if c.module == module and c.kind in kinds]:
+                superseded = [c for c in self._queue if c.module == module and c.kind in kinds]
+                for old in superseded:
                     self._queue.remove(old)
                     # the newer frame carries the older request too: its latency counts from the older one
                     if old.t_request == old.t_request and not old.t_request >= cmd.t_request:
                         cmd.t_request = old.t_request
-                    self._finish(old, CommandOutcome.SUPERSEDED, "superseded by a newer command")
             if down is None:
                 self._queue.append(cmd)
+        for old in superseded:  # outcomes outside the lock (see _retransmit)
+            self._finish(old, CommandOutcome.SUPERSEDED, "superseded by a newer command")
         if down is not None:
             self._finish(down, CommandOutcome.LINK_DOWN, f"link down ({self.last_error or 'not connected'}): "
                                       "not queued, it would be stale when the link is back")
@@ -581,14 +585,17 @@ class GatewayLink:
     def _retransmit(self, now: float) -> None:
         with self._lock:
             late = [c for c in self._inflight.values() if now - c.sent_at > self.config.ack_timeout_s]
+            dead = []
             for c in late:
                 del self._inflight[c.seq]
                 if now < c.deadline:
                     self.stats.command_resends += 1
                     self._queue.appendleft(c)
                 else:
-                    self._finish(c, CommandOutcome.TIMED_OUT,
-                                 f"not acknowledged within {self.config.command_timeout_s:.1f} s")
+                    dead.append(c)
+        for c in dead:  # outside the lock, like every outcome: a sender's callback may take its own
+            self._finish(c, CommandOutcome.TIMED_OUT,
+                         f"not acknowledged within {self.config.command_timeout_s:.1f} s")
 
     def _expire(self, now: float) -> None:
         up = self.connected.is_set()
