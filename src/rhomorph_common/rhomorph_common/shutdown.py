@@ -14,9 +14,9 @@ ends the main before the node starts. Use:
             finally:
                 ...cleanup...     # a second SIGINT cannot interrupt it
 
-Who shuts the context down on a signal: not rclpy's own signal handling, which node_main
-turns off (SignalHandlerOptions.NO), but a thread of ours, woken by the signal itself
-(`signal.set_wakeup_fd`), that calls `context.try_shutdown()`. rclpy's way had two faults:
+What happens on a signal: rclpy's own signal thread shuts the rcl context down (as in every
+rclpy node), and a thread of ours, woken by the signal itself (`signal.set_wakeup_fd`), then
+runs the context's on_shutdown callbacks, once the context is down. rclpy alone had two faults:
 
 - Its signal thread wakes the executors (their SIGINT guard condition) *before* it shuts the
   contexts down (rclpy 7.1 signal_handler.cpp: trigger_guard_conditions, then
@@ -24,14 +24,18 @@ turns off (SignalHandlerOptions.NO), but a thread of ours, woken by the signal i
   that serves only services (the drivers' `fleet` and `driver`) was never woken a second time
   and the process hung for good after one SIGINT (issue 15; test_e2e_shutdown makes the main
   thread win that race every time).
-- It shuts the rcl context down below rclpy's Context, whose `on_shutdown` callbacks then never
+- It shuts the context down below rclpy's Context, whose `on_shutdown` callbacks then never
   run (ros2/rclpy#532): the links, command and periodic threads that register theirs kept
   running after Ctrl-C.
 
-`Context.try_shutdown()` shuts the context down first and then calls every on_shutdown callback
-(the executors' `wake` among them), so every executor wakes to a context that is down, and the
-threads stop the moment the signal arrives. The callbacks run in the watcher thread with the
-context's lock held: they must only set flags and wake (never call `context.ok()`).
+The callbacks are the executors' `wake` (each executor registers one), so every executor wakes
+to a context that is down, and the stop of every thread that registered one. They run in the
+watcher thread with the context's lock held, as rclpy runs them: they must only set flags and
+wake (never call `context.ok()`). The watcher does not shut the context down itself:
+with `context.try_shutdown()` there (which also finalises rclpy's logging at once, while other
+threads may still log), the fleet crashed natively at its exit in 2 of 132 runs of the race
+test (heap corruption; std::system_error), cause not proven; with rclpy's signal thread doing
+the shutdown, as here, 0 of 80.
 
 Should a node still be alive STACKS_AFTER_S after the first signal (a cleanup or an exit that
 hangs), faulthandler writes every thread's stack to stderr (its log), where the hang shows.
@@ -49,6 +53,7 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from types import FrameType
@@ -56,17 +61,18 @@ from types import FrameType
 import rclpy
 from rclpy.context import Context
 from rclpy.executors import ExternalShutdownException
-from rclpy.signals import SignalHandlerOptions
 
 _signals: list[int] = []
 _SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # ros2 launch escalates to SIGTERM 5 s after its SIGINT: the stacks come before that
 STACKS_AFTER_S = 4.0
+SHUTDOWN_WAIT_S = 2.0  # rclpy's signal thread shuts the context down within this of a signal
 
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:
-    # Only counted (this runs in the main thread between two bytecodes, possibly inside a lock
-    # the main thread holds): the ShutdownWatcher, woken by the same signal, acts on it.
+    # Only counted: rclpy's own handler (installed by rclpy.init, in C) shuts the context down
+    # and then calls this one, in the main thread between two bytecodes, possibly inside a
+    # lock the main thread holds; the ShutdownWatcher, woken by the same signal, does the rest.
     _signals.append(signum)
 
 
@@ -76,14 +82,15 @@ def interrupted() -> bool:
 
 
 def install_signal_handlers() -> None:
-    """SIGINT and SIGTERM are counted and never raise KeyboardInterrupt (call before rclpy.init;
-    a ShutdownWatcher makes them shut the context down)."""
+    """SIGINT and SIGTERM shut rclpy down and never raise KeyboardInterrupt (call before
+    rclpy.init, so that rclpy's own handler chains to this one)."""
     signal.signal(signal.SIGINT, _on_signal)
     signal.signal(signal.SIGTERM, _on_signal)
 
 
 class ShutdownWatcher:
-    """A thread that shuts `context` down when SIGINT or SIGTERM arrives (see the module doc).
+    """A thread that runs `context`'s on_shutdown callbacks once a SIGINT or SIGTERM shut it
+    down (see the module doc).
 
     Python's C-level signal handler writes every signal's number to the wakeup fd at once, in
     whatever thread the signal interrupted; this thread sleeps on the other end of that pipe, so
@@ -113,9 +120,23 @@ class ShutdownWatcher:
                     self._armed = True
                     faulthandler.dump_traceback_later(STACKS_AFTER_S, exit=False)
                 try:
-                    self.context.try_shutdown()
+                    self._after_shutdown()
                 except Exception as err:  # noqa: BLE001 - a failed callback must not end the watcher
-                    self._log.error(f"shutting the context down on a signal failed: {err!r}")
+                    self._log.error(f"running the on_shutdown callbacks after a signal failed: {err!r}")
+
+    def _after_shutdown(self) -> None:
+        """Once rclpy's signal thread shut the context down (at once, right after it woke the
+        executors; SHUTDOWN_WAIT_S at most), run its on_shutdown callbacks, as
+        Context.shutdown() would have (rclpy-private, unchanged since Foxy)."""
+        ctx = self.context
+        deadline = time.monotonic() + SHUTDOWN_WAIT_S
+        while ctx.ok():
+            if time.monotonic() > deadline:
+                self._log.error(f"the context is still up {SHUTDOWN_WAIT_S:g} s after a signal")
+                return
+            time.sleep(0.001)
+        with ctx._lock:  # noqa: SLF001 - what Context.shutdown() holds around them
+            ctx._call_on_shutdown_callbacks()  # noqa: SLF001
 
     def close(self, timeout: float = 1.0) -> None:
         """Give the wakeup fd back and end the thread."""
@@ -131,8 +152,7 @@ def node_main(args: Sequence[str] | None = None) -> Iterator[None]:
     """rclpy.init with the handlers above and a ShutdownWatcher; on leaving: rclpy.try_shutdown
     (see the module doc)."""
     install_signal_handlers()
-    rclpy.init(args=list(args) if args is not None else sys.argv,
-               signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=list(args) if args is not None else sys.argv)
     watcher = ShutdownWatcher(rclpy.get_default_context())
     try:
         if interrupted():  # a signal before the watcher existed: the node stops at once
