@@ -4,8 +4,10 @@ The θ checks use the simulator's TRUE θ (its status topic), not the driver's o
 """
 from __future__ import annotations
 
+import json
 import math
 import threading
+import time
 from collections import defaultdict
 from collections.abc import Iterator
 from pathlib import Path
@@ -241,10 +243,34 @@ def test_random_bytes_on_the_line_never_crash_the_driver_nor_command(rig: Rig) -
 def test_unplugged_port_reconnects_and_telemetry_resumes(rig: Rig) -> None:
     rig.start()
     rig.wait_telemetry()
-    rig.set_sim(unplug_s=1.5)
-    wait_for(lambda: (d := rig.diag_of(2)) is not None and d[0] in (DiagnosticStatusLevels.ERROR,
-                                                                     DiagnosticStatusLevels.STALE),
-             5.0, what="diagnostics reporting the lost link")
+    # The freed pty number goes to the next process that opens a pty (on a shared machine, at
+    # once): while unplugged the ports file must not name it, or the reconnecting fleet opens a
+    # stranger's pty (seen once in a loaded run). Sample the file through the unplug.
+    seen: list[str | None] = []
+    stop = threading.Event()
+
+    def sample() -> None:
+        while not stop.is_set():
+            try:
+                url = json.loads(rig.ports.read_text()).get("gw0")
+            except (OSError, ValueError):
+                url = "<unreadable>"
+            if not seen or seen[-1] != url:
+                seen.append(url)
+            time.sleep(0.005)
+    sampler = threading.Thread(target=sample, daemon=True)
+    sampler.start()
+    try:
+        rig.set_sim(unplug_s=1.5)
+        wait_for(lambda: (d := rig.diag_of(2)) is not None and d[0] in (DiagnosticStatusLevels.ERROR,
+                                                                         DiagnosticStatusLevels.STALE),
+                 5.0, what="diagnostics reporting the lost link")
+        wait_for(lambda: len(seen) >= 3, 10.0, what=f"the ports file through the unplug: {seen}")
+    finally:
+        stop.set()
+        sampler.join(timeout=2.0)
+    old, gone, new = seen[:3]
+    assert old and gone is None and new and new != "<unreadable>", seen
     n = len(rig.tel[2])
     wait_for(lambda: len(rig.tel[2]) > n + 50 and not (rig.tel[2][-1].fault_flags & ModuleTelemetry.FAULT_STALE),
              20.0, what="fresh telemetry after the reconnect")

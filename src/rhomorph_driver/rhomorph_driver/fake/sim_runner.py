@@ -192,8 +192,9 @@ class SimRunner:
         self._thread = threading.Thread(target=self._run, name="sim-runner", daemon=True)
 
     def ports(self) -> dict[str, str]:
-        """Gateway name -> URL the PC opens."""
-        return {name: ep.url for name, ep in self.endpoints.items()}
+        """Gateway name -> URL the PC opens, for the gateways plugged in now (an unplugged USB
+        gateway has no device node: udev removes /dev/ttyUSB0)."""
+        return {name: ep.url for name, ep in self.endpoints.items() if ep.plugged}
 
     def write_ports(self) -> None:
         """Write the ports file (if configured) and report the URLs."""
@@ -213,6 +214,10 @@ class SimRunner:
             for name, ep in self.endpoints.items():
                 ep.unplug()
                 self.gateways[name].close()
+            # the ports file no longer names the closed pty: its number is free at once, and a
+            # pty another process opens under it is not this gateway (a fleet reconnecting
+            # meanwhile finds no port and retries until plug() writes the new one)
+            self.write_ports()
 
     def now(self) -> float:
         """Simulation time [s] since start."""
