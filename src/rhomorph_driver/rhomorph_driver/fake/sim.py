@@ -62,11 +62,6 @@ class RadioParams:
     rx_corrupt_rate: float = 0.0  # per byte PC -> gateway
 
 
-# The module firmware's radio-silence failsafe (RM_MOD_FAILSAFE_MS, docs/protocol.md §6): no
-# payload at all (no poll, no command) for this long and the module holds θ, every magnet holding
-FAILSAFE_S = 1.0
-
-
 @dataclass
 class SimModule:
     """One module's true state; `theta` [rad], `servo` / `cable` [servo counts], magnets True = holding."""
@@ -90,10 +85,6 @@ class SimModule:
     _recent: deque[int] = field(default_factory=lambda: deque(maxlen=16))
     theta_limit_hit: bool = False
     magnets_changed: bool = False  # a command switched a magnet (the world steps at once)
-    failsafe: bool = False  # radio silence for FAILSAFE_S: holding θ, every coil off
-    failsafes: int = 0
-    _silence_s: float = 0.0  # since the last payload that reached this module [s]
-    _radio_fault: bool = False  # the next telemetry reports RADIO (a failsafe ran)
 
     def __post_init__(self) -> None:
         self.model = CableModel(winch_radius_mm=self.physics.winch_radius_mm)
@@ -122,7 +113,6 @@ class SimModule:
     # ------------------------------------------------------------ commands
     def apply(self, mtype: p.MsgType, seq: int, body: p.Body) -> bool:
         """Apply a command delivered over the radio; False if `seq` was already applied (duplicate)."""
-        self.heard()
         if seq in self._recent:
             self.duplicates += 1
             return False
@@ -147,31 +137,10 @@ class SimModule:
             self.magnets_changed = self.magnets_changed or self.magnets != before
         return True
 
-    def heard(self) -> None:
-        """A payload (poll or command) reached this module over the radio: the gateway is there."""
-        self._silence_s = 0.0
-        self.failsafe = False
-
-    def _enter_failsafe(self) -> None:
-        """As the firmware: the servo holds where it is measured, every coil off (every magnet
-        holds); it never releases a magnet on its own."""
-        self._settle_idle()  # the drain so far, with the coils as they were
-        self.failsafe = True
-        self.failsafes += 1
-        self._radio_fault = True
-        if self.servo != self.servo_target or self.servo_vel != 0.0:
-            self.servo_target = float(round(self.servo))
-        if not all(self.magnets):
-            self.magnets = [True] * 4
-            self.magnets_changed = True
-
     # ------------------------------------------------------------ physics
     def step(self, dt: float) -> None:
-        """Advance servo, cable (with slack), θ and battery by dt [s]; the radio-silence failsafe."""
+        """Advance servo, cable (with slack), θ and battery by dt [s]."""
         ph = self.physics
-        self._silence_s += dt
-        if not self.failsafe and self._silence_s > FAILSAFE_S:
-            self._enter_failsafe()
         if self.servo == self.servo_target and self.servo_vel == 0.0 and not self._flags & p.FLAG_SERVO_STALL:
             # at rest nothing moves and the current is constant (idle + coils: a magnet only
             # switches in apply): the drain is integrated once, when it is read or ends
@@ -235,15 +204,11 @@ class SimModule:
         return self.calibration.raw(noisy)
 
     def telemetry(self) -> p.Telemetry:
-        """The telemetry this module loads into its next ACK payload (increments its sequence);
-        it goes out only with the ACK of a payload that reached the module (heard)."""
-        self.heard()
+        """The telemetry this module loads into its next ACK payload (increments its sequence)."""
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF
-        flags = self.flags | (p.FLAG_RADIO if self._radio_fault else 0)
-        self._radio_fault = False  # reported once, like the firmware's latched RADIO
         return p.Telemetry(self.sequence, self.raw_count(), round(self.servo), round(self.servo_target),
                            sum(1 << k for k, m in enumerate(self.magnets) if m),
-                           max(0, min(0xFFFF, round(self.battery_v * 1000))), flags,
+                           max(0, min(0xFFFF, round(self.battery_v * 1000))), self.flags,
                            self.last_command_seq)
 
 
@@ -461,8 +426,6 @@ class SimGateway:
         loss = self.radio.loss_rate
         there = self.rng.random() >= loss
         back = there and self.rng.random() >= loss
-        if there:
-            module.heard()
         return there, back
 
     def advance(self, now: float) -> None:
