@@ -501,7 +501,7 @@ class PlannerNode(Node):
             # (a dry run judges what is measured now, a real goal waits for it; issue 14.3)
             ready_t0 = time.monotonic()
             measured = self._measure_fleet(config, parents, 0.0 if goal.dry_run
-                                           else float(self._p["ready_timeout_s"]))
+                                           else self._exec_settings.ready_timeout_s)
             ready_waited = time.monotonic() - ready_t0
             settle = time.monotonic() + STATE_SETTLE_S
             while measured is not None and not measured.agrees and time.monotonic() < settle:
