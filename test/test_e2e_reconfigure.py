@@ -20,6 +20,7 @@ A_FINAL = {(1, 1, 2, 2), (2, 1, 3, 0)}
 A_CELLS = {1: ((0, 0), 0), 2: ((1, 0), 1), 3: ((1, 1), 0)}
 B_FINAL = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (4, 0, 7, 1), (5, 1, 7, 2),
            (6, 1, 7, 3)}
+B_START = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (5, 0, 6, 2), (6, 1, 7, 3)}
 B_CELLS = {1: ((0, 2), 0), 2: ((1, 2), 0), 3: ((2, 2), 0), 4: ((3, 2), 0), 5: ((2, 1), 0),
            6: ((3, 0), 1), 7: ((3, 1), 1)}
 
@@ -77,6 +78,7 @@ def test_paper_b_mu_to_f(processes: ProcessGroup, ros_node: RosTestNode, tmp_pat
     probe = Probe(ros_node, range(1, 8))
     probe.wait_server()
     wait_for(lambda: len(probe.theta) == 7, 20.0, what="θ of every module")
+    probe.wait_latches(B_START)  # the latch history below starts from the μ
     result = probe.run(_pairs("mu_to_f_pairs.yaml"), timeout=120.0)
     assert result.success, result.error_msg
     assert result.steps_executed == 2

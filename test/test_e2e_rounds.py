@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from rhomorph_kinematics.configuration import Connection
+from rhomorph_kinematics.configuration import Connection, load_fleet_file
 
 from ros_testing import ProcessGroup, RosTestNode, wait_for
 from test_e2e_reconfigure import assert_camera_sees
@@ -49,6 +49,7 @@ def test_comb_25_runs_two_parallel_rounds_and_ends_in_the_planned_cells(
     probe = Probe(ros_node, range(1, 26))
     probe.wait_server(60.0)
     wait_for(lambda: len(probe.theta) == 25, 60.0, what="θ of every module")
+    probe.wait_latches(tuple(c.as_list()) for c in load_fleet_file(FLEET).connections)  # history from the start
     feedback: list = []
     result = probe.result(probe.send(probe.goal(_goal_pairs()), feedback), timeout=150.0)
     assert result.success, result.error_msg

@@ -146,8 +146,18 @@ class Probe:
         with self._lock:
             self.latch_history.append(self.latches)
 
+    def wait_latches(self, want: Iterable[tuple[int, int, int, int]], timeout: float = 30.0) -> None:
+        """Wait until the simulator's latch sensor shows `want` (the fleet before a goal): the
+        latch history starts there. The topic is transient-local with depth 1, so a
+        subscription that matches the fake hardware only after a goal started (discovery under
+        load) begins its history at that moment and misses what was released before
+        (test_paper_b_mu_to_f once recorded its first latches after step 1's release)."""
+        want = frozenset(want)
+        wait_for(lambda: self.latches == want, timeout, what=f"the ground-truth latches {sorted(want)}")
+
     def latches_lost(self) -> set[tuple[int, int, int, int]]:
-        """Every ground-truth latch that disappeared at some point (released or torn)."""
+        """Every ground-truth latch that disappeared at some point (released or torn), from the
+        first latches received on (see wait_latches)."""
         with self._lock:
             h = list(self.latch_history)
         return {c for a, b in zip(h, h[1:]) for c in a - b}

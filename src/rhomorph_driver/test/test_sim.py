@@ -247,6 +247,25 @@ def test_one_holding_magnet_is_enough_to_latch() -> None:
         assert c13 in w.connections and [e.kind for e in ev] == ["latched"], released
 
 
+def test_a_loop_pulled_apart_is_torn_and_its_largest_residual_is_kept() -> None:
+    """The 2 x 2 block is one latched loop: one module off 90° opens it (about 2.4 mm per
+    degree); the world keeps the largest residual any loop reached (the fake hardware reports
+    it: how close a morph came to a tear) and tears the loop past tear_tol_mm."""
+    w = World(load_fleet_file(DATA / "square_four.yaml"))
+    mags = {m: [True] * 4 for m in range(1, 5)}
+    assert len(w.connections) == 4
+    w.step(0.0, {1: D(90), 2: D(90), 3: D(90), 4: D(90)}, mags)
+    assert w.max_loop_residual_mm < 1e-6
+    assert w.step(0.1, {1: D(94), 2: D(90), 3: D(90), 4: D(90)}, mags) == []
+    assert 8.0 < w.max_loop_residual_mm < w.tear_tol_mm
+    peak = w.max_loop_residual_mm
+    w.step(0.2, {1: D(90), 2: D(90), 3: D(90), 4: D(90)}, mags)
+    assert w.max_loop_residual_mm == peak  # the largest, not the last
+    ev = w.step(0.3, {1: D(100), 2: D(90), 3: D(90), 4: D(90)}, mags)
+    assert [e.kind for e in ev] == ["torn"] and len(w.connections) == 3
+    assert w.max_loop_residual_mm > w.tear_tol_mm
+
+
 def test_the_battery_drains_with_the_load_and_flags_low_voltage() -> None:
     ph = PhysicsParams(battery_capacity_ah=0.01)  # a tiny battery: minutes become seconds
     rest, busy, coil = (build_modules({1: D(90)}, {1: Calibration()}, ph, seed=1)[1] for _ in range(3))

@@ -181,11 +181,15 @@ class FakeHardware(Node):
                            "rx_bytes": gw.rx_bytes, "tx_bytes": gw.tx_bytes,
                            "rx_frames_dropped": gw.rx_dropped, "radio_utilisation": f"{gw.utilisation(now):.3f}"})
                    for name, gw in sim.gateways.items()]
+            world = {"max_loop_residual_mm": f"{sim.world.max_loop_residual_mm:.2f}"} if sim.world else {}
             mods = [(mid, mod.theta, mod.servo, mod.servo_target, mod.commands_applied, mod.duplicates,
                      mod.online, tuple(mod.magnets), mod.battery_v) for mid, mod in sim.modules.items()]
         for name, vals in gws:
             arr.status.append(DiagnosticStatus(name=f"fake_hardware: gateway {name}", hardware_id=name,
                                                values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]))
+        if world:
+            arr.status.append(DiagnosticStatus(name="fake_hardware: world", hardware_id="world",
+                                               values=[KeyValue(key=k, value=v) for k, v in world.items()]))
         for mid, theta, servo, target, applied, dups, online, magnets, battery in mods:
             mvals = {"theta": repr(theta), "servo": f"{servo:.1f}", "servo_target": f"{target:.1f}",
                      "commands_applied": applied, "duplicates": dups, "online": online,
@@ -195,8 +199,10 @@ class FakeHardware(Node):
         self._status_pub.publish(arr)
 
     def close(self) -> None:
-        """Stop the simulation."""
+        """Stop the simulation (and say how close a morph came to tearing a loop)."""
         self.sim.close()
+        if self.sim.world is not None and self.sim.world.max_loop_residual_mm > 0.0:
+            self.get_logger().info(f"largest loop residual {self.sim.world.max_loop_residual_mm:.1f} mm")
 
 
 def main(args: list[str] | None = None) -> None:

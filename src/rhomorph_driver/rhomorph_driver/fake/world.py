@@ -66,6 +66,9 @@ class World:
     tear_tol_mm: float = 15.0
     events: list[LatchEvent] = field(default_factory=list)
     refused_release: set[Connection] = field(default_factory=set)
+    # the largest residual [mm] any latched loop reached (torn or not): how close a morph came
+    # to tearing a loop (the fake hardware's status reports it)
+    max_loop_residual_mm: float = 0.0
 
     def __post_init__(self) -> None:
         self.connections: set[Connection] = set(self.config.connections)
@@ -209,6 +212,7 @@ class World:
         for sub, tree, poses, comp in self._poses:
             for c in tree.cut_connections:
                 r = connection_residual(poses, c)
+                self.max_loop_residual_mm = max(self.max_loop_residual_mm, r.position_mm)
                 if r.position_mm > self.tear_tol_mm:
                     self.connections.discard(c)
                     new.append(LatchEvent(t, "torn", c, f"loop residual {r.position_mm:.1f} mm"))
