@@ -65,7 +65,7 @@ _CODES = {FOUND: ErrorCode.NONE, NO_SEQUENCE: ErrorCode.NO_SEQUENCE,
 
 Parents = Mapping[int, Connection | None]
 Cell = tuple[int, int]
-StateKey = tuple[tuple[tuple[int, Cell | None, int], ...], frozenset[Connection],
+StateKey = tuple[tuple[tuple[int, Cell | None, int, float], ...], frozenset[Connection],
                  tuple[tuple[int, Connection], ...]]
 
 
@@ -106,8 +106,12 @@ class SearchResult:
 
 
 def state_key(config: Configuration, parents: Parents) -> StateKey:
-    """Identity of a search state: cells, orientations, latches and tree parents."""
-    mods = tuple((m, s.cell, s.orientation) for m, s in config.modules.items())
+    """Identity of a search state: cells, orientations, θ, latches and tree parents.
+
+    θ counts because a fleet may start off the lattice (a module left folded, e.g. by a
+    cancelled morph): its cells are then the ones it was given, and the same cells at θ = 90°
+    after a step are another state (the dry run's answers differ)."""
+    mods = tuple((m, s.cell, s.orientation, round(s.theta, 6)) for m, s in config.modules.items())
     return (mods, config.connections,
             tuple(sorted((m, c) for m, c in parents.items() if c is not None)))
 
@@ -156,10 +160,7 @@ class Search:
             raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
         if method not in ("auto", "bfs", "greedy"):
             raise TargetError(f"search method {method!r} is not auto, bfs or greedy")
-        target.check_fleet(config)
-        if not lattice_state(config):
-            raise TargetError("the fleet is not on the lattice (every θ 90°, every module on a "
-                              "cell): plan from a lattice configuration")
+        target.check_fleet(config)  # every module has a cell (θ may be off 90°: `forms`)
         self.config = config
         self.target = target
         self.settings = settings
@@ -181,6 +182,12 @@ class Search:
         self._last_progress = -1e9
         self.best_depth = 0
 
+    def forms(self, config: Configuration) -> bool:
+        """The goal test: every module a square (θ = 90°) on the target's cells. A fleet that
+        starts off the lattice (some θ ≠ 90°: its cells are the ones it was given) forms the
+        target only after moves whose morph back brought every module to 90°."""
+        return lattice_state(config) and self.target.matches(cells_of(config))
+
     # ------------------------------------------------------------------ control
     def _check(self, states: int) -> None:
         now = self.clock()
@@ -201,7 +208,7 @@ class Search:
     def run(self) -> SearchResult:
         """Search; never raises for an unreachable target (see SearchResult.outcome)."""
         self._t0 = self.clock()
-        if self.target.matches(cells_of(self.config)):
+        if self.forms(self.config):
             plan = Plan(initial=self.config, steps=(), initial_parents=self.parents)
             return self._result(FOUND, [], plan, True, 0, 1,
                                 "the fleet already forms the target: nothing to do")
@@ -221,7 +228,7 @@ class Search:
         # proven_plan: every step already run by the plain morphpivoting, each from the state
         # the one before ended in (what Planner.plan does)
         plan = proven_plan if proven_plan is not None else self._prove(pairs, last)
-        if not self.target.matches(cells_of(plan.final)):
+        if not self.forms(plan.final):
             raise PlannerError("internal: the re-proven plan does not end in the target",
                                None, ErrorCode.INTERNAL)
         t = self.clock() - self._t0
@@ -307,7 +314,7 @@ class Search:
                         if k in nodes:
                             continue
                         nodes[k] = _Node(step.after, step.parents, key, pair)
-                        if self.target.matches(cells_of(step.after)):
+                        if self.forms(step.after):
                             pairs = self._path(nodes, k)
                             return self._found(pairs, len(pairs), len(nodes), True)
                         nxt.append(k)
@@ -458,7 +465,7 @@ class Search:
                 except PlanningError:
                     continue
                 gen.stats.accepted += 1
-                if self.target.matches(cells_of(step.after)):
+                if self.forms(step.after):
                     k = state_key(step.after, step.parents)
                     nodes.setdefault(k, _Node(step.after, step.parents, key, pair))
                     return k, (key, step)
@@ -485,8 +492,10 @@ class Search:
             tree = gen.planner._build(config, parents)
             gen.stats.states_expanded += 1
             pairs = gen.candidates(config, tree)
+            on = lattice_state(config)  # off the lattice no landing is predicted: its cells
             for pair in pairs:
-                h = TargetShape.distance_to(gen.predicted_cells(config, pair), placements)
+                cells = gen.predicted_cells(config, pair) if on else cells_of(config)
+                h = TargetShape.distance_to(cells, placements)
                 heapq.heappush(heap, (h, g + 1, next(tie), key, pair))
             return len(pairs)
 
@@ -512,7 +521,7 @@ class Search:
                     continue
                 nodes[k] = _Node(step.after, step.parents, parent_key, pair)
                 self.best_depth = max(self.best_depth, g)
-                if self.target.matches(cells_of(step.after)):
+                if self.forms(step.after):
                     pairs = self._path(nodes, k)
                     return self._found(pairs, 1, len(nodes), len(pairs) == 1)
                 expand(k, g)

@@ -126,9 +126,7 @@ def test_invalid_targets_and_settings_are_refused_before_searching() -> None:
         plan_to_target(three(), parse_target({"rows": "##"}))
     with pytest.raises(TargetError, match="deadline"):
         plan_to_target(three(), parse_target({"rows": "##\n#."}), deadline_s=0.0)
-    bent = three().with_thetas({1: 1.2})
-    with pytest.raises(TargetError, match="not on the lattice"):
-        plan_to_target(bent, parse_target({"rows": "##\n#."}))
+    # (a fleet folded off 90° is planned: test_search_differential.py)
 
 
 def test_greedy_finds_a_valid_plan_on_a_small_fleet() -> None:

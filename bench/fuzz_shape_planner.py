@@ -1,0 +1,513 @@
+#!/usr/bin/env python3
+"""fuzz_shape_planner: the target-shape planner against an exhaustive search over the dry run,
+on seeded random cases nobody drew by hand (issue 12: "judged on cases kept outside the
+repository, against an exhaustive search over the same dry run").
+
+The reference trusts nothing of the planner's search: from the start it runs breadth-first over
+*every* free edge pair × *every* latched connection through the plain `Planner.morphpivoting`
+(no move generator, no filter, no cache, no prediction) until no new state appears, keeping every
+reachable state (configuration + tree parents, the dry run's answer depends on both) with its
+depth and its accepted moves. Its goal test is its own (`ref_matches`), not `TargetShape.matches`.
+One exploration per fleet answers every target of that fleet: the optimum is the smallest depth
+of a reachable state that forms the target; none: "no sequence", and the planner must count
+exactly the reachable states (N = states = configuration + tree parents, as `plain_bfs`).
+
+What is varied (every draw seeded):
+- fleets of n cells: random polyominoes (with 2×2 blocks = latched 4-loops, or 2×2-free),
+  every adjacent face latched or only a random spanning tree of them plus some (unlatched
+  neighbours: holes in the latch graph), random orientations, random module ids, the root
+  any module (not the first cell), root_edge 0..3, the fleet offset on the lattice; each fleet
+  goes through its YAML form (`Configuration.from_dict`) first;
+- targets: the start itself (zero steps), reachable states (random walks of the reference's
+  moves, at every depth), drawn at random (polyominoes of n cells: mostly unreachable), a
+  reachable shape with pins that swap modules; placements exact, translate, rigid (the shape
+  moved and turned accordingly), pins of 0..2 modules; every target through its YAML form,
+  as a list of [x, y] or as rows of text (with an origin), parsed by `parse_target`.
+
+Checked per target: (1) a plan exactly when the reference has one, of the optimal length,
+proven shortest, lower bound = length; (2) "no sequence" only when the reference has none,
+with N = the reference's state count (NO_LEGAL_MOVE when the start has no accepted move);
+(3) the plan re-proven by the plain `Planner.plan`, its final cells forming the target under
+the reference's goal test, and equal to the planner's own final configuration.
+Checked per reachable state: the moves the dry run accepts ⊆ `MoveGenerator.candidates`,
+= `MoveGenerator.moves`, and `predict_lattice_step` / the predicted landing = the dry run's end.
+
+    python bench/fuzz_shape_planner.py                      # defaults below
+    python bench/fuzz_shape_planner.py --seed 7 --fleets 40 --sizes 3,4,5,6 --ref-budget-s 120
+
+Exit status 1 if any mismatch was found (each printed with a reproducer: fleet and target as
+YAML dicts).
+"""
+from __future__ import annotations
+
+import argparse
+import itertools
+import math
+import random
+import sys
+import time
+from collections import Counter
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
+    sys.path.insert(0, str(ROOT / "src" / pkg))
+
+import yaml  # noqa: E402
+from rhomorph_kinematics.configuration import Configuration, Connection  # noqa: E402
+from rhomorph_kinematics.errors import KinematicsError  # noqa: E402
+
+from rhomorph_kinematics import lattice  # noqa: E402
+from rhomorph_planner.algorithm import Pair, Planner, tree_parents  # noqa: E402
+from rhomorph_planner.errors import PlanningError  # noqa: E402
+from rhomorph_planner.moves import MoveGenerator  # noqa: E402
+from rhomorph_planner.search import FOUND, NO_LEGAL_MOVE, NO_SEQUENCE, plan_to_target  # noqa: E402
+from rhomorph_planner.target import PLACEMENTS, parse_target  # noqa: E402
+
+Cell = tuple[int, int]
+_NB = ((1, 0), (-1, 0), (0, 1), (0, -1))
+
+
+# ---------------------------------------------------------------------------- fleets
+def polyomino(n: int, rng: random.Random, square_free: bool) -> list[Cell]:
+    """n 4-connected cells grown at random from (0, 0) (no 2×2 block if square_free)."""
+    while True:
+        cells, taken, tries = [(0, 0)], {(0, 0)}, 0
+        while len(cells) < n and tries < 1000:
+            tries += 1
+            x, y = rng.choice(cells)
+            dx, dy = rng.choice(_NB)
+            c = (x + dx, y + dy)
+            if c in taken:
+                continue
+            if square_free and any({(c[0] + sx, c[1] + sy), (c[0] + sx, c[1]), (c[0], c[1] + sy)} <= taken
+                                   for sx in (-1, 1) for sy in (-1, 1)):
+                continue
+            taken.add(c)
+            cells.append(c)
+        if len(cells) == n:
+            return cells
+
+
+def make_fleet(n: int, rng: random.Random, off_lattice: float = 0.0
+               ) -> tuple[Configuration, dict[str, Any]]:
+    """A random fleet (see the module docstring) and what was drawn."""
+    square_free = rng.random() < 0.5
+    cells = polyomino(n, rng, square_free)
+    ox, oy = rng.randint(-3, 3), rng.randint(-3, 3)
+    ids = rng.sample(range(1, 60), n) if rng.random() < 0.5 else list(range(1, n + 1))
+    rng.shuffle(ids)
+    by_id = {m: (x + ox, y + oy) for m, (x, y) in zip(ids, cells)}
+    orient = {m: rng.randrange(4) for m in ids} if rng.random() < 0.6 else {}
+    full = lattice.configuration_from_lattice(by_id, orient, root=ids[0])
+    latching = "all"
+    conns = set(full.connections)
+    if rng.random() < 0.4 and len(conns) > n - 1:
+        # a random spanning tree of the adjacencies, plus each other adjacency with p = 1/2
+        latching = "partial"
+        order = list(conns)
+        rng.shuffle(order)
+        comp = {m: m for m in ids}
+
+        def find(m: int) -> int:
+            while comp[m] != m:
+                m = comp[m]
+            return m
+
+        keep = set()
+        for c in order:
+            ra, rb = find(c.module_a), find(c.module_b)
+            if ra != rb:
+                comp[ra] = rb
+                keep.add(c)
+            elif rng.random() < 0.5:
+                keep.add(c)
+        conns = keep
+        if conns == set(full.connections):
+            latching = "all"
+    root = rng.choice(ids[1:]) if rng.random() < 0.7 else ids[0]
+    root_edge = rng.randrange(4) if rng.random() < 0.5 else 0
+    config = lattice.configuration_from_lattice(by_id, orient, root=root, root_edge=root_edge,
+                                                connections=frozenset(conns))
+    off = 0
+    if off_lattice and rng.random() < off_lattice:
+        # a fleet at rest off the lattice (a cancelled morph leaves one): one or two modules at
+        # another θ, on their cells; tried until the loader accepts the geometry
+        for _ in range(20):
+            bent = {m: math.radians(rng.choice((60, 75, 80, 100, 105, 120)))
+                    for m in rng.sample(ids, rng.randint(1, min(2, n)))}
+            try:
+                trial = Configuration.from_dict(config.with_thetas(bent).to_dict(), "<fuzz fleet>")
+            except KinematicsError:
+                continue
+            config, off = trial, len(bent)
+            break
+    # through the fleet file's form (the loader's checks: geometry, loops closed)
+    config = Configuration.from_dict(yaml.safe_load(yaml.safe_dump(config.to_dict())), "<fuzz fleet>")
+    loops = len(config.connections) - n + 1
+    kind = {"n": n, "square_free": square_free, "latching": latching, "loops": loops,
+            "oriented": bool(orient), "root_first": root == ids[0], "root_edge": root_edge,
+            "off_lattice": off}
+    return config, kind
+
+
+# ---------------------------------------------------------------------------- reference
+def ref_key(config: Configuration, parents: Any) -> tuple[Any, ...]:
+    """The reference's own state identity: cells, orientations, θ, latches, tree parents."""
+    mods = tuple((m, s.cell, s.orientation, round(s.theta, 6)) for m, s in sorted(config.modules.items()))
+    return (mods, frozenset(config.connections),
+            tuple(sorted((m, c) for m, c in parents.items() if c is not None)))
+
+
+@dataclass
+class RefState:
+    config: Configuration
+    parents: Any
+    depth: int
+    moves: dict[Pair, tuple[Any, ...]] = field(default_factory=dict)  # accepted pair -> key
+
+
+@dataclass
+class Reachable:
+    states: dict[tuple[Any, ...], RefState]
+    start: tuple[Any, ...]
+    complete: bool
+    dry_runs: int
+    seconds: float
+
+
+def exhaustive(config: Configuration, budget_s: float, max_states: int = 400) -> Reachable:
+    """Every state the dry run reaches: BFS, every free edge pair × every latched connection
+    through the plain `Planner.morphpivoting`."""
+    t0 = time.perf_counter()
+    planner = Planner()
+    parents = tree_parents(planner.initialize_ktree(config))
+    start = ref_key(config, parents)
+    states = {start: RefState(config, parents, 0)}
+    frontier = [start]
+    runs = 0
+    while frontier:
+        nxt = []
+        for key in frontier:
+            st = states[key]
+            c = st.config
+            latched = {end for x in c.connections for end in x.ends()}
+            free = [(m, e) for m in sorted(c.modules) for e in range(4) if (m, e) not in latched]
+            for (a, ea), (b, eb) in itertools.combinations(free, 2):
+                if a == b:
+                    continue
+                for d in sorted(c.connections):
+                    if time.perf_counter() - t0 > budget_s or len(states) > max_states:
+                        return Reachable(states, start, False, runs, time.perf_counter() - t0)
+                    runs += 1
+                    pair = Pair(Connection(a, ea, b, eb), d)
+                    try:
+                        step = planner.morphpivoting(0, c, st.parents, pair)
+                    except PlanningError:
+                        continue
+                    k = ref_key(step.after, step.parents)
+                    st.moves[pair] = k
+                    if k not in states:
+                        states[k] = RefState(step.after, step.parents, st.depth + 1)
+                        nxt.append(k)
+        frontier = nxt
+    return Reachable(states, start, True, runs, time.perf_counter() - t0)
+
+
+def _norm(cells: list[Cell]) -> frozenset[Cell]:
+    mx, my = min(x for x, _ in cells), min(y for _, y in cells)
+    return frozenset((x - mx, y - my) for x, y in cells)
+
+
+def on_lattice(config: Configuration) -> bool:
+    """Every module a square (θ within 1e-6 rad of 90°): only then do its cells mean anything
+    (the dry run recovers cells from FK at θ = 90° only, and keeps the old ones otherwise)."""
+    return all(abs(s.theta - math.pi / 2) < 1e-6 and s.cell is not None for s in config.modules.values())
+
+
+def ref_matches(cells: dict[int, Cell | None], target: dict[str, Any]) -> bool:
+    """The reference's goal test on the target's own description (placement, cells, pins in
+    the target's frame): independent of TargetShape. (For a state on the lattice: on_lattice.)"""
+    if any(c is None for c in cells.values()):
+        return False
+    tcells = [tuple(c) for c in target["cells"]]
+    pins = {int(m): tuple(c) for m, c in target.get("pins", {}).items()}
+    place = target["placement"]
+    occupied = list(cells.values())
+    if len(set(occupied)) != len(occupied) or len(occupied) != len(tcells):
+        return False
+    if place == "exact":
+        return set(occupied) == set(tcells) and all(cells[m] == c for m, c in pins.items())
+    turns = range(4) if place == "rigid" else range(1)
+    for k in turns:
+        def rot(c: Cell, k: int = k) -> Cell:
+            x, y = c
+            for _ in range(k):
+                x, y = -y, x
+            return x, y
+        shape = [rot(c) for c in tcells]
+        # the translation that maps the turned shape onto the occupied cells, if any
+        sx, sy = min(x for x, _ in shape), min(y for _, y in shape)
+        ox, oy = min(x for x, _ in occupied), min(y for _, y in occupied)
+        dx, dy = ox - sx, oy - sy
+        if {(x + dx, y + dy) for x, y in shape} != set(occupied):
+            continue
+        if all(cells[m] == (rot(c)[0] + dx, rot(c)[1] + dy) for m, c in pins.items()):
+            return True
+    return False
+
+
+def ref_optimum(reach: Reachable, target: dict[str, Any]) -> int | None:
+    """Smallest depth of a reachable state forming the target (None: none does)."""
+    best = None
+    for st in reach.states.values():
+        cells = {m: s.cell for m, s in st.config.modules.items()}
+        if on_lattice(st.config) and ref_matches(cells, target) and (best is None or st.depth < best):
+            best = st.depth
+    return best
+
+
+# ---------------------------------------------------------------------------- targets
+def _place(cells: dict[int, Cell], placement: str, rng: random.Random
+           ) -> tuple[dict[int, Cell], Cell]:
+    """Cells moved (translate) or moved and turned (rigid) as the placement allows."""
+    if placement == "exact":
+        return dict(cells), (0, 0)
+    k = rng.randrange(4) if placement == "rigid" else 0
+    dx, dy = rng.randint(-5, 5), rng.randint(-5, 5)
+    out = {}
+    for m, (x, y) in cells.items():
+        for _ in range(k):
+            x, y = -y, x
+        out[m] = (x + dx, y + dy)
+    return out, (dx, dy)
+
+
+def target_dict(cells: dict[int, Cell], placement: str, pins: list[int], rng: random.Random
+                ) -> dict[str, Any]:
+    """The YAML document of a target: cells (or rows with an origin) and pins; under the key
+    "truth" the same target as cells (the reference's goal test reads that, never the rows)."""
+    placed, _ = _place(cells, placement, rng)
+    out: dict[str, Any] = {"placement": placement}
+    truth: dict[str, Any] = {"placement": placement, "cells": sorted(placed.values()),
+                             "pins": {m: placed[m] for m in pins}}
+    cs = sorted(placed.values())
+    if rng.random() < 0.5:
+        out["cells"] = [list(c) for c in rng.sample(cs, len(cs))]
+    else:
+        xs, ys = [c[0] for c in cs], [c[1] for c in cs]
+        rows = ["".join("#" if (x, y) in placed.values() else "." for x in range(min(xs), max(xs) + 1))
+                for y in range(max(ys), min(ys) - 1, -1)]
+        out["rows"] = "\n".join(rows) + "\n"
+        out["origin"] = [min(xs), min(ys)]
+    if pins:
+        out["pins"] = {m: list(placed[m]) for m in pins}
+    out["truth"] = truth
+    return out
+
+
+def targets_for(config: Configuration, reach: Reachable, rng: random.Random, count: int
+                ) -> list[tuple[str, dict[str, Any]]]:
+    """(kind, target document) for one fleet."""
+    ids = sorted(config.modules)
+    root_cell = config.modules[config.root].cell
+    assert root_cell is not None
+    out = []
+    placements = ["exact", "translate", "rigid"]
+    start_cells = {m: s.cell for m, s in config.modules.items() if s.cell is not None}
+    out.append(("start", target_dict(start_cells, rng.choice(placements), [], rng)))
+    others = [k for k in reach.states if k != reach.start]
+    rng.shuffle(others)
+    for k in others[:max(1, count // 2)]:
+        st = reach.states[k]
+        cells = {m: s.cell for m, s in st.config.modules.items() if s.cell is not None}
+        if len(cells) != len(ids):
+            continue
+        pins = rng.sample(ids, rng.randint(0, 2))
+        out.append((f"reachable d{st.depth}", target_dict(cells, rng.choice(placements), pins, rng)))
+    # drawn at random: mostly unreachable
+    for _ in range(max(1, count // 4)):
+        shape = polyomino(len(ids), rng, rng.random() < 0.5)
+        placement = rng.choice(placements)
+        if placement == "exact":  # must hold the root's cell (else INVALID_TARGET, checked apart)
+            ax, ay = rng.choice(shape)
+            shape = [(x - ax + root_cell[0], y - ay + root_cell[1]) for x, y in shape]
+        perm = rng.sample(ids, len(ids))
+        cells = dict(zip(perm, shape))
+        pins = [m for m in rng.sample(ids, rng.randint(0, 2)) if not (placement == "exact" and m == config.root)]
+        out.append(("random", target_dict(cells, placement, pins, rng)))
+    # a reachable shape with two modules' pins swapped (often unreachable)
+    if others and len(ids) >= 2:
+        st = reach.states[rng.choice(others)]
+        cells = {m: s.cell for m, s in st.config.modules.items() if s.cell is not None}
+        a, b = rng.sample([m for m in ids if m != config.root] or ids, 2) if len(ids) > 2 else ids
+        cells[a], cells[b] = cells[b], cells[a]
+        out.append(("swapped pins", target_dict(cells, rng.choice(placements), [a, b], rng)))
+    return out
+
+
+# ---------------------------------------------------------------------------- checks
+@dataclass
+class Tally:
+    fleets: Counter[str] = field(default_factory=Counter)
+    targets: Counter[str] = field(default_factory=Counter)
+    outcomes: Counter[str] = field(default_factory=Counter)
+    states_checked: int = 0
+    moves_checked: int = 0
+    skipped_fleets: int = 0
+    invalid_targets: int = 0
+    mismatches: list[str] = field(default_factory=list)
+
+
+def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: str) -> None:
+    """Per reachable state: accepted ⊆ candidates, = moves(), and the predictions exact."""
+    planner = Planner()
+    for key, st in reach.states.items():
+        tree = gen.planner._build(st.config, st.parents)
+        cands = set(gen.candidates(st.config, tree))
+        accepted = set(st.moves)
+        missing = accepted - cands
+        if missing:
+            tally.mismatches.append(f"{label}: state d{st.depth}: the generator misses accepted moves "
+                                    f"{sorted(map(str, missing))[:3]}\n  fleet: {st.config.to_dict()}\n"
+                                    f"  parents: {dict(st.parents)}")
+        lattice_state = on_lattice(st.config)
+        for pair in (accepted & cands) if lattice_state else ():
+            cells = gen.predicted_cells(st.config, pair)
+            after = reach.states[st.moves[pair]].config
+            if cells != {m: s.cell for m, s in after.modules.items()}:
+                tally.mismatches.append(f"{label}: predicted landing of {pair} differs from the dry run's")
+        gen_moves = {p for p, _ in gen.moves(st.config, st.parents)}
+        if gen_moves != accepted:
+            tally.mismatches.append(f"{label}: state d{st.depth}: MoveGenerator.moves differs: "
+                                    f"extra {sorted(map(str, gen_moves - accepted))[:3]}, "
+                                    f"missing {sorted(map(str, accepted - gen_moves))[:3]}\n"
+                                    f"  fleet: {st.config.to_dict()}")
+        for pair, k in st.moves.items() if lattice_state else ():
+            pred = planner.predict_lattice_step(st.config, st.parents, pair)
+            if pred is None or ref_key(*pred) != k:
+                tally.mismatches.append(f"{label}: predict_lattice_step of {pair} is not the dry run's end")
+        tally.states_checked += 1
+        tally.moves_checked += len(st.moves)
+
+
+def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[str, Any],
+                 tally: Tally, label: str, deadline_s: float) -> None:
+    truth = doc["truth"]
+    doc = {k: v for k, v in doc.items() if k != "truth"}
+    where = f"{label} [{kind}, {doc['placement']}]\n  fleet: {config.to_dict()}\n  target: {doc}"
+    target = parse_target(yaml.safe_load(yaml.safe_dump(doc)), "<fuzz target>")
+    if (target.cells != frozenset(truth["cells"]) or dict(target.pins) != truth["pins"]
+            or PLACEMENTS[truth["placement"]] != target.placement):
+        tally.mismatches.append(f"{where}\n  parse_target read {target}")
+    try:
+        target.check_fleet(config)
+    except PlanningError:
+        tally.invalid_targets += 1
+        return
+    tally.targets[f"{kind.split()[0]} {doc['placement']}{' pinned' if doc.get('pins') else ''}"] += 1
+    want = ref_optimum(reach, truth)
+    try:
+        res = plan_to_target(config, target, deadline_s=deadline_s)
+    except Exception as err:  # noqa: BLE001 - any refusal of a valid problem is a mismatch
+        tally.outcomes["raised"] += 1
+        tally.mismatches.append(f"{where}\n  reference: {want}; planner raised {type(err).__name__}: {err}")
+        return
+    tally.outcomes[res.outcome] += 1
+    start = reach.states[reach.start]
+    if want is not None:
+        if res.outcome != FOUND:
+            tally.mismatches.append(f"{where}\n  reference: {want} steps; planner: {res.outcome}: {res.message}")
+            return
+        if len(res.pairs) != want or not res.proven_shortest or res.lower_bound != want:
+            tally.mismatches.append(f"{where}\n  reference: {want} steps; planner: {len(res.pairs)} steps, "
+                                    f"proven {res.proven_shortest}, bound {res.lower_bound}")
+        if res.pairs:
+            plan = Planner().plan(config, res.pairs)  # raises if the dry run refuses a step
+            final = {m: s.cell for m, s in plan.final.modules.items()}
+            if not on_lattice(plan.final) or not ref_matches(final, truth):
+                tally.mismatches.append(f"{where}\n  the re-proven plan does not end in the target")
+            if res.final is None or final != {m: s.cell for m, s in res.final.modules.items()}:
+                tally.mismatches.append(f"{where}\n  the plan's final configuration is not the dry run's")
+        return
+    if res.outcome == FOUND:
+        tally.mismatches.append(f"{where}\n  reference: no plan among {len(reach.states)} states; planner "
+                                f"found {len(res.pairs)} steps: {res.pairs}")
+        return
+    expect = NO_LEGAL_MOVE if not start.moves else NO_SEQUENCE
+    if res.outcome != expect:
+        tally.mismatches.append(f"{where}\n  reference: {expect} ({len(reach.states)} states); planner "
+                                f"{res.outcome}: {res.message}")
+    elif expect == NO_SEQUENCE and (res.states_searched != len(reach.states)
+                                    or f"all {len(reach.states)} reachable" not in res.message):
+        tally.mismatches.append(f"{where}\n  reference: {len(reach.states)} reachable states; planner "
+                                f"counted {res.states_searched}: {res.message}")
+
+
+def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_budget_s: float,
+        deadline_s: float, verbose: bool = True, max_states: int = 400,
+        off_lattice: float = 0.0) -> Tally:
+    """Draw `fleets` fleets (sizes in turn) and check each (module docstring)."""
+    rng = random.Random(seed)
+    tally = Tally()
+    for i in range(fleets):
+        n = sizes[i % len(sizes)]
+        config, kind = make_fleet(n, rng, off_lattice)
+        label = f"seed {seed} fleet {i} (n={n})"
+        reach = exhaustive(config, ref_budget_s, max_states)
+        if not reach.complete:
+            tally.skipped_fleets += 1
+            if verbose:
+                print(f"# {label}: reference over budget ({len(reach.states)} states in "
+                      f"{reach.seconds:.1f} s): skipped", flush=True)
+            continue
+        tally.fleets[f"n={n} {'2x2-free' if kind['square_free'] else 'any'} {kind['latching']} "
+                     f"latched, loops {kind['loops']}"] += 1
+        tally.fleets["root not first" if not kind["root_first"] else "root first"] += 1
+        tally.fleets[f"root_edge {kind['root_edge']}"] += 1
+        tally.fleets["oriented" if kind["oriented"] else "orientation 0"] += 1
+        tally.fleets[f"{kind['off_lattice']} modules off 90°"] += 1
+        before = len(tally.mismatches)
+        check_generator(reach, MoveGenerator(), tally, label)
+        for tkind, doc in targets_for(config, reach, rng, targets_per_fleet):
+            check_target(config, reach, tkind, doc, tally, label, deadline_s)
+        if verbose:
+            print(f"# {label}: {len(reach.states)} states, {reach.dry_runs} dry runs, "
+                  f"{reach.seconds:.1f} s; {kind}; mismatches {len(tally.mismatches) - before}",
+                  flush=True)
+    return tally
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--fleets", type=int, default=24)
+    ap.add_argument("--sizes", default="3,4,5,6")
+    ap.add_argument("--targets", type=int, default=8, help="targets per fleet (about)")
+    ap.add_argument("--ref-budget-s", type=float, default=120.0)
+    ap.add_argument("--max-states", type=int, default=400)
+    ap.add_argument("--deadline-s", type=float, default=300.0)
+    ap.add_argument("--off-lattice", type=float, default=0.15,
+                    help="share of fleets starting with 1-2 modules off θ = 90°")
+    args = ap.parse_args()
+    t0 = time.perf_counter()
+    tally = run(args.seed, args.fleets, [int(v) for v in args.sizes.split(",")], args.targets,
+                args.ref_budget_s, args.deadline_s, max_states=args.max_states,
+                off_lattice=args.off_lattice)
+    print(f"fuzz_shape_planner: seed {args.seed}, {sum(tally.targets.values())} targets on "
+          f"{args.fleets - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
+          f"budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "
+          f"against the generator, {tally.invalid_targets} invalid targets, "
+          f"{time.perf_counter() - t0:.0f} s")
+    for name, counter in (("fleets", tally.fleets), ("targets", tally.targets), ("outcomes", tally.outcomes)):
+        print(f"{name}: " + ", ".join(f"{k}: {v}" for k, v in sorted(counter.items())))
+    print(f"mismatches: {len(tally.mismatches)}")
+    for m in tally.mismatches:
+        print("MISMATCH " + m)
+    return 1 if tally.mismatches else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

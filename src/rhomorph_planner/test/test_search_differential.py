@@ -1,0 +1,67 @@
+"""The target-shape search against an exhaustive search over the dry run (bench/fuzz_shape_planner.py):
+every free edge pair × every latched connection through the plain `Planner.morphpivoting`, no
+move generator, no filter, no cache, its own goal test. Seeded slices of the fuzzer, and the
+mismatches it found, each pinned by a test of its own."""
+from __future__ import annotations
+
+import importlib.util
+import math
+import sys
+from types import ModuleType
+
+import pytest
+
+from rhomorph_planner.algorithm import Planner
+from rhomorph_planner.search import FOUND, NO_SEQUENCE, plan_to_target
+from rhomorph_planner.target import parse_target
+
+from planner_fleets import ROOT, three
+
+
+def fuzz_module() -> ModuleType:
+    """bench/fuzz_shape_planner.py, imported from the checkout."""
+    spec = importlib.util.spec_from_file_location("fuzz_shape_planner",
+                                                  ROOT / "bench" / "fuzz_shape_planner.py")
+    assert spec is not None and spec.loader is not None
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault("fuzz_shape_planner", mod)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_an_off_lattice_start_is_planned_as_the_dry_run_explores_it() -> None:
+    # A fleet at rest with a module folded (a cancelled morph leaves one so): the dry run plans
+    # from it (the morph back brings every moved module to 90°), the planner refused it ("not on
+    # the lattice"). And its own cells at θ = 90° are a state of their own, two steps away (the
+    # state identity must hold θ, else that state is taken for the start).
+    fuzz = fuzz_module()
+    bent = three().with_thetas({3: math.radians(80.0)})
+    reach = fuzz.exhaustive(bent, 120.0)
+    assert reach.complete and len(reach.states) == 4
+    own = parse_target({"rows": "#.\n##", "placement": "exact"})  # the start's cells
+    res = plan_to_target(bent, own)
+    assert res.outcome == FOUND and res.proven_shortest
+    assert len(res.pairs) == 2 == fuzz.ref_optimum(reach, {"placement": "exact", "cells": sorted(own.cells),
+                                                           "pins": {}})
+    final = Planner().plan(bent, res.pairs).final
+    assert fuzz.on_lattice(final) and own.matches({m: s.cell for m, s in final.modules.items()})
+    one = plan_to_target(bent, parse_target({"rows": "##\n#.", "placement": "exact"}))
+    assert one.outcome == FOUND and len(one.pairs) == 1
+    line = plan_to_target(bent, parse_target({"rows": "###"}))
+    assert line.outcome == NO_SEQUENCE and line.states_searched == len(reach.states) == 4
+
+
+@pytest.mark.parametrize("seed,sizes", [(11, [3, 4]), (12, [4, 3, 5])])
+def test_planner_agrees_with_the_exhaustive_search_on_random_cases(seed, sizes) -> None:
+    # random fleets (2×2 loops or not, partial latching, orientations, root anywhere, root_edge,
+    # some folded off 90°) and targets (the start, reachable states with pins, random shapes,
+    # swapped pins; exact / translate / rigid; cells or rows): plan iff the reference has one,
+    # of its length, proven; "no sequence" with the reference's state count; the plan re-proven;
+    # and on every reachable state the accepted moves ⊆ the generator's candidates = its moves
+    fuzz = fuzz_module()
+    tally = fuzz.run(seed, 8, sizes, 6, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
+                     max_states=10, off_lattice=0.3)
+    assert not tally.mismatches, "\n".join(tally.mismatches)
+    assert sum(tally.targets.values()) >= 20
+    assert tally.outcomes[FOUND] >= 5 and tally.outcomes[NO_SEQUENCE] + tally.outcomes["no_legal_move"] >= 3
+    assert tally.states_checked >= 8
