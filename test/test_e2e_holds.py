@@ -15,7 +15,7 @@ import math
 import signal
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import pytest
 import yaml
@@ -141,7 +141,11 @@ def test_with_fk_latches_an_outage_mid_morph_re_reads_the_connections_from_fk(
     but kept the model's connections. Paper (a) with the link unplugged for 3 s in the morph
     (M2 past 100°): the planner aborts MODULE_SILENT, its holds are lost with the link, the
     modules finish the morph on their last targets and M2.P1-M3.P0 latches. The connections
-    judged from FK of the fresh θ must say so: result = state file = ground truth."""
+    judged from FK of the fresh θ must say so: result = state file = ground truth.
+
+    The modules' radio-silence failsafe is off here (failsafe_s 0): with it, they hold 1 s into
+    the silence, and whether M2.P1-M3.P0 had closed by then depended on the load (the failsafe
+    has its own test below); this test is about a latch the model did not expect."""
     from rhomorph_msgs.action import Reconfigure
 
     state = tmp_path / "state.yaml"
@@ -160,4 +164,55 @@ def test_with_fk_latches_an_outage_mid_morph_re_reads_the_connections_from_fk(
              what="the ground truth's new latch")
     assert "re-read from FK of the measured θ: latched but not in the model: M2.P1–M3.P0" \
         in result.error_msg, result.error_msg
+    _assert_truth(probe, result, state, range(1, 4))
+
+
+class _SimStatus:
+    """The fake hardware's own counters (/rhomorph/fake_hardware/status), per module."""
+
+    def __init__(self, ros: RosTestNode) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rhomorph_common import topics
+
+        self.modules: dict[int, dict[str, str]] = {}
+        ros.node.create_subscription(DiagnosticArray, topics.FAKE_HARDWARE_STATUS, self._on, 10)
+
+    def _on(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name.startswith("fake_hardware: module "):
+                self.modules[int(st.hardware_id)] = {kv.key: kv.value for kv in st.values}
+
+
+@pytest.mark.slow
+def test_an_outage_mid_morph_makes_every_module_fail_safe_where_it_is(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+    """The modules' radio-silence failsafe (docs/protocol.md §6, on by default as in the
+    firmware): paper (a) at a third of the demo's speed, the link unplugged for 3 s early in
+    the morph. Every module hears nothing from then on, holds 1 s later where it is (≈ 9° on
+    at 0.15 rad/s, the morph needs 30°), and stays there after the link is back: the morph
+    does not finish, M2.P1–M3.P0 never latches, and the truth is what the result says."""
+    from rhomorph_msgs.action import Reconfigure
+
+    state = tmp_path / "state.yaml"
+    sim = _SimStatus(ros_node)
+    start_hardware(processes, THREE, tmp_path, {"servo_speed_counts_s": DEMO_SERVO / 2.0})
+    start_planner(processes, THREE, state, max_speed=0.15)
+    probe = Probe(ros_node, [1, 2, 3])
+    probe.wait_server()
+    probe.wait_live(range(1, 4))  # polled from now on (the modules failed safe before the port opened)
+    wait_for(lambda: len(sim.modules) == 3, 10.0, what="the fake hardware's status")
+    before = {m: int(sim.modules[m]["failsafes"]) for m in (1, 2, 3)}
+    feedback: list = []
+    handle = probe.send(probe.goal(_pairs("three_module_pairs.yaml")), feedback)
+    wait_for(_when(feedback, 0, 1, 2, 93.0), 60.0, what="the morph past 93°")
+    set_sim_params(ros_node, unplug_s=3.0)
+    result = probe.result(handle, 120.0)
+    assert result.error_code == Reconfigure.Result.ERROR_MODULE_SILENT, result.error_msg
+    _still(probe, range(1, 4))
+    wait_for(lambda: all(int(sim.modules[m]["failsafes"]) == before[m] + 1 for m in (1, 2, 3)), 10.0,
+             what=f"one more failsafe of every module than {before}")
+    held = thetas_deg(result.final_configuration)
+    for m in (1, 2, 3):  # held on the way: 90° + at most the morph so far and 1 s more
+        assert 92.0 < math.degrees(probe.theta[m]) < 114.0, (m, math.degrees(probe.theta[m]), held)
+    assert probe.latches is not None and (2, 1, 3, 0) not in probe.latches
     _assert_truth(probe, result, state, range(1, 4))

@@ -13,23 +13,23 @@ from rhomorph_kinematics.configuration import Connection, load_fleet_file
 
 from rhomorph_driver import protocol as p
 from rhomorph_driver.control import Calibration
-from rhomorph_driver.fake.sim import PhysicsParams, RadioParams, SimGateway, build_modules
+from rhomorph_driver.fake.sim import FAILSAFE_S, PhysicsParams, RadioParams, SimGateway, build_modules
 from rhomorph_driver.fake.sim_runner import SimRunner
 from rhomorph_driver.fake.world import World
 
 DATA = Path(__file__).parent / "data"
 D = math.radians
+_CLOCK: dict[int, float] = {}
 
 
-def _gateway(n: int, period_s: float, loss: float = 0.0, seed: int = 1) -> SimGateway:
-    mods = build_modules({i: D(90) for i in range(1, n + 1)}, {}, PhysicsParams(), seed=seed)
+def _gateway(n: int, period_s: float, loss: float = 0.0, seed: int = 1,
+             failsafe_s: float = FAILSAFE_S) -> SimGateway:
+    mods = build_modules({i: D(90) for i in range(1, n + 1)}, {}, PhysicsParams(), seed=seed, failsafe_s=failsafe_s)
     gw = SimGateway("gw", mods, RadioParams(telemetry_period_s=period_s, loss_rate=loss, reset_delay_s=0.0),
                     random.Random(seed))
     gw.open(0.0)
+    _CLOCK[id(gw)] = 0.0    # an id can be reused by a later test's gateway: never inherit a clock
     return gw
-
-
-_CLOCK: dict[int, float] = {}
 
 
 def _run(gw: SimGateway, seconds: float, dt: float = 0.001) -> list[p.Frame]:
@@ -185,17 +185,18 @@ def test_servo_speed_limit_and_slack() -> None:
     mods = build_modules({1: D(90)}, {1: Calibration()}, PhysicsParams(servo_speed_counts_s=10000.0), seed=2)
     m = mods[1]
     start = m.servo
+    def step(n: int) -> None:
+        for _ in range(n):
+            m.heard()               # polled meanwhile (else the radio-silence failsafe holds it after 1 s)
+            m.step(0.004)
     m.apply(p.MsgType.SERVO_TARGET, 1, p.ServoTarget(round(start + 8000), 0))
-    for _ in range(125):  # 0.5 s
-        m.step(0.004)
+    step(125)  # 0.5 s
     assert 5000 - 1500 < m.servo - start <= 5000  # speed limit (and the acceleration ramp)
-    for _ in range(250):
-        m.step(0.004)
+    step(250)
     assert m.servo == round(start + 8000)
     theta_fwd = m.theta
     m.apply(p.MsgType.SERVO_TARGET, 2, p.ServoTarget(round(m.servo - 1000), 0))
-    for _ in range(100):
-        m.step(0.004)
+    step(100)
     assert m.theta == theta_fwd  # reversing by less than the slack does not move θ
 
 
@@ -296,3 +297,69 @@ def test_as5600_counts_are_12_bit_integers_with_the_configured_noise() -> None:
     sd = (sum((s - mean) ** 2 for s in steps) / len(steps)) ** 0.5
     assert mean == pytest.approx(D(100) / (2 * math.pi) * 4096, abs=0.1)
     assert 0.4 < sd < 0.75  # 0.5-count Gaussian noise plus the rounding to whole counts
+
+
+def _run_physics(gw: SimGateway, seconds: float, dt: float = 0.001) -> list[p.Frame]:
+    """`_run` with the modules' physics stepped alongside (as SimRunner does)."""
+    out: list[p.Frame] = []
+    for _ in range(round(seconds / 0.01)):
+        out += _run(gw, 0.01, dt)
+        for mod in gw.modules.values():
+            mod.step(0.01)
+    return out
+
+
+def test_radio_silence_makes_a_module_hold_with_every_magnet_holding() -> None:
+    """The firmware's failsafe (docs/protocol.md §6), which the fake hardware must share: no
+    payload for 1 s and the module stops where it is and lets every magnet hold; the next
+    payload ends it, nothing moves until a command, the next telemetry reports RADIO once."""
+    gw = _gateway(2, 0.02)
+    _run_physics(gw, 0.05)
+    mod = gw.modules[2]
+    start = mod.servo
+    gw.receive(p.encode_frame(10, 2, p.ServoTarget(round(start + 1500), 300)), _now(gw))   # slow
+    gw.receive(p.encode_frame(11, 2, p.MagnetCmd((p.MagnetAction.RELEASE,) + (p.MagnetAction.KEEP,) * 3)),
+               _now(gw))
+    _run_physics(gw, 0.5)
+    assert mod.servo > start + 50 and mod.magnets == [False, True, True, True] and not mod.failsafe
+    mod.online = False
+    _run_physics(gw, 0.9)
+    assert not mod.failsafe and mod.servo_vel > 0        # 0.9 s of silence: still going
+    _run_physics(gw, 0.3)
+    assert mod.failsafe and mod.failsafes == 1
+    assert mod.magnets == [True] * 4 and mod.magnets_changed
+    held = mod.servo_target
+    assert held < start + 1500 and abs(held - mod.servo) < 40   # stopped where it was (decelerating)
+    _run_physics(gw, 1.0)
+    theta = mod.theta
+    assert mod.servo == held and mod.servo_vel == 0.0
+    assert gw.modules[1].failsafes == 0                    # the polled neighbour never noticed
+    mod.online = True
+    frames = _run_physics(gw, 0.2)
+    tel = [f.body for f in frames if f.type == p.MsgType.TELEMETRY and f.module == 2]
+    assert tel and tel[0].flags & p.FLAG_RADIO and not any(t.flags & p.FLAG_RADIO for t in tel[1:])
+    assert not mod.failsafe and mod.theta == theta and mod.servo_target == held   # back: nothing moves
+
+
+def test_a_module_polled_at_its_rate_never_fails_safe() -> None:
+    gw = _gateway(3, 0.05)
+    _run_physics(gw, 0.05)                                 # HELLO: the gateway takes commands
+    gw.receive(p.encode_frame(20, 1, p.ServoTarget(round(gw.modules[1].servo + 800), 0)), _now(gw))
+    _run_physics(gw, 3.0)
+    assert [m.failsafes for m in gw.modules.values()] == [0, 0, 0]
+    assert gw.modules[1].servo_target == round(gw.modules[1].servo)   # it reached its target
+
+
+def test_with_the_failsafe_off_a_silent_module_keeps_driving_to_its_last_target() -> None:
+    """failsafe_s = 0 (a fake_hardware parameter): the module the tests of a morph finished in
+    an outage need; it never holds on its own, whatever the silence."""
+    gw = _gateway(1, 0.02, failsafe_s=0.0)
+    _run_physics(gw, 0.05)
+    mod = gw.modules[1]
+    target = round(mod.servo + 6000)
+    gw.receive(p.encode_frame(10, 1, p.ServoTarget(target, 2000)), _now(gw))  # 3 s of travel
+    _run_physics(gw, 0.1)
+    mod.online = False
+    _run_physics(gw, 3.5)
+    assert not mod.failsafe and mod.failsafes == 0
+    assert mod.servo == target

@@ -56,7 +56,8 @@ class FakeHardware(Node):
                                 slack_counts=self.p["slack_counts"], winch_radius_mm=self.p["winch_radius_mm"],
                                 encoder_noise_counts=self.p["encoder_noise_counts"],
                                 battery_capacity_ah=self.p["battery_capacity_ah"])
-        modules = build_modules(self.config.thetas(), drv.calibration, physics, seed=int(self.p["seed"]))
+        modules = build_modules(self.config.thetas(), drv.calibration, physics, seed=int(self.p["seed"]),
+                                failsafe_s=float(self.p["failsafe_s"]))
         self.rng = random.Random(int(self.p["seed"]) + 7)
         gateways: dict[str, SimGateway] = {}
         for gw in drv.gateways:
@@ -183,17 +184,18 @@ class FakeHardware(Node):
                    for name, gw in sim.gateways.items()]
             world = {"max_loop_residual_mm": f"{sim.world.max_loop_residual_mm:.2f}"} if sim.world else {}
             mods = [(mid, mod.theta, mod.servo, mod.servo_target, mod.commands_applied, mod.duplicates,
-                     mod.online, tuple(mod.magnets), mod.battery_v) for mid, mod in sim.modules.items()]
+                     mod.online, tuple(mod.magnets), mod.battery_v, mod.failsafes) for mid, mod in sim.modules.items()]
         for name, vals in gws:
             arr.status.append(DiagnosticStatus(name=f"fake_hardware: gateway {name}", hardware_id=name,
                                                values=[KeyValue(key=k, value=str(v)) for k, v in vals.items()]))
         if world:
             arr.status.append(DiagnosticStatus(name="fake_hardware: world", hardware_id="world",
                                                values=[KeyValue(key=k, value=v) for k, v in world.items()]))
-        for mid, theta, servo, target, applied, dups, online, magnets, battery in mods:
+        for mid, theta, servo, target, applied, dups, online, magnets, battery, failsafes in mods:
             mvals = {"theta": repr(theta), "servo": f"{servo:.1f}", "servo_target": f"{target:.1f}",
                      "commands_applied": applied, "duplicates": dups, "online": online,
-                     "magnets": "".join("1" if m else "0" for m in magnets), "battery_v": f"{battery:.3f}"}
+                     "magnets": "".join("1" if m else "0" for m in magnets), "battery_v": f"{battery:.3f}",
+                     "failsafes": failsafes}
             arr.status.append(DiagnosticStatus(name=f"fake_hardware: module {mid}", hardware_id=str(mid),
                                                values=[KeyValue(key=k, value=str(v)) for k, v in mvals.items()]))
         self._status_pub.publish(arr)

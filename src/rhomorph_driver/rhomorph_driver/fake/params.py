@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from rhomorph_common.params import ParamSpec
 
+from .sim import FAILSAFE_S
+
 # fake_hardware parameters (Table II defaults); dynamic ones can be changed at run time (fault injection).
 SIM_PARAMS = (
     ParamSpec("fleet_file", "", "fleet YAML: modules, connections, root, gateways, calibration"),
@@ -22,6 +24,9 @@ SIM_PARAMS = (
     ParamSpec("radio_packets_per_s", 1200.0, "ACKed 32-byte nRF24 exchanges per second per gateway", 10.0, 5000.0),
     ParamSpec("radio_latency_ms", 1.0, "extra latency gateway radio -> serial [ms]", 0.0, 100.0),
     ParamSpec("telemetry_period_ms", 20, "poll period until the PC sets one [ms]", 1, 1000),
+    ParamSpec("failsafe_s", FAILSAFE_S, "radio silence [s] after which a module holds θ and lets every magnet hold, "
+              "as the firmware does (RM_MOD_FAILSAFE_MS, docs/protocol.md §6); 0 = off: a module that hears "
+              "nothing keeps driving to its last target", 0.0, 60.0),
     ParamSpec("reset_delay_s", 0.3, "bootloader delay between port open (DTR reset) and HELLO [s]", 0.0, 5.0),
     ParamSpec("capture_tol_mm", 6.0, "connector capture tolerance: edge midpoints within [mm]", 0.1, 50.0),
     ParamSpec("capture_tol_deg", 4.0, "connector capture tolerance: antiparallel within [deg]", 0.1, 30.0),

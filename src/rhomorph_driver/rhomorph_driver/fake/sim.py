@@ -62,6 +62,11 @@ class RadioParams:
     rx_corrupt_rate: float = 0.0  # per byte PC -> gateway
 
 
+# The module firmware's radio-silence failsafe (RM_MOD_FAILSAFE_MS, docs/protocol.md §6): no
+# payload at all (no poll, no command) for this long and the module holds θ, every magnet holding
+FAILSAFE_S = 1.0
+
+
 @dataclass
 class SimModule:
     """One module's true state; `theta` [rad], `servo` / `cable` [servo counts], magnets True = holding."""
@@ -85,6 +90,13 @@ class SimModule:
     _recent: deque[int] = field(default_factory=lambda: deque(maxlen=16))
     theta_limit_hit: bool = False
     magnets_changed: bool = False  # a command switched a magnet (the world steps at once)
+    # radio silence [s] after which the module holds as the firmware does (0 = never: a module
+    # that keeps driving to its last target, for tests of what happens then)
+    failsafe_s: float = FAILSAFE_S
+    failsafe: bool = False  # in the failsafe now: holding θ, every coil off
+    failsafes: int = 0  # how often it entered the failsafe
+    _silence_s: float = 0.0  # since the last payload that reached this module [s]
+    _radio_fault: bool = False  # the next telemetry reports RADIO (a failsafe ran)
 
     def __post_init__(self) -> None:
         self.model = CableModel(winch_radius_mm=self.physics.winch_radius_mm)
@@ -113,6 +125,7 @@ class SimModule:
     # ------------------------------------------------------------ commands
     def apply(self, mtype: p.MsgType, seq: int, body: p.Body) -> bool:
         """Apply a command delivered over the radio; False if `seq` was already applied (duplicate)."""
+        self.heard()
         if seq in self._recent:
             self.duplicates += 1
             return False
@@ -137,10 +150,32 @@ class SimModule:
             self.magnets_changed = self.magnets_changed or self.magnets != before
         return True
 
+    def heard(self) -> None:
+        """A payload (poll or command) reached this module over the radio: the gateway is there."""
+        self._silence_s = 0.0
+        self.failsafe = False
+
+    def _enter_failsafe(self) -> None:
+        """As the firmware: the servo holds where it is measured, every coil off (every magnet
+        holds); it never releases a magnet on its own."""
+        self._settle_idle()  # the drain so far, with the coils as they were
+        self.failsafe = True
+        self.failsafes += 1
+        self._radio_fault = True
+        if self.servo != self.servo_target or self.servo_vel != 0.0:
+            self.servo_target = float(round(self.servo))
+        if not all(self.magnets):
+            self.magnets = [True] * 4
+            self.magnets_changed = True
+
     # ------------------------------------------------------------ physics
     def step(self, dt: float) -> None:
-        """Advance servo, cable (with slack), θ and battery by dt [s]."""
+        """Advance servo, cable (with slack), θ and battery by dt [s]; the radio-silence failsafe."""
         ph = self.physics
+        if self.failsafe_s > 0.0 and not self.failsafe:
+            self._silence_s += dt
+            if self._silence_s > self.failsafe_s:
+                self._enter_failsafe()
         if self.servo == self.servo_target and self.servo_vel == 0.0 and not self._flags & p.FLAG_SERVO_STALL:
             # at rest nothing moves and the current is constant (idle + coils: a magnet only
             # switches in apply): the drain is integrated once, when it is read or ends
@@ -204,11 +239,15 @@ class SimModule:
         return self.calibration.raw(noisy)
 
     def telemetry(self) -> p.Telemetry:
-        """The telemetry this module loads into its next ACK payload (increments its sequence)."""
+        """The telemetry this module loads into its next ACK payload (increments its sequence);
+        it goes out only with the ACK of a payload that reached the module (heard)."""
+        self.heard()
         self.sequence = (self.sequence + 1) & 0xFFFFFFFF
+        flags = self.flags | (p.FLAG_RADIO if self._radio_fault else 0)
+        self._radio_fault = False  # reported once, like the firmware's latched RADIO
         return p.Telemetry(self.sequence, self.raw_count(), round(self.servo), round(self.servo_target),
                            sum(1 << k for k, m in enumerate(self.magnets) if m),
-                           max(0, min(0xFFFF, round(self.battery_v * 1000))), self.flags,
+                           max(0, min(0xFFFF, round(self.battery_v * 1000))), flags,
                            self.last_command_seq)
 
 
@@ -426,6 +465,8 @@ class SimGateway:
         loss = self.radio.loss_rate
         there = self.rng.random() >= loss
         back = there and self.rng.random() >= loss
+        if there:
+            module.heard()
         return there, back
 
     def advance(self, now: float) -> None:
@@ -544,8 +585,9 @@ def _corrupt(data: bytes, rate: float, rng: random.Random) -> bytes:
 
 
 def build_modules(thetas: dict[int, float], calibrations: dict[int, Calibration], physics: PhysicsParams,
-                  seed: int = 0) -> dict[int, SimModule]:
-    """Create the simulated modules at their initial θ [rad]; each servo has its own arbitrary zero."""
+                  seed: int = 0, failsafe_s: float = FAILSAFE_S) -> dict[int, SimModule]:
+    """Create the simulated modules at their initial θ [rad]; each servo has its own arbitrary
+    zero; `failsafe_s`: their radio-silence failsafe (0 = off)."""
     rng = random.Random(seed)
     mods: dict[int, SimModule] = {}
     for mid, th in sorted(thetas.items()):
@@ -553,5 +595,5 @@ def build_modules(thetas: dict[int, float], calibrations: dict[int, Calibration]
             raise SimulationError(f"module {mid}: initial θ {math.degrees(th):.1f}° outside [45°, 135°]")
         mods[mid] = SimModule(mid, th, calibrations.get(mid, Calibration()), physics,
                               random.Random(rng.randrange(2 ** 31)),
-                              servo_zero=float(rng.randrange(-30000, 30000)))
+                              servo_zero=float(rng.randrange(-30000, 30000)), failsafe_s=failsafe_s)
     return mods
