@@ -45,6 +45,7 @@ import itertools
 import math
 import random
 import sys
+import tempfile
 import time
 from collections import Counter
 from dataclasses import dataclass, field
@@ -60,9 +61,10 @@ from rhomorph_kinematics.configuration import Configuration, Connection  # noqa:
 from rhomorph_kinematics.errors import KinematicsError  # noqa: E402
 
 from rhomorph_kinematics import lattice  # noqa: E402
-from rhomorph_planner.algorithm import Pair, Planner, tree_parents  # noqa: E402
+from rhomorph_planner.algorithm import Pair, Planner, PlannerSettings, tree_parents  # noqa: E402
 from rhomorph_planner.errors import PlanningError  # noqa: E402
 from rhomorph_planner.moves import MoveGenerator  # noqa: E402
+from rhomorph_planner.persistence import configuration_document, load_configuration  # noqa: E402
 from rhomorph_planner.search import FOUND, NO_LEGAL_MOVE, NO_SEQUENCE, plan_to_target  # noqa: E402
 from rhomorph_planner.target import PLACEMENTS, parse_target  # noqa: E402
 
@@ -91,9 +93,24 @@ def polyomino(n: int, rng: random.Random, square_free: bool) -> list[Cell]:
             return cells
 
 
+def _random_parents(config: Configuration, rng: random.Random) -> dict[int, Connection | None]:
+    """A random spanning tree of the latched connections, hung from the root (tree parents)."""
+    parents: dict[int, Connection | None] = {config.root: None}
+    edges = [c for c in config.connections]
+    while len(parents) < len(config.modules):
+        rng.shuffle(edges)
+        for c in edges:
+            a, b = c.module_a, c.module_b
+            if (a in parents) != (b in parents):
+                parents[b if a in parents else a] = c
+                break
+    return parents
+
+
 def make_fleet(n: int, rng: random.Random, off_lattice: float = 0.0
-               ) -> tuple[Configuration, dict[str, Any]]:
-    """A random fleet (see the module docstring) and what was drawn."""
+               ) -> tuple[Configuration, dict[int, Connection | None], dict[str, Any]]:
+    """A random fleet (see the module docstring), its tree parents (maybe none: the dry run's
+    BFS tree) and what was drawn."""
     square_free = rng.random() < 0.5
     cells = polyomino(n, rng, square_free)
     ox, oy = rng.randint(-3, 3), rng.randint(-3, 3)
@@ -144,13 +161,18 @@ def make_fleet(n: int, rng: random.Random, off_lattice: float = 0.0
                 continue
             config, off = trial, len(bent)
             break
-    # through the fleet file's form (the loader's checks: geometry, loops closed)
-    config = Configuration.from_dict(yaml.safe_load(yaml.safe_dump(config.to_dict())), "<fuzz fleet>")
     loops = len(config.connections) - n + 1
+    # a loop lets the tree be chosen: a state file records it (planner.parents)
+    parents = _random_parents(config, rng) if loops and rng.random() < 0.5 else {}
+    # through the fleet (state) file's form and loader (geometry, loops closed, parents)
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "fleet.yaml"
+        path.write_text(yaml.safe_dump(configuration_document(config, parents)), encoding="utf-8")
+        config, parents = load_configuration(path)
     kind = {"n": n, "square_free": square_free, "latching": latching, "loops": loops,
             "oriented": bool(orient), "root_first": root == ids[0], "root_edge": root_edge,
-            "off_lattice": off}
-    return config, kind
+            "off_lattice": off, "parents": bool(parents)}
+    return config, parents, kind
 
 
 # ---------------------------------------------------------------------------- reference
@@ -178,12 +200,22 @@ class Reachable:
     seconds: float
 
 
-def exhaustive(config: Configuration, budget_s: float, max_states: int = 400) -> Reachable:
+def exhaustive(config: Configuration, budget_s: float, max_states: int = 400,
+               settings: PlannerSettings | None = None,
+               parents: dict[int, Connection | None] | None = None,
+               split_first: bool = True) -> Reachable:
     """Every state the dry run reaches: BFS, every free edge pair × every latched connection
-    through the plain `Planner.morphpivoting`."""
+    through the plain `Planner.morphpivoting`.
+
+    split_first: a pair whose release splits the structure once the connect is made is counted
+    as refused without running the dry run. That is the dry run's own WOULD_SPLIT check, taken
+    before its morph: `morphpivoting` refuses every such pair whatever its morph does (the
+    check is on the connections alone: `connected.disconnect(d).is_connected()`), so the
+    reachable set and the accepted moves are the same (test_the_split_shortcut_changes_nothing);
+    it saves the morph IK of most pairs."""
     t0 = time.perf_counter()
-    planner = Planner()
-    parents = tree_parents(planner.initialize_ktree(config))
+    planner = Planner(settings)
+    parents = tree_parents(planner.initialize_ktree(config, parents or None))
     start = ref_key(config, parents)
     states = {start: RefState(config, parents, 0)}
     frontier = [start]
@@ -198,9 +230,12 @@ def exhaustive(config: Configuration, budget_s: float, max_states: int = 400) ->
             for (a, ea), (b, eb) in itertools.combinations(free, 2):
                 if a == b:
                     continue
+                joined = c.connect(Connection(a, ea, b, eb)) if split_first else None
                 for d in sorted(c.connections):
                     if time.perf_counter() - t0 > budget_s or len(states) > max_states:
                         return Reachable(states, start, False, runs, time.perf_counter() - t0)
+                    if joined is not None and not joined.disconnect(d).is_connected():
+                        continue
                     runs += 1
                     pair = Pair(Connection(a, ea, b, eb), d)
                     try:
@@ -363,7 +398,7 @@ class Tally:
 
 def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: str) -> None:
     """Per reachable state: accepted ⊆ candidates, = moves(), and the predictions exact."""
-    planner = Planner()
+    planner = Planner(gen.settings)
     for key, st in reach.states.items():
         tree = gen.planner._build(st.config, st.parents)
         cands = set(gen.candidates(st.config, tree))
@@ -394,10 +429,13 @@ def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: s
 
 
 def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[str, Any],
-                 tally: Tally, label: str, deadline_s: float) -> None:
+                 tally: Tally, label: str, deadline_s: float,
+                 settings: PlannerSettings | None = None,
+                 parents: dict[int, Connection | None] | None = None) -> None:
     truth = doc["truth"]
     doc = {k: v for k, v in doc.items() if k != "truth"}
-    where = f"{label} [{kind}, {doc['placement']}]\n  fleet: {config.to_dict()}\n  target: {doc}"
+    where = (f"{label} [{kind}, {doc['placement']}]\n  fleet: {config.to_dict()}\n  target: {doc}"
+             f"\n  settings: {settings}\n  parents: {parents}")
     target = parse_target(yaml.safe_load(yaml.safe_dump(doc)), "<fuzz target>")
     if (target.cells != frozenset(truth["cells"]) or dict(target.pins) != truth["pins"]
             or PLACEMENTS[truth["placement"]] != target.placement):
@@ -410,7 +448,8 @@ def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[s
     tally.targets[f"{kind.split()[0]} {doc['placement']}{' pinned' if doc.get('pins') else ''}"] += 1
     want = ref_optimum(reach, truth)
     try:
-        res = plan_to_target(config, target, deadline_s=deadline_s)
+        res = plan_to_target(config, target, deadline_s=deadline_s, settings=settings,
+                             parents=parents or None)
     except Exception as err:  # noqa: BLE001 - any refusal of a valid problem is a mismatch
         tally.outcomes["raised"] += 1
         tally.mismatches.append(f"{where}\n  reference: {want}; planner raised {type(err).__name__}: {err}")
@@ -425,7 +464,7 @@ def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[s
             tally.mismatches.append(f"{where}\n  reference: {want} steps; planner: {len(res.pairs)} steps, "
                                     f"proven {res.proven_shortest}, bound {res.lower_bound}")
         if res.pairs:
-            plan = Planner().plan(config, res.pairs)  # raises if the dry run refuses a step
+            plan = Planner(settings).plan(config, res.pairs, parents or None)  # raises if refused
             final = {m: s.cell for m, s in plan.final.modules.items()}
             if not on_lattice(plan.final) or not ref_matches(final, truth):
                 tally.mismatches.append(f"{where}\n  the re-proven plan does not end in the target")
@@ -444,19 +483,27 @@ def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[s
                                     or f"all {len(reach.states)} reachable" not in res.message):
         tally.mismatches.append(f"{where}\n  reference: {len(reach.states)} reachable states; planner "
                                 f"counted {res.states_searched}: {res.message}")
+    elif expect == NO_SEQUENCE:
+        configs = len({k[:2] for k in reach.states})
+        if configs != len(reach.states) and f": {configs} distinct configurations" not in res.message:
+            tally.mismatches.append(f"{where}\n  reference: {configs} distinct configurations; planner: "
+                                    f"{res.message}")
 
 
 def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_budget_s: float,
         deadline_s: float, verbose: bool = True, max_states: int = 400,
-        off_lattice: float = 0.0) -> Tally:
+        off_lattice: float = 0.0, either_end: float = 0.0) -> Tally:
     """Draw `fleets` fleets (sizes in turn) and check each (module docstring)."""
     rng = random.Random(seed)
     tally = Tally()
     for i in range(fleets):
         n = sizes[i % len(sizes)]
-        config, kind = make_fleet(n, rng, off_lattice)
+        config, parents, kind = make_fleet(n, rng, off_lattice)
+        either = rng.random() < either_end
+        settings = PlannerSettings(release_either_end=True) if either else None
+        kind["release_either_end"] = either
         label = f"seed {seed} fleet {i} (n={n})"
-        reach = exhaustive(config, ref_budget_s, max_states)
+        reach = exhaustive(config, ref_budget_s, max_states, settings, parents)
         if not reach.complete:
             tally.skipped_fleets += 1
             if verbose:
@@ -470,9 +517,11 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
         tally.fleets["oriented" if kind["oriented"] else "orientation 0"] += 1
         tally.fleets[f"{kind['off_lattice']} modules off 90°"] += 1
         before = len(tally.mismatches)
-        check_generator(reach, MoveGenerator(), tally, label)
+        tally.fleets["release by either end" if either else "release by the child"] += 1
+        tally.fleets["tree parents from the file" if parents else "BFS tree"] += 1
+        check_generator(reach, MoveGenerator(settings), tally, label)
         for tkind, doc in targets_for(config, reach, rng, targets_per_fleet):
-            check_target(config, reach, tkind, doc, tally, label, deadline_s)
+            check_target(config, reach, tkind, doc, tally, label, deadline_s, settings, parents)
         if verbose:
             print(f"# {label}: {len(reach.states)} states, {reach.dry_runs} dry runs, "
                   f"{reach.seconds:.1f} s; {kind}; mismatches {len(tally.mismatches) - before}",
@@ -489,13 +538,15 @@ def main() -> int:
     ap.add_argument("--ref-budget-s", type=float, default=120.0)
     ap.add_argument("--max-states", type=int, default=400)
     ap.add_argument("--deadline-s", type=float, default=300.0)
+    ap.add_argument("--either-end", type=float, default=0.25,
+                    help="share of fleets planned with release_either_end (reference alike)")
     ap.add_argument("--off-lattice", type=float, default=0.15,
                     help="share of fleets starting with 1-2 modules off θ = 90°")
     args = ap.parse_args()
     t0 = time.perf_counter()
     tally = run(args.seed, args.fleets, [int(v) for v in args.sizes.split(",")], args.targets,
                 args.ref_budget_s, args.deadline_s, max_states=args.max_states,
-                off_lattice=args.off_lattice)
+                off_lattice=args.off_lattice, either_end=args.either_end)
     print(f"fuzz_shape_planner: seed {args.seed}, {sum(tally.targets.values())} targets on "
           f"{args.fleets - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
           f"budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "

@@ -263,7 +263,8 @@ class Search:
                    f"(none shorter than {bound} steps exists)")
         return self._result(outcome, [], None, False, bound, states, msg)
 
-    def _exhausted(self, states: int, first_moves: int) -> SearchResult:
+    def _exhausted(self, states: int, first_moves: int, configurations: int | None = None
+                   ) -> SearchResult:
         if self.generator.max_gap is not None:
             # only local moves were tried: running out of them proves nothing
             return self._result(TIMEOUT, [], None, False, 1, states,
@@ -274,9 +275,14 @@ class Search:
             return self._result(NO_LEGAL_MOVE, [], None, False, 0, 1,
                                 "no legal move at all: the dry run accepts none of the "
                                 f"{s.candidates} candidate pairs of this configuration")
+        # N counts search states (states_searched, as a plain BFS over the dry run counts them);
+        # where several trees of one configuration were reached, the configurations too
+        also = ("" if configurations is None or configurations == states else
+                f" (counted as search states, a configuration with its kinematic tree: "
+                f"{configurations} distinct configurations)")
         return self._result(NO_SEQUENCE, [], None, False, 0, states,
                             f"no sequence exists: all {states} reachable configurations were "
-                            "searched and none forms the target")
+                            f"searched and none forms the target{also}")
 
     @staticmethod
     def _path(nodes: dict[StateKey, _Node], key: StateKey) -> list[Pair]:
@@ -325,7 +331,7 @@ class Search:
         except _Stop as stop:
             # every plan of `depth` steps or fewer was looked at and none ends in the target
             return self._stopped(stop.outcome, len(nodes), depth + 1)
-        return self._exhausted(len(nodes), first_moves)
+        return self._exhausted(len(nodes), first_moves, len({k[:2] for k in nodes}))
 
     def _lazy_bfs(self) -> SearchResult:
         """Breadth-first over the candidate moves with predicted successors; only the moves of

@@ -145,6 +145,9 @@ def test_a_superset_that_outgrows_the_cap_hands_over_to_the_eager_search() -> No
     line = TargetShape(frozenset((x, 0) for x in range(7)), 1)
     res = Search(config, line, method="bfs", deadline_s=120.0).run()
     assert res.outcome == NO_SEQUENCE and res.states_searched == 18
+    # N counts search states (a configuration with its tree), and says how many configurations
+    assert "all 18 reachable configurations" in res.message
+    assert "14 distinct configurations" in res.message
     assert LAZY_MAX_STATES < res.stats["predicted"] < 4 * LAZY_MAX_STATES
     # with a cap of 40 superset states the hand-over comes sooner, with the same answer
     small = Search(config, line, method="bfs", deadline_s=120.0, lazy_max_states=40).run()

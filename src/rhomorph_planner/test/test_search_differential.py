@@ -65,3 +65,23 @@ def test_planner_agrees_with_the_exhaustive_search_on_random_cases(seed, sizes) 
     assert sum(tally.targets.values()) >= 20
     assert tally.outcomes[FOUND] >= 5 and tally.outcomes[NO_SEQUENCE] + tally.outcomes["no_legal_move"] >= 3
     assert tally.states_checked >= 8
+
+
+def test_the_split_shortcut_changes_nothing() -> None:
+    # the reference skips the dry run of a pair whose release splits the structure (the dry run's
+    # own WOULD_SPLIT, which refuses it whatever the morph does): same states, same moves
+    from rhomorph_kinematics import lattice
+
+    fuzz = fuzz_module()
+    fleets = [three(),
+              lattice.configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (2, 0), 4: (0, 1)}, {}, root=2),
+              lattice.configuration_from_lattice({1: (0, 0), 2: (1, 0), 3: (0, 1), 4: (1, 1), 5: (2, 1)},
+                                                 {}, root=5)]
+    for config in fleets:
+        plain = fuzz.exhaustive(config, 300.0, split_first=False)
+        quick = fuzz.exhaustive(config, 300.0)
+        assert plain.complete and quick.complete
+        assert quick.dry_runs < plain.dry_runs
+        assert plain.states.keys() == quick.states.keys()
+        for key, st in plain.states.items():
+            assert st.moves == quick.states[key].moves and st.depth == quick.states[key].depth
