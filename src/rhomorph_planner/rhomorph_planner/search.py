@@ -41,7 +41,10 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import Any, NamedTuple
 
+from rhomorph_kinematics import lattice
 from rhomorph_kinematics.configuration import Configuration, Connection
+from rhomorph_kinematics.errors import KinematicsError
+from rhomorph_kinematics.tree import KinematicTree
 
 from .algorithm import Pair, Plan, Planner, PlannerSettings, StepPlan, tree_parents
 from .errors import ErrorCode, PlannerError, PlanningError
@@ -166,7 +169,10 @@ class Search:
         self.settings = settings
         planner = Planner(settings)
         # the tree the dry run builds from these parents (BFS for modules they do not name)
-        self.parents = tree_parents(planner.initialize_ktree(config, parents))
+        tree = planner.initialize_ktree(config, parents)
+        self.parents = tree_parents(tree)
+        if lattice_state(config):
+            _check_cells(config, tree)
         self.deadline_s = float(deadline_s)
         self.method = method if method != "auto" else (
             "bfs" if len(config.modules) <= BFS_MAX_MODULES else "greedy")
@@ -535,6 +541,29 @@ class Search:
         except _Stop as stop:
             return self._stopped(stop.outcome, len(nodes), 1)
         return self._exhausted(len(nodes), first_moves)
+
+
+def _check_cells(config: Configuration, tree: KinematicTree) -> None:
+    """TargetError unless the fleet's cells and orientations are where its connections put it
+    (FK at θ = 90°, anchored at the root's cell). A fleet file may declare cells its explicit
+    connections contradict (the loader checks overlaps and loops only); the dry run ends every
+    step with the cells from FK, so such a start would be judged by cells it does not have and
+    its moves predicted from them."""
+    try:
+        fk = lattice.cells_from_poses(config, tree.forward(config.thetas()))
+    except KinematicsError as err:
+        raise TargetError(f"the fleet's connections do not put it on the lattice: {err}") from err
+    wrong = [(m, fk[m]) for m, s in config.modules.items() if fk[m] != (s.cell, s.orientation)]
+    if wrong:
+        m, (cell, o) = wrong[0]
+        spec = config.modules[m]
+        assert spec.cell is not None
+        raise TargetError(
+            f"the fleet's cells contradict its connections: M{m} is declared at cell "
+            f"{list(spec.cell)} orientation {spec.orientation}, its connections put it at "
+            f"{list(cell)} orientation {o}"
+            + (f" ({len(wrong) - 1} more modules)" if len(wrong) > 1 else "")
+            + "; correct the fleet file's cells (or use connections: lattice)")
 
 
 def plan_to_target(config: Configuration, target: TargetShape, **kwargs: Any) -> SearchResult:

@@ -85,3 +85,25 @@ def test_the_split_shortcut_changes_nothing() -> None:
         assert plain.states.keys() == quick.states.keys()
         for key, st in plain.states.items():
             assert st.moves == quick.states[key].moves and st.depth == quick.states[key].depth
+
+
+def test_a_fleet_whose_cells_contradict_its_connections_is_refused() -> None:
+    # paper (a) with M3 declared at (-1, 1) while its connection M1.P2-M3.P3 puts it at (0, 1):
+    # the loader accepts it (no overlap, no loop), the dry run ends its first step with the cells
+    # from FK, the planner predicted its moves from the declared cells and answered a one-step
+    # target with two steps. Now it is refused, naming the module, before any search.
+    from rhomorph_kinematics.configuration import Configuration
+
+    from rhomorph_planner.target import TargetError, TargetShape
+
+    doc = three().to_dict()
+    doc["modules"][2]["cell"] = [-1, 1]
+    config = Configuration.from_dict(doc, "<test>")
+    one_step = TargetShape(frozenset({(0, 0), (1, 1), (0, 1)}), 0)
+    fuzz = fuzz_module()
+    reach = fuzz.exhaustive(config, 120.0)
+    assert fuzz.ref_optimum(reach, {"placement": "exact", "cells": sorted(one_step.cells), "pins": {}}) == 1
+    with pytest.raises(TargetError, match=r"M3 is declared at cell \[-1, 1\] orientation 1, its "
+                                          r"connections put it at \[0, 1\]"):
+        plan_to_target(config, one_step)
+    plan_to_target(three(), one_step)  # the consistent fleet is planned
