@@ -149,7 +149,7 @@ def test_with_fk_latches_an_outage_mid_morph_re_reads_the_connections_from_fk(
     from rhomorph_msgs.action import Reconfigure
 
     state = tmp_path / "state.yaml"
-    start_hardware(processes, THREE, tmp_path, {"servo_speed_counts_s": DEMO_SERVO})
+    start_hardware(processes, THREE, tmp_path, {"servo_speed_counts_s": DEMO_SERVO, "failsafe_s": 0.0})
     start_planner(processes, THREE, state, max_speed=DEMO_PLANNER, latch_source="fk")
     probe = Probe(ros_node, [1, 2, 3])
     probe.wait_server()
