@@ -42,20 +42,90 @@ def penetration_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> fl
     return best
 
 
-def _unit_normals(polys: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """Unit edge normals (K, N, 2) of K convex polygons (K, N, 2)."""
-    edges = np.roll(polys, -1, axis=1) - polys
-    normals = np.stack([-edges[..., 1], edges[..., 0]], axis=-1)
-    return normals / np.linalg.norm(normals, axis=-1, keepdims=True)
+_PAIRS: dict[int, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = {}
+_NEXT: dict[tuple[int, int], npt.NDArray[np.intp]] = {}
+
+
+def _pair_indices(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
+    """np.triu_indices(n, k=1), made once per n (read-only: shared by every call)."""
+    got = _PAIRS.get(n)
+    if got is None:
+        ii, jj = np.triu_indices(n, k=1)
+        ii.setflags(write=False)
+        jj.setflags(write=False)
+        got = _PAIRS[n] = (ii, jj)
+    return got
+
+
+def _next_vertex(n: int, m: int) -> npt.NDArray[np.intp]:
+    """For the vertices of an n-gon followed by an m-gon: the index of each one's next vertex
+    (counterclockwise, within its own polygon), as np.roll(poly, -1) orders them."""
+    got = _NEXT.get((n, m))
+    if got is None:
+        got = np.concatenate([np.roll(np.arange(n), -1), n + np.roll(np.arange(m), -1)])
+        got.setflags(write=False)
+        _NEXT[(n, m)] = got
+    return got
 
 
 def penetrations_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
-    """`penetration_mm` of K polygon pairs at once: p (K, N, 2), q (K, M, 2) -> (K,) [mm]."""
-    axes = np.concatenate([_unit_normals(p), _unit_normals(q)], axis=1)  # (K, N+M, 2)
-    pp = np.einsum("kvd,kad->kva", p, axes)
-    qq = np.einsum("kvd,kad->kva", q, axes)
-    overlap = np.minimum(pp.max(axis=1), qq.max(axis=1)) - np.maximum(pp.min(axis=1), qq.min(axis=1))
+    """`penetration_mm` of K polygon pairs at once: p (K, N, 2), q (K, M, 2) -> (K,) [mm].
+
+    Both polygons' vertices in one array: every edge normal (the separating axes) and every
+    vertex's projection on every axis in a few whole-array operations (at a morph's few
+    dozen pairs numpy's per-call overhead, not the arithmetic, is the cost). The same
+    arithmetic as `penetration_mm` term by term (normal (−e_y, e_x)/|e|, projection
+    x·n_x + y·n_y, extremes exact), so the same depths to the last bit."""
+    return _sat_depths(np.concatenate([p, q], axis=1), p.shape[1], q.shape[1])
+
+
+def _sat_depths(pq: npt.NDArray[np.float64], n: int, m: int) -> npt.NDArray[np.float64]:
+    """penetrations_mm of pq (K, N+M, 2): each row an N-gon's vertices, then an M-gon's."""
+    x, y = pq[..., 0], pq[..., 1]
+    nxt = _next_vertex(n, m)
+    ex, ey = x[:, nxt] - x, y[:, nxt] - y
+    norm = np.sqrt(ey * ey + ex * ex)
+    ax, ay = -ey / norm, ex / norm                         # (K, N+M) axes
+    proj = ax[:, :, None] * x[:, None, :] + ay[:, :, None] * y[:, None, :]  # (K, axis, vertex)
+    if n == m == 4:  # rhombi: elementwise extremes beat a reduction over a 4-long axis
+        mx, mn = np.maximum, np.minimum
+        p_max = mx(mx(proj[..., 0], proj[..., 1]), mx(proj[..., 2], proj[..., 3]))
+        q_max = mx(mx(proj[..., 4], proj[..., 5]), mx(proj[..., 6], proj[..., 7]))
+        p_min = mn(mn(proj[..., 0], proj[..., 1]), mn(proj[..., 2], proj[..., 3]))
+        q_min = mn(mn(proj[..., 4], proj[..., 5]), mn(proj[..., 6], proj[..., 7]))
+    else:
+        pp, qq = proj[..., :n], proj[..., n:]
+        p_max, q_max, p_min, q_min = pp.max(axis=2), qq.max(axis=2), pp.min(axis=2), qq.min(axis=2)
+    overlap = np.minimum(p_max, q_max) - np.maximum(p_min, q_min)
     return overlap.min(axis=1)
+
+
+def _outline_pair_depths(verts: npt.NDArray[np.float64], ks: npt.NDArray[np.intp],
+                         i: npt.NDArray[np.intp], j: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:
+    """penetrations_mm(verts[ks, i], verts[ks, j]) of outlines verts (S, N, 4, 2), gathered in
+    one indexing step."""
+    if not len(ks):
+        return np.zeros(0)
+    pq = verts[ks[:, None], np.stack([i, j], axis=1)]     # (K, 2, 4, 2)
+    return _sat_depths(pq.reshape(len(ks), 8, 2), 4, 4)
+
+
+def _near_pairs(centres: npt.NDArray[np.float64], moving: npt.NDArray[np.bool_] | None = None,
+                first_all: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(sample, i, j) of the pairs i < j of S samples of N outlines (centres (S, N, 2)) whose
+    centres are closer than two circumradii (each ≤ half the long diagonal < 2a); the other
+    pairs cannot overlap. `moving` (N,): only the pairs with a moving module (in every sample
+    but the first, with `first_all`)."""
+    ii, jj = _pair_indices(centres.shape[1])
+    if moving is not None and not first_all:
+        keep = moving[ii] | moving[jj]
+        ii, jj = ii[keep], jj[keep]
+    diff = centres[:, jj] - centres[:, ii]
+    near = np.hypot(diff[..., 0], diff[..., 1]) < EDGE_MM * 2.0  # (S, P)
+    if moving is not None and first_all:
+        near[1:] &= moving[ii] | moving[jj]
+    ks, ps = np.nonzero(near)
+    return ks, ii[ps], jj[ps]
 
 
 def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.float64],
@@ -64,19 +134,11 @@ def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.fl
     """Overlap depths of every near pair in S samples of N outlines, in one pass.
 
     verts (S, N, 4, 2), centres (S, N, 2): returns (sample, i, j, depth) arrays over the pairs
-    i < j whose centres are closer than two circumradii (each ≤ half the long diagonal < 2a);
-    the other pairs cannot overlap. `moving` (N,): only the pairs with a moving module.
+    i < j whose centres are closer than two circumradii (`_near_pairs`). `moving` (N,): only
+    the pairs with a moving module.
     """
-    n = verts.shape[1]
-    ii, jj = np.triu_indices(n, k=1)
-    if moving is not None:
-        keep = moving[ii] | moving[jj]
-        ii, jj = ii[keep], jj[keep]
-    d = np.hypot(*np.moveaxis(centres[:, jj] - centres[:, ii], -1, 0))  # (S, P)
-    ks, ps = np.nonzero(d < EDGE_MM * 2.0)
-    i, j = ii[ps], jj[ps]
-    depth = penetrations_mm(verts[ks, i], verts[ks, j]) if len(ks) else np.zeros(0)
-    return ks, i, j, depth
+    ks, i, j = _near_pairs(centres, moving)
+    return ks, i, j, _outline_pair_depths(verts, ks, i, j)
 
 
 def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
@@ -158,13 +220,11 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     verts, centres = tree.outlines_batch(at(f))
     # Two modules that both keep their outline (their own θ and every ancestor's unchanged)
     # have the same relative pose, bit for bit, at every sample: their pair is decided by
-    # sample 0. Samples 1.. only test the pairs in which one module moves.
+    # sample 0. Samples 1.. only test the pairs in which one module moves; every sample's
+    # pairs in one pass.
     moved = (verts != verts[:1]).any(axis=(0, 2, 3))
-    ks, i, j, depth = _near_pair_depths(verts[:1], centres[:1])
-    if moved.any() and samples > 0:
-        ks1, i1, j1, depth1 = _near_pair_depths(verts[1:], centres[1:], moved)
-        ks, i, j, depth = (np.concatenate([ks, ks1 + 1]), np.concatenate([i, i1]),
-                           np.concatenate([j, j1]), np.concatenate([depth, depth1]))
+    ks, i, j = _near_pairs(centres, moved, first_all=True)
+    depth = _outline_pair_depths(verts, ks, i, j)
     over = depth > tol_mm
     if skip and over.any():
         order = tree.order

@@ -13,6 +13,7 @@ from .constants import NUM_EDGES
 from .tree import Poses
 
 _CHUNK = 256  # rows of the pairwise comparison at a time (memory: _CHUNK x edges per array)
+_FEW = 16  # up to this many free edges the comparison runs in plain floats (numpy's call overhead dominates)
 
 
 @dataclass(frozen=True)
@@ -48,6 +49,8 @@ def coincident_edges(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol
     whose directions are antiparallel within tol_deg [deg], sorted; vertex_array (N, 4, 2) [mm]."""
     if len(free.rows) < 2:
         return []
+    if len(free.rows) <= _FEW:
+        return _coincident_few(vertex_array, free, tol_mm, tol_deg)
     start = vertex_array[free.rows, free.ks]
     end = vertex_array[free.rows, (free.ks + 1) % NUM_EDGES]
     mid = (start + end) / 2.0
@@ -70,6 +73,31 @@ def coincident_edges(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol
         for a, j in zip(*np.nonzero(hit)):
             i = i0 + int(a)
             out.add(Connection(int(free.modules[i]), int(free.phys[i]), int(free.modules[j]), int(free.phys[j])))
+    return sorted(out)
+
+
+def _coincident_few(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol_mm: float,
+                    tol_deg: float) -> list[Connection]:
+    """coincident_edges for a few free edges: the same arithmetic term by term, plain floats."""
+    rows, ks = free.rows.tolist(), free.ks.tolist()
+    mods, phys = free.modules.tolist(), free.phys.tolist()
+    verts = vertex_array.tolist()
+    edges = []
+    for r, k in zip(rows, ks):
+        (sx, sy), (ex, ey) = verts[r][k], verts[r][(k + 1) % NUM_EDGES]
+        ang = math.atan2(ey - sy, ex - sx)
+        edges.append(((sx + ex) / 2.0, (sy + ey) / 2.0, math.cos(ang), math.sin(ang)))
+    cos_tol = math.cos(math.radians(tol_deg)) - 1e-12
+    tol2 = tol_mm * tol_mm
+    out: set[Connection] = set()
+    for i, (mx, my, ux, uy) in enumerate(edges):
+        for j in range(i + 1, len(edges)):
+            if mods[j] == mods[i]:
+                continue
+            nx, ny, vx, vy = edges[j]
+            dx, dy = nx - mx, ny - my
+            if dx * dx + dy * dy <= tol2 and -(ux * vx + uy * vy) >= cos_tol:
+                out.add(Connection(mods[i], phys[i], mods[j], phys[j]))
     return sorted(out)
 
 

@@ -748,8 +748,8 @@ def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float],
         from .collision import overlapping_pairs
 
         p_new = poses if poses is not None else tree.forward(result)
-        hits = (_overlapping_few(p_new, overlap_tol_mm) if len(tree.order) <= _FEW
-                else overlapping_pairs(p_new, overlap_tol_mm))
+        # (collision's one-pass separating axes beat a plain-float loop even at 3 modules)
+        hits = overlapping_pairs(p_new, overlap_tol_mm)
         if hits:
             p_now = tree.forward(current)
 
@@ -766,37 +766,6 @@ def _finish(tree: KinematicTree, connect: Connection, current: dict[int, float],
                 f"{depth:.1f} mm into each other", reason=OVERLAP)
     moved = tuple(m for m in tree.order if abs(result[m] - current[m]) > 1e-9)
     return MorphSolution(result, moved, err_mm, err_deg)
-
-
-_FEW = 5  # up to this many modules the overlap test runs in plain floats (numpy's call overhead dominates)
-
-
-def _overlapping_few(poses: Poses, tol_mm: float) -> list[tuple[int, int, float]]:
-    """collision.overlapping_pairs for a few modules: the same separating-axis depth, plain floats."""
-    verts = poses.vertex_array.tolist()
-    ids = poses.ids
-    axes = []
-    for poly in verts:
-        ax = []
-        for k in range(4):
-            (x1, y1), (x2, y2) = poly[k], poly[(k + 1) % 4]
-            nx, ny = y1 - y2, x2 - x1
-            norm = math.hypot(nx, ny)
-            ax.append((nx / norm, ny / norm))
-        axes.append(ax)
-    out = []
-    for i in range(len(verts)):
-        for j in range(i + 1, len(verts)):
-            p, q = verts[i], verts[j]
-            depth = math.inf
-            for nx, ny in axes[i] + axes[j]:
-                pp = [x * nx + y * ny for x, y in p]
-                qq = [x * nx + y * ny for x, y in q]
-                depth = min(depth, min(max(pp), max(qq)) - max(min(pp), min(qq)))
-            if depth > tol_mm:
-                a, b = sorted((ids[i], ids[j]))
-                out.append((a, b, depth))
-    return sorted(out)
 
 
 def _range_error(connect: Connection, out: list[tuple[int, float]]) -> UnreachableError:

@@ -124,8 +124,31 @@ def cells_from_frames(
 
 
 def cells_from_poses(config: Configuration, poses: Poses) -> dict[int, tuple[tuple[int, int], int]]:
-    """Recover id -> (cell, orientation) from FK Poses (at θ = 90°), anchored at the root's cell."""
-    return cells_from_frames(poses.frames, poses.e0_edge, base_to_lattice(config))
+    """Recover id -> (cell, orientation) from FK Poses (at θ = 90°), anchored at the root's cell.
+
+    `cells_from_frames` of the poses' frames, composed in plain floats from the unit complex
+    rotation u and position z of each frame (the 3x3 products term by term, no per-module
+    numpy call: the dry run asks this after every step)."""
+    b = base_to_lattice(config)
+    bc, bs, bx, by = float(b[0, 0]), float(b[1, 0]), float(b[0, 2]), float(b[1, 2])
+    a, tol_mm, quarter = A_MM, 1.0, math.pi / 2
+    e0_edges = poses.e0_edge
+    out: dict[int, tuple[tuple[int, int], int]] = {}
+    for mid, u, z in zip(poses.ids, poses.u.tolist(), poses.z.tolist()):
+        c, s = bc * u.real - bs * u.imag, bs * u.real + bc * u.imag  # f = B @ frame: f00, f10
+        ang = math.atan2(s, c)
+        q = round(ang / quarter)
+        if abs(ang - q * quarter) > _ANGLE_TOL:
+            raise KinematicsError(f"module {mid}: E0 at {math.degrees(ang):.2f}° is not axis-aligned")
+        px, py = bc * z.real - bs * z.imag + bx, bs * z.real + bc * z.imag + by
+        cx, cy = px - s * a, py + c * a  # centre = f[:2, 2] + f[:2, :2] @ (0, a)
+        fx, fy = cx / (2 * a) - 0.5, cy / (2 * a) - 0.5
+        cell = (int(round(fx)), int(round(fy)))
+        if math.hypot(fx - cell[0], fy - cell[1]) * 2 * a > tol_mm:
+            raise KinematicsError(f"module {mid}: centre {[round(cx, 2), round(cy, 2)]} mm is not "
+                                  "on a lattice cell")
+        out[mid] = (cell, (q % 4 - e0_edges[mid]) % 4)
+    return out
 
 
 def lattice_centers_mm(config: Configuration) -> dict[int, npt.NDArray[np.float64]]:

@@ -36,6 +36,23 @@ class LoopResidual:
     angle_deg: float
 
 
+# the outline V0..V3 of a module in its own frame is -a, a, a + 2a·w, -a + 2a·w (w = e^{iσ}):
+# BASE + STEP·w, term by term what np.stack([-a, a, a + 2a·w, -a + 2a·w]) computes
+_OUTLINE_BASE = np.array([-A_MM, A_MM, A_MM, -A_MM], dtype=complex)
+_OUTLINE_STEP = np.array([0.0, 0.0, 2 * A_MM, 2 * A_MM], dtype=complex)
+
+
+def _outline_local(w: npt.NDArray[np.complex128]) -> npt.NDArray[np.complex128]:
+    """Local vertices (..., 4) for w (..., 1)."""
+    return _OUTLINE_BASE + _OUTLINE_STEP * w
+
+
+def _xy(c: npt.NDArray[np.complex128]) -> npt.NDArray[np.float64]:
+    """Complex points (...) as (..., 2) floats: the complex array's own memory, no copy."""
+    c = np.ascontiguousarray(c)
+    return c.view(np.float64).reshape(c.shape + (2,))
+
+
 def _as_se2(u: complex, z: complex) -> SE2:
     """Return the 3x3 matrix of the pose (u, z)."""
     return np.array([[u.real, -u.imag, z.real], [u.imag, u.real, z.imag], [0.0, 0.0, 1.0]])
@@ -70,17 +87,17 @@ class Poses:
     @cached_property
     def vertex_array(self) -> npt.NDArray[np.float64]:
         """(N,4,2) vertices V0..V3 of the tree edges in the base frame [mm]."""
-        a = A_MM
-        w = self._w
-        local = np.stack([np.full_like(w, -a), np.full_like(w, a), a + 2 * a * w, -a + 2 * a * w], axis=1)
-        world = self.z[:, None] + self.u[:, None] * local
-        return np.stack([world.real, world.imag], axis=-1)
+        world = self.z[:, None] + self.u[:, None] * _outline_local(self._w[:, None])
+        out = _xy(world)
+        out.setflags(write=False)  # shared (KinematicTree.forward's memo)
+        return out
 
     @cached_property
     def center_array(self) -> npt.NDArray[np.float64]:
         """(N,2) module centres in the base frame [mm]."""
-        c = self.z + self.u * (A_MM * self._w)
-        return np.stack([c.real, c.imag], axis=-1)
+        out = _xy(self.z + self.u * (A_MM * self._w))
+        out.setflags(write=False)  # shared (KinematicTree.forward's memo)
+        return out
 
     @cached_property
     def frames(self) -> dict[int, SE2]:
@@ -130,6 +147,10 @@ class Poses:
         return (s + e) / 2.0, math.atan2(d[1], d[0])
 
 
+_TREES: dict[tuple[object, ...], KinematicTree] = {}  # KinematicTree.build's trees by topology
+_TREES_MAX = 4096
+
+
 class KinematicTree:
     """Spanning tree of a configuration from its root; cut_connections close the cycles."""
 
@@ -144,6 +165,7 @@ class KinematicTree:
         self.depth: dict[int, int] = {}
         self.cut_connections: list[Connection] = []
         self._index: dict[int, int] = {}
+        self._last: tuple[bytes, Poses] | None = None  # forward's memo: the last θ and its Poses
 
     # -- construction -----------------------------------------------------------
     @classmethod
@@ -152,9 +174,31 @@ class KinematicTree:
 
         prefer_parents maps a module id to the connection that must be its parent edge
         (the planner's AssignNewParent); other modules take the first BFS discovery.
+
+        The tree depends only on the module ids, the connections, the root and the preferred
+        parents, never on θ: a tree built before for the same ones (and so validated the same
+        way) is handed out again with this configuration (`_TREES`; the dry run builds the
+        same few trees over and over).
         """
-        config.validate()
         prefer = dict(prefer_parents or {})
+        key = (tuple(config.modules), config.connections, config.root, config.root_edge,
+               frozenset(prefer.items()))
+        known = _TREES.get(key)
+        if known is not None:
+            t = cls.__new__(cls)
+            t.__dict__.update(known.__dict__)
+            t.config = config
+            t._last = None
+            return t
+        t = cls._build(config, prefer)
+        if len(_TREES) >= _TREES_MAX:
+            _TREES.clear()
+        _TREES[key] = t
+        return t
+
+    @classmethod
+    def _build(cls, config: Configuration, prefer: dict[int, Connection]) -> KinematicTree:
+        config.validate()
         for mid, conn in prefer.items():
             config.require_module(mid)
             if mid == config.root:
@@ -288,24 +332,45 @@ class KinematicTree:
             arr = np.asarray(thetas, dtype=float)
             if arr.shape != (len(self.order),):
                 raise UnknownModuleError(f"θ array has shape {arr.shape}, expected ({len(self.order)},) in BFS order")
-        if not np.all(np.isfinite(arr)):
+        if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):  # the sum: one cheap call
             bad = self.order[int(np.argmin(np.isfinite(arr)))]
             from .errors import ThetaOutOfRangeError
             raise ThetaOutOfRangeError(f"module {bad}: θ is not finite")
         return arr
 
     def forward(self, thetas: Mapping[int, float] | Sequence[float] | npt.NDArray[np.float64] | None = None) -> Poses:
-        """Return the Poses for θ [rad] (mapping id -> θ, or an array in BFS order; default config θ)."""
+        """Return the Poses for θ [rad] (mapping id -> θ, or an array in BFS order; default config θ).
+
+        The last θ's Poses are kept: the dry run asks the same tree for the same θ several
+        times in a row (alignment, contacts, separation, cells). Its arrays are read-only,
+        so the object can be shared."""
         th = self._theta_array(thetas)
+        if isinstance(thetas, np.ndarray):
+            th = th.copy()  # not the caller's array: it becomes read-only below
+        key = th.tobytes()
+        last = self._last
+        if last is not None and last[0] == key:
+            return last[1]
         sigma = np.where(self._odd_e0, np.pi - th, th)
-        u, z = self._compose(sigma)
-        return Poses(self, u, z, sigma, th)
+        u, z, w = self._compose_w(sigma)
+        for arr in (th, sigma, u, z, w):
+            arr.setflags(write=False)
+        poses = Poses(self, u, z, sigma, th)
+        poses.__dict__["_w"] = w  # the cached e^{iσ}: the same array it would compute
+        self._last = key, poses
+        return poses
 
     def _compose(self, sigma: npt.NDArray[np.float64]) -> tuple[npt.NDArray[np.complex128], npt.NDArray[np.complex128]]:
         """Return (u, z) of every module frame in the base frame, by pointer jumping.
 
         sigma has shape (N,) or (batch, N) in BFS order; the outputs have the same shape.
         """
+        u, z, _ = self._compose_w(sigma)
+        return u, z
+
+    def _compose_w(self, sigma: npt.NDArray[np.float64],
+                   ) -> tuple[npt.NDArray[np.complex128], npt.NDArray[np.complex128], npt.NDArray[np.complex128]]:
+        """`_compose`, and w = e^{iσ} (the outlines need it too)."""
         w = np.exp(1j * sigma)
         if w.ndim == 1:  # the hot path: plain fancy indexing is ~30 % faster than [..., idx]
             wp = w[self._parent_idx]
@@ -317,7 +382,7 @@ class KinematicTree:
                 ua = u[anc]
                 z = z[anc] + ua * z
                 u = ua * u
-            return u, z
+            return u, z, w
         wp = w[..., self._parent_idx]
         # child frame = (midpoint of parent's Ek, direction(Ek) + π)
         z = self._c0 + self._c1 * (A_MM * wp)
@@ -328,7 +393,7 @@ class KinematicTree:
             ua = u[..., anc]
             z = z[..., anc] + ua * z
             u = ua * u
-        return u, z
+        return u, z, w
 
     def outlines_batch(self, theta: npt.NDArray[np.float64]
                        ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
@@ -341,15 +406,10 @@ class KinematicTree:
         if th.ndim != 2 or th.shape[1] != len(self.order):
             raise UnknownModuleError(f"θ batch has shape {th.shape}, expected (S, {len(self.order)})")
         sigma = np.where(self._odd_e0, np.pi - th, th)
-        u, z = self._compose(sigma)
-        w = np.exp(1j * sigma)
-        a = A_MM
-        local = np.stack([np.full_like(w, -a), np.full_like(w, a), a + 2 * a * w, -a + 2 * a * w],
-                         axis=-1)
-        world = z[..., None] + u[..., None] * local
-        centres = z + u * (a * w)
-        return (np.stack([world.real, world.imag], axis=-1),
-                np.stack([centres.real, centres.imag], axis=-1))
+        u, z, w = self._compose_w(sigma)
+        world = z[..., None] + u[..., None] * _outline_local(w[..., None])
+        centres = z + u * (A_MM * w)
+        return _xy(world), _xy(centres)
 
     def forward_naive(self, thetas: Mapping[int, float] | None = None) -> dict[int, SE2]:
         """Return id -> 3x3 frame by a per-module Python loop of 3x3 matmuls (reference/baseline)."""

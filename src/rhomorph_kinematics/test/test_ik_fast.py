@@ -306,20 +306,6 @@ def test_random_lattice_morphs_agree_with_the_baseline():
     assert same_reason >= 0.9 * failures, (same_reason, failures)
 
 
-@settings(max_examples=60, deadline=None)
-@given(st.integers(2, 5), st.data())
-def test_plain_float_overlap_test_equals_the_collision_module(n, data):
-    """_finish's small-fleet overlap test gives collision.overlapping_pairs' pairs and depths."""
-    from rhomorph_kinematics.collision import overlapping_pairs
-    degs = data.draw(st.lists(st.floats(45.0, 135.0), min_size=n, max_size=n))
-    c, _ = vertex_ring(n, degs)  # curled past 360° the ring overlaps itself
-    poses = KinematicTree.build(c).forward()
-    tol = data.draw(st.sampled_from([1e-6, 0.5, 5.0]))  # shared edges: depth 0 up to rounding
-    few, ref = ik._overlapping_few(poses, tol), overlapping_pairs(poses, tol)
-    assert [(a, b) for a, b, _ in few] == [(a, b) for a, b, _ in ref]
-    assert_allclose([d for *_, d in few], [d for *_, d in ref], atol=1e-9)
-
-
 def test_bad_warm_start_is_rejected():
     from rhomorph_kinematics.errors import ThetaOutOfRangeError, UnknownModuleError
     config, face = lattice_ring(3)

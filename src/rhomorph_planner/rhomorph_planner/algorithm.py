@@ -14,6 +14,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
+import numpy.typing as npt
 
 from rhomorph_kinematics import collision, contacts, ik, lattice, mechanics
 from rhomorph_kinematics import errors as kerr
@@ -401,18 +402,25 @@ class Planner:
                                 index, ErrorCode.COLLISION)
         n = self.settings.collision_samples
         s = self.settings
-        ids = sorted(start)
-        path = mechanics.cable_path(np.array([start[m] for m in ids]), np.array([goal[m] for m in ids]),
-                                    np.arange(1, n + 1)[:, None] / n)
-        for k, row in enumerate(path if tree.cut_connections else (), start=1):  # no loop: none to tear
-            f = k / n
-            poses = tree.forward(dict(zip(ids, row.tolist())))
-            for res in tree.loop_residuals(poses):
-                if res.position_mm > s.loop_tol_mm or res.angle_deg > s.loop_tol_deg:
-                    raise PlanningError(
-                        f"{where}: {phase}: the latched loop {describe(res.connection)} would be "
-                        f"torn open ({res.position_mm:.1f} mm, {res.angle_deg:.1f}° at "
-                        f"{100.0 * f:.0f}% of the morph)", index, ErrorCode.UNREACHABLE)
+        if tree.cut_connections:  # a latched loop: it must not tear open anywhere on the path
+            order = tree.order
+            path = mechanics.cable_path(np.array([start[m] for m in order]),
+                                        np.array([goal[m] for m in order]),
+                                        np.arange(1, n + 1)[:, None] / n)
+            # every sample's loop openings in one pass, then the samples that may tear (a margin
+            # far above rounding) checked one by one as before: the first that tears is the one
+            # the per-sample check finds, with its very numbers
+            pos_mm, ang_deg = loop_openings(tree, path)
+            suspects = ((pos_mm > s.loop_tol_mm - 1e-6) | (ang_deg > s.loop_tol_deg - 1e-6)).any(axis=1)
+            for k in np.flatnonzero(suspects).tolist():
+                f = (k + 1) / n
+                poses = tree.forward(dict(zip(order, path[k].tolist())))
+                for res in tree.loop_residuals(poses):
+                    if res.position_mm > s.loop_tol_mm or res.angle_deg > s.loop_tol_deg:
+                        raise PlanningError(
+                            f"{where}: {phase}: the latched loop {describe(res.connection)} would be "
+                            f"torn open ({res.position_mm:.1f} mm, {res.angle_deg:.1f}° at "
+                            f"{100.0 * f:.0f}% of the morph)", index, ErrorCode.UNREACHABLE)
         if capture:
             return
         poses = tree.forward(dict(goal))
@@ -453,6 +461,26 @@ class Planner:
                 for m, spec in config.modules.items()}
         return Configuration(mods, config.connections, config.root, config.root_edge,
                              name=config.name, base_frame=config.base_frame)
+
+
+def loop_openings(tree: KinematicTree, theta: npt.NDArray[np.float64],
+                  ) -> tuple[npt.NDArray[np.float64], npt.NDArray[np.float64]]:
+    """The loop residuals of every cut connection of `tree` at S θ rows (S, N) in BFS order, in
+    one pass: midpoint distance [mm] and deviation from antiparallel [deg], each (S, C) — what
+    `tree.loop_residuals(tree.forward(row))` gives row by row (to rounding)."""
+    verts, _ = tree.outlines_batch(theta)
+    cuts = tree.cut_connections
+    ends = []
+    for side in ((c.module_a, c.edge_a) for c in cuts), ((c.module_b, c.edge_b) for c in cuts):
+        idx, k = zip(*((tree.index_of(m), tree.tree_edge_of(m, e)) for m, e in side))
+        ki = np.array(k)
+        start, end = verts[:, list(idx), ki], verts[:, list(idx), (ki + 1) % 4]
+        d = end - start
+        ends.append(((start + end) / 2.0, np.arctan2(d[..., 1], d[..., 0])))
+    (mid_a, dir_a), (mid_b, dir_b) = ends
+    gap = mid_a - mid_b
+    dang = (dir_a - dir_b - math.pi + math.pi) % (2 * math.pi) - math.pi
+    return np.hypot(gap[..., 0], gap[..., 1]), np.abs(np.degrees(dang))
 
 
 def edge_alignment(tree: KinematicTree, thetas: Mapping[int, float],

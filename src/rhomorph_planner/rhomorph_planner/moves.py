@@ -49,7 +49,6 @@ from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from typing import NamedTuple
 
-import networkx as nx
 import numpy as np
 from rhomorph_kinematics.collision import overlapping_pairs
 from rhomorph_kinematics.configuration import Configuration, Connection
@@ -332,15 +331,17 @@ class MoveGenerator:
         on_lattice = lattice_state(config)
         latched = {end for c in config.connections for end in c.ends()}
         free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
-        graph = nx.Graph()
-        graph.add_nodes_from(config.modules)
-        multi: set[frozenset[int]] = set()
-        for c in config.connections:
-            k = frozenset((c.module_a, c.module_b))
-            if graph.has_edge(c.module_a, c.module_b):
-                multi.add(k)
-            graph.add_edge(c.module_a, c.module_b)
-        bridge_set = {frozenset(b) for b in nx.bridges(graph)} - multi
+        # A tree link is a bridge of the connection graph unless a latched loop runs through it:
+        # the loops are the cut connections' tree paths (a second connection between the same two
+        # modules is one, so a doubled link is never a bridge).
+        on_loop: set[frozenset[int]] = set()
+        for c in tree.cut_connections:
+            loop = tree.path(c.module_a, c.module_b)
+            on_loop.update(frozenset(uv) for uv in zip(loop, loop[1:]))
+        # per module pair: the tree path, the physical edges its links enter and leave each
+        # module by, and its bridges (link, the module below it) in path order
+        routes: dict[tuple[int, int], tuple[list[int], list[int], list[int],
+                                            list[tuple[Connection, int]]]] = {}
         out: list[Pair] = []
         self._predictions: dict[Pair, dict[int, tuple[tuple[int, int], int]]] = {}
         self._signatures: dict[Pair, Signature] = {}
@@ -348,20 +349,29 @@ class MoveGenerator:
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
         for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
             self.stats.edge_pairs += 1
-            path = tree.path(a, b)
-            if on_lattice and not self._could_meet(config, tree, path, a, ea, b, eb):
+            route = routes.get((a, b))
+            if route is None:
+                path = tree.path(a, b)
+                ins, outs, bridges = [], [], []
+                for u, v in zip(path, path[1:]):
+                    down = tree.parent_id.get(v) == u
+                    link = tree.parent[v] if down else tree.parent[u]
+                    assert link is not None
+                    outs.append(link.edge_of(u))
+                    ins.append(link.edge_of(v))
+                    if frozenset((u, v)) not in on_loop:
+                        bridges.append((link, v if down else u))
+                route = routes[(a, b)] = (path, ins, outs, bridges)
+            path, ins, outs, bridges = route
+            sig: Signature = tuple(zip([ea, *ins], [*outs, eb]))  # chain_signature(tree, path, ea, eb)
+            if on_lattice and not self._could_meet(config, sig, a, ea, b, eb):
                 continue
             self.stats.after_lattice_filter += 1
             connect = Connection(a, ea, b, eb)
             mine: list[Pair] = []
-            for u, v in zip(path, path[1:]):
-                if frozenset((u, v)) not in bridge_set:
-                    continue
-                link = tree.parent[v] if tree.parent_id.get(v) == u else tree.parent[u]
-                assert link is not None
+            for link, child in bridges:
                 pair = Pair(connect, link)
                 if on_lattice:
-                    child = v if tree.parent_id.get(v) == u else u
                     if child not in subtrees:
                         subtrees[child] = _subtree(tree, child)
                     landed = _land(config, subtrees[child], a, ea, b, eb)
@@ -373,10 +383,9 @@ class MoveGenerator:
                         continue
                 mine.append(pair)
             if mine and defer_closure:
-                sig = chain_signature(tree, path, ea, eb)
                 self._signatures.update((pair, sig) for pair in mine)
             # the closure proof last: it is the dearest of the necessary conditions
-            elif mine and self.closure_filter and not self._can_close(chain_signature(tree, path, ea, eb)):
+            elif mine and self.closure_filter and not self._can_close(sig):
                 self.stats.closure_rejected += 1
                 continue
             out.extend(mine)
@@ -433,15 +442,14 @@ class MoveGenerator:
                             yield (a, ea), (b, eb)
 
     @staticmethod
-    def _could_meet(config: Configuration, tree: KinematicTree, path: list[int],
-                    a: int, ea: int, b: int, eb: int) -> bool:
-        """Rotation and reach conditions (module docstring) for edges (a, ea) and (b, eb)."""
+    def _could_meet(config: Configuration, edges: Signature, a: int, ea: int, b: int, eb: int) -> bool:
+        """Rotation and reach conditions (module docstring) for edges (a, ea) and (b, eb), whose
+        tree path enters and leaves its modules by `edges` (chain_signature)."""
         spec_a, spec_b = config.modules[a], config.modules[b]
         side_a = lattice.side_of(ea, spec_a.orientation)
         side_b = lattice.side_of(eb, spec_b.orientation)
         quarter = (side_a - side_b - 2) % 4
         turn = min(quarter, 4 - quarter) * (math.pi / 2.0)
-        edges = chain_signature(tree, path, ea, eb)
         bends, reach = 0, 0.0
         for e1, e2 in edges:
             if (e1 - e2) % 2 == 1:

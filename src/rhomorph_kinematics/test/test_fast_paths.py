@@ -1,0 +1,108 @@
+"""The plain-float and memoised fast paths give what the general code gives.
+
+Each fast path of the dry run (rhomorph_planner's morphpivoting calls them after every move)
+is checked here against the implementation it shortcuts, over seeded random fleets and θ:
+the contacts of a few free edges in plain floats against the chunked numpy comparison, the
+lattice cells from the unit complex frames against the 3x3 products, and the forward
+kinematics memo (same Poses for the same θ, read-only arrays, new ones for other θ).
+"""
+from __future__ import annotations
+
+import math
+import random
+
+import numpy as np
+import pytest
+
+from rhomorph_kinematics import contacts, lattice
+from rhomorph_kinematics.constants import THETA_MAX, THETA_MIN
+from rhomorph_kinematics.errors import KinematicsError
+from rhomorph_kinematics.tree import KinematicTree
+
+
+def _polyomino(n: int, rng: random.Random) -> dict[int, tuple[int, int]]:
+    cells = [(0, 0)]
+    while len(cells) < n:
+        x, y = rng.choice(cells)
+        dx, dy = rng.choice(((1, 0), (-1, 0), (0, 1), (0, -1)))
+        if (x + dx, y + dy) not in cells:
+            cells.append((x + dx, y + dy))
+    return {i + 1: c for i, c in enumerate(cells)}
+
+
+def _fleets(seed: int, count: int, sizes: tuple[int, int]):
+    rng = random.Random(seed)
+    for _ in range(count):
+        cells = _polyomino(rng.randint(*sizes), rng)
+        orient = {m: rng.randrange(4) for m in cells}
+        config = lattice.configuration_from_lattice(cells, orient, root=rng.choice(sorted(cells)))
+        yield rng, config
+
+
+def test_few_edge_contacts_equal_the_numpy_comparison(monkeypatch: pytest.MonkeyPatch) -> None:
+    found = 0
+    for rng, config in _fleets(41, 200, (3, 4)):
+        # unlatch some loops (free edges that coincide) and bend some modules (near misses)
+        cut = KinematicTree.build(config).cut_connections
+        conns = config.connections - {c for c in cut if rng.random() < 0.7}
+        config = type(config)(config.modules, conns, config.root, config.root_edge)
+        thetas = {m: (math.pi / 2 + rng.uniform(-0.06, 0.06) if rng.random() < 0.5 else math.pi / 2)
+                  for m in config.modules}
+        tree = KinematicTree.build(config)
+        poses = tree.forward(thetas)
+        for tol_mm, tol_deg in ((6.0, 4.0), (2.0, 2.0), (0.5, 0.5)):
+            latched = {end for c in config.connections for end in c.ends()}
+            free = contacts.free_edges(poses.ids, poses.e0_edge, latched)
+            assert len(free.rows) <= contacts._FEW
+            few = contacts.coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)
+            monkeypatch.setattr(contacts, "_FEW", 0)
+            general = contacts.coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)
+            monkeypatch.undo()
+            assert few == general
+            found += len(few)
+    assert found >= 20  # contacts were found, not only their absence
+
+
+def test_cells_from_poses_equal_the_frame_products() -> None:
+    checked = refused = 0
+    for rng, config in _fleets(42, 60, (1, 12)):
+        poses = KinematicTree.build(config).forward()
+        got = lattice.cells_from_poses(config, poses)
+        want = lattice.cells_from_frames(poses.frames, poses.e0_edge, lattice.base_to_lattice(config))
+        assert got == want
+        assert got == {m: (s.cell, s.orientation) for m, s in config.modules.items()}
+        checked += 1
+        # off the lattice: both refuse (naming the same module) or both find the same cells
+        bent = KinematicTree.build(config).forward({m: math.pi / 2 + 0.2 for m in config.modules})
+        try:
+            want = lattice.cells_from_frames(bent.frames, bent.e0_edge, lattice.base_to_lattice(config))
+        except KinematicsError as err:
+            with pytest.raises(KinematicsError) as fast:
+                lattice.cells_from_poses(config, bent)
+            assert str(fast.value).split(":")[0] == str(err).split(":")[0]
+            refused += 1
+        else:
+            assert lattice.cells_from_poses(config, bent) == want
+    assert checked == 60 and refused >= 20
+
+
+def test_forward_memo_shares_read_only_poses_for_the_same_theta() -> None:
+    for rng, config in _fleets(44, 10, (3, 8)):
+        tree = KinematicTree.build(config)
+        th = {m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules}
+        first = tree.forward(th)
+        again = tree.forward(dict(th))
+        assert again is first
+        for arr in (first.u, first.z, first.sigma_array, first.theta_array, first.vertex_array,
+                    first.center_array):
+            assert not arr.flags.writeable
+        other = tree.forward({**th, config.root: th[config.root] + 0.01})
+        assert other is not first
+        fresh = KinematicTree.build(config).forward(th)
+        assert np.array_equal(first.vertex_array, fresh.vertex_array)
+        # an array argument is copied: the caller's stays writable and later edits change nothing
+        row = np.array([th[m] for m in tree.order])
+        poses = tree.forward(row)
+        assert row.flags.writeable
+        row[:] = math.pi / 2
+        assert np.array_equal(poses.theta_array, [th[m] for m in tree.order])
