@@ -133,8 +133,12 @@ class ModuleSpec:
             raise ConfigurationFileError(f"module {mid}: orientation {self.orientation!r} is not 0..3")
 
     def with_theta(self, theta: float) -> ModuleSpec:
-        """Return a copy with another θ [rad]."""
-        return ModuleSpec(self.id, theta, self.cell, self.orientation)
+        """Return a copy with another θ [rad] (checked; the other fields were checked already)."""
+        spec = object.__new__(ModuleSpec)
+        for name, value in (("id", self.id), ("theta", check_theta(self.id, theta)),
+                            ("cell", self.cell), ("orientation", self.orientation)):
+            object.__setattr__(spec, name, value)
+        return spec
 
 
 @dataclass(frozen=True)
@@ -262,7 +266,7 @@ class Configuration:
         mods = dict(self.modules)
         for mid, th in thetas.items():
             mods[mid] = self.require_module(mid).with_theta(th)
-        return self._replace(modules=mods)
+        return self._same_structure(mods, self.connections)
 
     def connect(self, connection: Connection) -> Configuration:
         """Return a copy with one more latched connection (errors if an edge is taken)."""
@@ -274,11 +278,23 @@ class Configuration:
         """Return a copy without the connection (ConnectionNotLatchedError if not latched)."""
         if connection not in self.connections:
             raise ConnectionNotLatchedError(f"{connection} is not latched")
-        return self._replace(connections=self.connections - {connection})
+        return self._same_structure(dict(self.modules), self.connections - {connection})
 
     def with_root(self, root: int, root_edge: int = 0) -> Configuration:
         """Return a copy with another root module / root edge."""
         return self._replace(root=root, root_edge=root_edge)
+
+    def _same_structure(self, modules: dict[int, ModuleSpec], connections: frozenset[Connection],
+                        ) -> Configuration:
+        """A copy with the same module ids in the same order (new θ at most) and a subset of the
+        connections: nothing __post_init__ checks can fail that did not fail for self, so it
+        is not run again (the dry run derives several configurations per move)."""
+        new = object.__new__(Configuration)
+        for name, value in (("modules", MappingProxyType(modules)), ("connections", connections),
+                            ("root", self.root), ("root_edge", self.root_edge), ("name", self.name),
+                            ("base_frame", self.base_frame)):
+            object.__setattr__(new, name, value)
+        return new
 
     def _replace(self, **changes: Any) -> Configuration:
         """Return a validated copy with fields replaced."""

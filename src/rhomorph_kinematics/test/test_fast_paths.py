@@ -106,3 +106,25 @@ def test_forward_memo_shares_read_only_poses_for_the_same_theta() -> None:
         assert row.flags.writeable
         row[:] = math.pi / 2
         assert np.array_equal(poses.theta_array, [th[m] for m in tree.order])
+
+
+def test_derived_configurations_equal_the_fully_checked_ones() -> None:
+    """with_thetas and disconnect skip __post_init__'s structure checks (nothing they check can
+    change): the result equals the configuration built and checked from scratch, and θ is
+    still range-checked."""
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    from rhomorph_kinematics.errors import ThetaOutOfRangeError
+    for rng, config in _fleets(45, 30, (2, 9)):
+        th = {m: rng.uniform(THETA_MIN, THETA_MAX) for m in rng.sample(sorted(config.modules), 2)}
+        fast = config.with_thetas(th)
+        mods = {m: ModuleSpec(m, th.get(m, s.theta), s.cell, s.orientation) for m, s in config.modules.items()}
+        full = Configuration(mods, config.connections, config.root, config.root_edge)
+        assert fast == full and hash(fast) == hash(full)
+        assert list(fast.modules) == list(full.modules)
+        c = rng.choice(sorted(config.connections))
+        cut = config.disconnect(c)
+        assert cut == Configuration(config.modules, config.connections - {c}, config.root, config.root_edge)
+        with pytest.raises(ThetaOutOfRangeError):
+            config.with_thetas({config.root: THETA_MAX + 0.1})
+        with pytest.raises(ThetaOutOfRangeError):
+            config.with_thetas({config.root: float("nan")})

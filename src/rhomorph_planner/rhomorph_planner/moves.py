@@ -303,6 +303,7 @@ class MoveGenerator:
     closure_filter: bool = True
 
     def __post_init__(self) -> None:
+        self._cells: tuple[Configuration, dict[int, Cell]] | None = None
         self.planner = _CachingPlanner(self.settings, self.stats, self.max_cache_entries)
         self._tol_mm = self.planner.settings.contact_tol_mm
         self._tol_deg = self.planner.settings.contact_tol_deg
@@ -347,6 +348,7 @@ class MoveGenerator:
         self._signatures: dict[Pair, Signature] = {}
         subtrees: dict[int, set[int]] = {}
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
+        self._cells = (config, lattice_cells(config)) if on_lattice else None  # for predicted_cells
         for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
             self.stats.edge_pairs += 1
             route = routes.get((a, b))
@@ -407,7 +409,8 @@ class MoveGenerator:
 
     def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
         """Cells after `pair` as `predict` lands it (for a pair of the last `candidates`)."""
-        cells = lattice_cells(config)
+        known = self._cells
+        cells = dict(known[1]) if known is not None and known[0] is config else lattice_cells(config)
         for m, (cell, _) in self._predictions[pair].items():
             cells[m] = cell
         return cells
