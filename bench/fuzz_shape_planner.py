@@ -175,6 +175,27 @@ def make_fleet(n: int, rng: random.Random, off_lattice: float = 0.0
     return config, parents, kind
 
 
+def special_fleets() -> list[tuple[str, Configuration, dict[int, Connection | None]]]:
+    """Hand-picked shapes random growth rarely draws: μ (n = 7, the demo), a ring of 8 around a
+    hole (one latched 8-loop), the same ring with one face unlatched (a C whose ends touch), a
+    3×3 block minus its centre and a corner (n = 7, a hole, no loop), a 2×3 block (two 4-loops)."""
+    ring = [(0, 0), (1, 0), (2, 0), (2, 1), (2, 2), (1, 2), (0, 2), (0, 1)]
+    out = []
+    mu, parents = load_configuration(ROOT / "src" / "rhomorph_bringup" / "config" / "mu_seven.yaml")
+    out.append(("mu", mu, parents))
+    full = lattice.configuration_from_lattice({i + 1: c for i, c in enumerate(ring)}, root=3)
+    out.append(("ring8", full, {}))
+    cut = next(c for c in full.connections if {c.module_a, c.module_b} == {1, 8})
+    out.append(("ring8 open", lattice.configuration_from_lattice(
+        {i + 1: c for i, c in enumerate(ring)}, root=3, connections=full.connections - {cut}), {}))
+    hole = [c for c in ring if c != (2, 2)]
+    out.append(("3x3 - centre - corner", lattice.configuration_from_lattice(
+        {i + 1: c for i, c in enumerate(hole)}, {2: 1, 5: 3}, root=4), {}))
+    out.append(("2x3", lattice.configuration_from_lattice(
+        {i + 1: c for i, c in enumerate([(0, 0), (1, 0), (2, 0), (0, 1), (1, 1), (2, 1)])}, root=2), {}))
+    return out
+
+
 # ---------------------------------------------------------------------------- reference
 def ref_key(config: Configuration, parents: Any) -> tuple[Any, ...]:
     """The reference's own state identity: cells, orientations, θ, latches, tree parents."""
@@ -330,11 +351,17 @@ def target_dict(cells: dict[int, Cell], placement: str, pins: list[int], rng: ra
                              "pins": {m: placed[m] for m in pins}}
     cs = sorted(placed.values())
     if rng.random() < 0.5:
-        out["cells"] = [list(c) for c in rng.sample(cs, len(cs))]
+        # a list of [x, y], in any order, maybe relative to an origin
+        origin = (rng.randint(-4, 4), rng.randint(-4, 4)) if rng.random() < 0.3 else (0, 0)
+        out["cells"] = [[x - origin[0], y - origin[1]] for x, y in rng.sample(cs, len(cs))]
+        if origin != (0, 0):
+            out["origin"] = list(origin)
     else:
         xs, ys = [c[0] for c in cs], [c[1] for c in cs]
         rows = ["".join("#" if (x, y) in placed.values() else "." for x in range(min(xs), max(xs) + 1))
                 for y in range(max(ys), min(ys) - 1, -1)]
+        if rng.random() < 0.3:  # spaces for empty cells, trailing ones left out
+            rows = [r.replace(".", " ").rstrip() for r in rows]
         out["rows"] = "\n".join(rows) + "\n"
         out["origin"] = [min(xs), min(ys)]
     if pins:
@@ -492,13 +519,20 @@ def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[s
 
 def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_budget_s: float,
         deadline_s: float, verbose: bool = True, max_states: int = 400,
-        off_lattice: float = 0.0, either_end: float = 0.0) -> Tally:
+        off_lattice: float = 0.0, either_end: float = 0.0, special: bool = False) -> Tally:
     """Draw `fleets` fleets (sizes in turn) and check each (module docstring)."""
     rng = random.Random(seed)
     tally = Tally()
-    for i in range(fleets):
-        n = sizes[i % len(sizes)]
-        config, parents, kind = make_fleet(n, rng, off_lattice)
+    drawn = [None] * fleets + (special_fleets() if special else [])
+    for i, fixed in enumerate(drawn):
+        n = sizes[i % len(sizes)] if fixed is None else len(fixed[1].modules)
+        if fixed is None:
+            config, parents, kind = make_fleet(n, rng, off_lattice)
+        else:
+            name, config, parents = fixed
+            kind = {"n": n, "square_free": name, "latching": "as drawn",
+                    "loops": len(config.connections) - n + 1, "oriented": False,
+                    "root_first": False, "root_edge": config.root_edge, "off_lattice": 0}
         either = rng.random() < either_end
         settings = PlannerSettings(release_either_end=True) if either else None
         kind["release_either_end"] = either
@@ -510,7 +544,9 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
                 print(f"# {label}: reference over budget ({len(reach.states)} states in "
                       f"{reach.seconds:.1f} s): skipped", flush=True)
             continue
-        tally.fleets[f"n={n} {'2x2-free' if kind['square_free'] else 'any'} {kind['latching']} "
+        shape = kind["square_free"] if isinstance(kind["square_free"], str) else (
+            "2x2-free" if kind["square_free"] else "any")
+        tally.fleets[f"n={n} {shape} {kind['latching']} "
                      f"latched, loops {kind['loops']}"] += 1
         tally.fleets["root not first" if not kind["root_first"] else "root first"] += 1
         tally.fleets[f"root_edge {kind['root_edge']}"] += 1
@@ -538,6 +574,8 @@ def main() -> int:
     ap.add_argument("--ref-budget-s", type=float, default=120.0)
     ap.add_argument("--max-states", type=int, default=400)
     ap.add_argument("--deadline-s", type=float, default=300.0)
+    ap.add_argument("--special", action="store_true",
+                    help="also the hand-picked fleets (μ, rings of 8, a hole, 2×3)")
     ap.add_argument("--either-end", type=float, default=0.25,
                     help="share of fleets planned with release_either_end (reference alike)")
     ap.add_argument("--off-lattice", type=float, default=0.15,
@@ -546,9 +584,9 @@ def main() -> int:
     t0 = time.perf_counter()
     tally = run(args.seed, args.fleets, [int(v) for v in args.sizes.split(",")], args.targets,
                 args.ref_budget_s, args.deadline_s, max_states=args.max_states,
-                off_lattice=args.off_lattice, either_end=args.either_end)
+                off_lattice=args.off_lattice, either_end=args.either_end, special=args.special)
     print(f"fuzz_shape_planner: seed {args.seed}, {sum(tally.targets.values())} targets on "
-          f"{args.fleets - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
+          f"{args.fleets + (5 if args.special else 0) - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
           f"budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "
           f"against the generator, {tally.invalid_targets} invalid targets, "
           f"{time.perf_counter() - t0:.0f} s")
