@@ -423,10 +423,14 @@ class Tally:
     mismatches: list[str] = field(default_factory=list)
 
 
-def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: str) -> None:
-    """Per reachable state: accepted ⊆ candidates, = moves(), and the predictions exact."""
+def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: str,
+                    only: set[tuple[Any, ...]] | None = None) -> None:
+    """Per reachable state (or those of `only`): accepted ⊆ candidates, = moves(), and the
+    predictions exact."""
     planner = Planner(gen.settings)
     for key, st in reach.states.items():
+        if only is not None and key not in only:
+            continue
         tree = gen.planner._build(st.config, st.parents)
         cands = set(gen.candidates(st.config, tree))
         accepted = set(st.moves)
@@ -517,6 +521,83 @@ def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[s
                                     f"{res.message}")
 
 
+def accepted_moves(planner: Planner, config: Configuration, parents: Any) -> dict[Pair, Any]:
+    """Every pair the plain dry run accepts from one state (as `exhaustive`): pair -> StepPlan."""
+    out = {}
+    latched = {end for x in config.connections for end in x.ends()}
+    free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
+    for (a, ea), (b, eb) in itertools.combinations(free, 2):
+        if a == b:
+            continue
+        joined = config.connect(Connection(a, ea, b, eb))
+        for d in sorted(config.connections):
+            if not joined.disconnect(d).is_connected():
+                continue  # the dry run's own split check (exhaustive, split_first)
+            pair = Pair(Connection(a, ea, b, eb), d)
+            try:
+                out[pair] = planner.morphpivoting(0, config, parents, pair)
+            except PlanningError:
+                continue
+    return out
+
+
+def run_walks(seed: int, fleets: int, sizes: list[int], steps: int, deadline_s: float,
+              verbose: bool = True) -> Tally:
+    """Fleets too large for the exhaustive reference (n = 7..10): a random walk of `steps` moves
+    of the plain dry run; on every state of the walk the generator check (every accepted move ⊆
+    the candidates, = `moves`, predictions exact), and the walk's end as a target: a plan no
+    longer than the walk, proven shortest, re-proven by `Planner.plan`."""
+    rng = random.Random(seed)
+    tally = Tally()
+    for i in range(fleets):
+        n = sizes[i % len(sizes)]
+        config, parents, kind = make_fleet(n, rng, 0.0)
+        label = f"seed {seed} walk {i} (n={n})"
+        planner = Planner()
+        parents = tree_parents(planner.initialize_ktree(config, parents or None))
+        states: dict[tuple[Any, ...], RefState] = {}
+        key = ref_key(config, parents)
+        states[key] = RefState(config, parents, 0)
+        walked = [key]
+        t0 = time.perf_counter()
+        for depth in range(steps):
+            st = states[walked[-1]]
+            moves = accepted_moves(planner, st.config, st.parents)
+            for pair, step in moves.items():
+                k = ref_key(step.after, step.parents)
+                st.moves[pair] = k
+                states.setdefault(k, RefState(step.after, step.parents, depth + 1))
+            fresh = [k for k in st.moves.values() if k not in walked]
+            if not fresh:
+                break
+            walked.append(rng.choice(sorted(fresh, key=repr)))
+        reach = Reachable(states, walked[0], False, 0, time.perf_counter() - t0)
+        check_generator(reach, MoveGenerator(), tally, label, only=set(walked[:-1]))
+        tally.fleets[f"walk n={n} loops {kind['loops']}"] += 1
+        end = states[walked[-1]].config
+        if len(walked) > 1 and on_lattice(end):
+            cells = {m: s.cell for m, s in end.modules.items() if s.cell is not None}
+            placement = rng.choice(["exact", "translate", "rigid"])
+            doc = target_dict(cells, placement, rng.sample(sorted(cells), rng.randint(0, 2)), rng)
+            truth = doc.pop("truth")
+            target = parse_target(doc, "<walk target>")
+            tally.targets[f"walk end {placement}"] += 1
+            res = plan_to_target(config, target, deadline_s=deadline_s, parents=parents)
+            tally.outcomes[res.outcome] += 1
+            where = f"{label}: walk of {len(walked) - 1}\n  fleet: {config.to_dict()}\n  target: {doc}"
+            if res.outcome != FOUND or len(res.pairs) > len(walked) - 1:
+                tally.mismatches.append(f"{where}\n  planner: {res.outcome} {len(res.pairs)} steps: {res.message}")
+            elif res.pairs:
+                plan = Planner().plan(config, res.pairs, parents)
+                if not on_lattice(plan.final) or not ref_matches(
+                        {m: s.cell for m, s in plan.final.modules.items()}, truth):
+                    tally.mismatches.append(f"{where}\n  the re-proven plan does not end in the target")
+        if verbose:
+            print(f"# {label}: walked {len(walked) - 1}, {len(walked) - 1} states checked "
+                  f"({time.perf_counter() - t0:.1f} s); mismatches {len(tally.mismatches)}", flush=True)
+    return tally
+
+
 def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_budget_s: float,
         deadline_s: float, verbose: bool = True, max_states: int = 400,
         off_lattice: float = 0.0, either_end: float = 0.0, special: bool = False) -> Tally:
@@ -580,8 +661,20 @@ def main() -> int:
                     help="share of fleets planned with release_either_end (reference alike)")
     ap.add_argument("--off-lattice", type=float, default=0.15,
                     help="share of fleets starting with 1-2 modules off θ = 90°")
+    ap.add_argument("--walks", type=int, default=0,
+                    help="also this many random-walk fleets of --walk-sizes (generator check)")
+    ap.add_argument("--walk-sizes", default="7,8,9,10")
+    ap.add_argument("--walk-steps", type=int, default=3)
     args = ap.parse_args()
     t0 = time.perf_counter()
+    if args.walks:
+        walks = run_walks(args.seed, args.walks, [int(v) for v in args.walk_sizes.split(",")],
+                          args.walk_steps, args.deadline_s)
+        print(f"walks: {walks.states_checked} states / {walks.moves_checked} accepted moves checked; "
+              + ", ".join(f"{k}: {v}" for k, v in sorted((walks.fleets + walks.targets + walks.outcomes).items()))
+              + f"; mismatches {len(walks.mismatches)}")
+        for m in walks.mismatches:
+            print("MISMATCH " + m)
     tally = run(args.seed, args.fleets, [int(v) for v in args.sizes.split(",")], args.targets,
                 args.ref_budget_s, args.deadline_s, max_states=args.max_states,
                 off_lattice=args.off_lattice, either_end=args.either_end, special=args.special)
@@ -595,7 +688,7 @@ def main() -> int:
     print(f"mismatches: {len(tally.mismatches)}")
     for m in tally.mismatches:
         print("MISMATCH " + m)
-    return 1 if tally.mismatches else 0
+    return 1 if tally.mismatches or (args.walks and walks.mismatches) else 0
 
 
 if __name__ == "__main__":
