@@ -60,7 +60,7 @@ def test_planner_agrees_with_the_exhaustive_search_on_random_cases(seed, sizes) 
     # and on every reachable state the accepted moves ⊆ the generator's candidates = its moves
     fuzz = fuzz_module()
     tally = fuzz.run(seed, 8, sizes, 6, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
-                     max_states=10, off_lattice=0.3)
+                     max_states=10, off_lattice=0.3, either_end=0.3)
     assert not tally.mismatches, "\n".join(tally.mismatches)
     assert sum(tally.targets.values()) >= 20
     assert tally.outcomes[FOUND] >= 5 and tally.outcomes[NO_SEQUENCE] + tally.outcomes["no_legal_move"] >= 3
@@ -107,3 +107,27 @@ def test_a_fleet_whose_cells_contradict_its_connections_is_refused() -> None:
                                           r"connections put it at \[0, 1\]"):
         plan_to_target(config, one_step)
     plan_to_target(three(), one_step)  # the consistent fleet is planned
+
+
+def test_a_square_with_an_unlatched_face_agrees_with_the_exhaustive_search() -> None:
+    # a 2×2 block + 1 whose M1-M3 faces touch but are not latched (no loop, two free edges that
+    # coincide): every target kind of the fuzzer, and the generator on all 5 reachable states
+    import random
+
+    from rhomorph_kinematics import lattice
+
+    from rhomorph_planner.moves import MoveGenerator
+
+    fuzz = fuzz_module()
+    cells = {1: (0, 0), 2: (1, 0), 3: (0, 1), 4: (1, 1), 5: (2, 1)}
+    full = lattice.configuration_from_lattice(cells, root=5)
+    drop = next(c for c in full.connections if {c.module_a, c.module_b} == {1, 3})
+    config = lattice.configuration_from_lattice(cells, root=5, connections=full.connections - {drop})
+    reach = fuzz.exhaustive(config, 120.0)
+    assert reach.complete and len(reach.states) == 5
+    tally = fuzz.Tally()
+    fuzz.check_generator(reach, MoveGenerator(), tally, "square with an unlatched face")
+    for kind, doc in fuzz.targets_for(config, reach, random.Random(3), 10):
+        fuzz.check_target(config, reach, kind, doc, tally, "square with an unlatched face", 120.0)
+    assert not tally.mismatches, "\n".join(tally.mismatches)
+    assert tally.states_checked == 5 and tally.outcomes[FOUND] >= 3
