@@ -148,6 +148,14 @@ class Launch:
                                      env=dict(os.environ, PYTHONUNBUFFERED="1"),
                                      preexec_fn=_terminal_like)
         self.returncode: int | None = None
+        self.native_stacks = ""  # see interrupt()
+
+    def running_nodes(self) -> dict[str, int]:
+        """Node name -> pid of the nodes launch started that have not ended (from its log)."""
+        text = self.text()
+        started = dict(re.findall(r"\[INFO\] \[([\w-]+)\]: process started with pid \[(\d+)\]", text))
+        ended = set(re.findall(r"\[([\w-]+)\]: process has (?:finished cleanly|died)", text))
+        return {name: int(pid) for name, pid in started.items() if name not in ended}
 
     def text(self) -> str:
         """Everything the launch and its nodes printed so far."""
@@ -166,14 +174,22 @@ class Launch:
 
     def interrupt(self, whole_group: bool, timeout: float = 30.0) -> int:
         """Ctrl-C: SIGINT to the whole process group (as a terminal delivers it) or to the launch
-        process alone; wait for the exit and return its code (SIGKILL after `timeout` s)."""
+        process alone; wait for the exit and return its code (SIGKILL after `timeout` s).
+
+        A node still alive NATIVE_STACKS_AFTER_S after the signal gets its native stacks taken
+        (gdb, where installed) into `native_stacks`: a node that hangs in its DDS teardown shows
+        only a C call in its own faulthandler dump (fake_hardware in Publisher.destroy once)."""
         if self.proc.poll() is None:
             if whole_group:
                 os.killpg(self.proc.pid, signal.SIGINT)
             else:
                 os.kill(self.proc.pid, signal.SIGINT)
             try:
-                self.proc.wait(timeout=timeout)
+                try:
+                    self.proc.wait(timeout=min(timeout, NATIVE_STACKS_AFTER_S))
+                except subprocess.TimeoutExpired:
+                    self.native_stacks = native_stacks(self.running_nodes())
+                    self.proc.wait(timeout=max(0.0, timeout - NATIVE_STACKS_AFTER_S))
             except subprocess.TimeoutExpired:
                 self.kill()
                 raise AssertionError(f"ros2 launch did not stop within {timeout:.0f} s of SIGINT:\n"
@@ -195,6 +211,28 @@ class Launch:
         m = re.search(r"gateway ports from (\S+)", self.text())
         if m and Path(m.group(1)).parent.name.startswith("rhomorph_launch_"):
             shutil.rmtree(Path(m.group(1)).parent, ignore_errors=True)
+
+
+# The nodes' own faulthandler dump comes 4 s after the signal (rhomorph_common.shutdown
+# STACKS_AFTER_S), launch's SIGTERM at 5 s, its SIGKILL at 15 s. A node alive at 6 s is hung (a
+# healthy one ends within a second of its SIGTERM); gdb pauses it for ~5 s, before the SIGKILL.
+NATIVE_STACKS_AFTER_S = 6.0
+
+
+def native_stacks(pids: dict[str, int], timeout: float = 60.0) -> str:
+    """Every thread's native stack of each process (gdb batch mode; empty without gdb)."""
+    gdb = shutil.which("gdb")
+    if gdb is None or not pids:
+        return ""
+    out = []
+    for name, pid in sorted(pids.items()):
+        try:
+            r = subprocess.run([gdb, "-p", str(pid), "-batch", "-nx", "-ex", "thread apply all bt"],
+                               capture_output=True, text=True, timeout=timeout, check=False)
+            out.append(f"----- native stacks of {name} (pid {pid}) -----\n{r.stdout}{r.stderr[-2000:]}")
+        except (subprocess.TimeoutExpired, OSError) as err:
+            out.append(f"----- native stacks of {name} (pid {pid}): gdb failed: {err!r}")
+    return "\n".join(out)
 
 
 def unclean_stop_lines(text: str) -> list[str]:
@@ -221,12 +259,31 @@ def assert_clean_stop(launch: Launch, whole_group: bool, nodes: int) -> None:
     the stop is not a lost link nor logged through a dead rosout (bug 14.6)."""
     rc = launch.interrupt(whole_group=whole_group)
     text = launch.text()
-    assert rc == 0, text[-4000:]
-    assert unclean_stop_lines(text) == [], "\n".join(unclean_stop_lines(text)) + text[-3000:]
+    stacks = interesting_frames(launch.native_stacks)
+    assert rc == 0, text[-4000:] + stacks
+    assert unclean_stop_lines(text) == [], "\n".join(unclean_stop_lines(text)) + text[-3000:] + stacks
     assert len(re.findall(r"process started with pid", text)) == nodes, text[-4000:]
     assert len(re.findall(r"process has finished cleanly", text)) == nodes, text[-4000:]
     stop = text[text.index("sending signal 'SIGINT'"):] if "sending signal 'SIGINT'" in text else text
     assert "link lost" not in stop and "Failed to publish log message to rosout" not in stop, stop[-4000:]
+
+
+def interesting_frames(stacks: str, limit: int = 12000) -> str:
+    """The native stacks without the frames of idle threads' waits that say nothing (the whole
+    text goes to the failure message, so keep it short): each thread's first 14 frames."""
+    if not stacks:
+        return ""
+    out: list[str] = []
+    depth = 0
+    for line in stacks.splitlines():
+        if line.startswith(("Thread ", "-----")):
+            depth = 0
+            out.append(line)
+        elif line.startswith("#"):
+            depth += 1
+            if depth <= 14:
+                out.append(line[:220])
+    return "\n" + "\n".join(out)[-limit:]
 
 
 def launch_until_up(log_dir: Path, launch_file: str, args: dict[str, Any],

@@ -11,9 +11,11 @@ from __future__ import annotations
 import math
 import os
 import re
+import shutil
 import signal
 import statistics
 import subprocess
+import sys
 import time
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -23,7 +25,8 @@ from typing import Any
 import pytest
 import yaml
 
-from ros2_cli import Launch, assert_clean_stop, launch_ports_file, launch_until_up, node_names, retry_ros2, ros2
+from ros2_cli import (Launch, interesting_frames, assert_clean_stop, launch_ports_file, launch_until_up,
+                      native_stacks, node_names, retry_ros2, ros2)
 from ros_testing import WORKSPACE, RosTestNode, wait_for
 from test_e2e_support import CONFIG_DIR, Probe, cells, connections
 
@@ -106,6 +109,34 @@ def test_interface_show_reconfigure(ros2_tools: Any) -> None:
     assert re.search(r"^\tint32\[\] cells_x", out, re.M), out
     bad = ros2(["interface", "show", "rhomorph_msgs/action/NoSuchAction"], check=False)
     assert bad.returncode != 0
+
+
+def test_a_node_that_hangs_after_sigint_gets_its_native_stacks_taken(tmp_path: Path) -> None:
+    """The diagnosis of a node that ignores Ctrl-C (fake_hardware once hung in rclpy's
+    Publisher.destroy, in C, where its own faulthandler dump ends): the nodes launch reports
+    started and not ended, and their native stacks (gdb, where installed)."""
+    log = tmp_path / "l.log"
+    hung = subprocess.Popen([sys.executable, "-c", "import signal, time; signal.signal(signal.SIGINT, "
+                             "signal.SIG_IGN); print('up', flush=True); time.sleep(60)"],
+                            stdout=subprocess.PIPE, text=True)
+    try:
+        assert hung.stdout is not None and hung.stdout.readline() == "up\n"
+        log.write_text(f"[INFO] [fake_hardware-1]: process started with pid [{hung.pid}]\n"
+                       "[INFO] [fleet-2]: process started with pid [1]\n"
+                       "[INFO] [fleet-2]: process has finished cleanly [pid 1]\n")
+        launch = Launch.__new__(Launch)
+        launch.log_path = log
+        assert launch.running_nodes() == {"fake_hardware-1": hung.pid}
+        hung.send_signal(signal.SIGINT)
+        stacks = native_stacks(launch.running_nodes())
+        if shutil.which("gdb") is None:
+            assert stacks == ""
+        else:
+            assert f"native stacks of fake_hardware-1 (pid {hung.pid})" in stacks, stacks[-2000:]
+            assert "nanosleep" in interesting_frames(stacks), stacks[-3000:]  # the main thread's time.sleep
+    finally:
+        hung.kill()
+        hung.wait()
 
 
 # ------------------------------------------------------------ the launched 3-module graph

@@ -201,10 +201,8 @@ class FakeHardware(Node):
         self._status_pub.publish(arr)
 
     def close(self) -> None:
-        """Stop the simulation (and say how close a morph came to tearing a loop)."""
+        """Stop the simulation."""
         self.sim.close()
-        if self.sim.world is not None and self.sim.world.max_loop_residual_mm > 0.0:
-            self.get_logger().info(f"largest loop residual {self.sim.world.max_loop_residual_mm:.1f} mm")
 
 
 def main(args: list[str] | None = None) -> None:

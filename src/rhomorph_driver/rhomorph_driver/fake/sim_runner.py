@@ -162,6 +162,7 @@ class SimRunner:
     PHYSICS_DT = 0.004
     LOOP_S = 0.002  # longest wait between loops (telemetry batches); replies wake it when due
     WORLD_DT = 0.05  # latching / release checks (and at once after a magnet switched)
+    RESIDUAL_LOG_MM = 5.0  # a latched loop's residual past this is logged (each new mm of it)
     WAKE_SLACK_S = 2e-5  # past a due time: select's timeout is rounded, an early wake-up is a wasted loop
 
     def __init__(self, modules: dict[int, SimModule], gateways: dict[str, SimGateway], world: World | None,
@@ -179,6 +180,7 @@ class SimRunner:
         self._on_event = on_event or (lambda s: None)
         self._on_latch_change = on_latch_change or (lambda: None)  # called in the sim thread
         self._unplug_until = 0.0
+        self._residual_logged = 0.0
         self._stop = threading.Event()
         self.t0 = time.monotonic()
         for k, name in enumerate(gateways):
@@ -288,6 +290,10 @@ class SimRunner:
                                              {m: mod.magnets for m, mod in self.modules.items()})
                     for e in events:
                         self._on_event(f"{e.kind} {e.connection} {e.detail}")
+                    peak = self.world.max_loop_residual_mm
+                    if peak >= max(self.RESIDUAL_LOG_MM, self._residual_logged + 1.0):
+                        self._residual_logged = peak  # how close a morph came to tearing a loop
+                        self._on_event(f"largest loop residual so far {peak:.1f} mm")
                     if any(e.kind != "refused" for e in events):
                         self._on_latch_change()
                 for name, ep in self.endpoints.items():
