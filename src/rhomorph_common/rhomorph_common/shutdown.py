@@ -40,6 +40,17 @@ the shutdown, as here, 0 of 80.
 Should a node still be alive STACKS_AFTER_S after the first signal (a cleanup or an exit that
 hangs), faulthandler writes every thread's stack to stderr (its log), where the hang shows.
 
+A node whose own cleanup is done arms `exit_if_teardown_hangs` before it destroys its nodes:
+Fast DDS 2.14.5 can deadlock there when other participants leave at the same moment (every
+node of a launch on Ctrl-C). Caught with gdb under a CPU hog (1 of 90 launch Ctrl-Cs):
+fake_hardware's main thread in rcl_node_fini -> rmw destroy_participant ->
+DomainParticipant::set_listener(nullptr), which waits with mtx_gs_ held, spinning in
+steady_clock::now(), for the listener callbacks in flight to end; the UDP receive thread had
+just run one (onWriterDiscovery of a leaving node's writer) and waits for that same mutex to
+count itself out; the shared-memory receive threads wait behind it for the PDP mutex. The main
+thread holds the GIL meanwhile, so no Python thread (and no signal handler) runs again: only
+a native timer can end the process, with the exit code the main meant.
+
 `node_main` returns normally (exit 0) on ExternalShutdownException or an error raised because
 the context went away under a shutdown; any other error passes through. On leaving it ignores
 SIGINT and SIGTERM: the second signal of a pair may arrive while the interpreter finalises,
@@ -47,6 +58,7 @@ when Python has put the default handlers back (which end the process with -2).
 """
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import logging
 import os
@@ -67,6 +79,61 @@ _SHUTDOWN_SIGNALS = (signal.SIGINT, signal.SIGTERM)
 # ros2 launch escalates to SIGTERM 5 s after its SIGINT: the stacks come before that
 STACKS_AFTER_S = 4.0
 SHUTDOWN_WAIT_S = 2.0  # rclpy's signal thread shuts the context down within this of a signal
+TEARDOWN_S = 3.0  # destroying a node's DDS entities takes well under a second (launch SIGTERMs at 5 s)
+
+
+class _SigEvent(ctypes.Structure):
+    """glibc's struct sigevent (x86_64 and aarch64 Linux: 64 bytes), SIGEV_THREAD fields."""
+
+    _fields_ = [("sigev_value", ctypes.c_void_p), ("sigev_signo", ctypes.c_int), ("sigev_notify", ctypes.c_int),
+                ("sigev_notify_function", ctypes.c_void_p), ("sigev_notify_attributes", ctypes.c_void_p),
+                ("_pad", ctypes.c_int * 8)]
+
+
+class _ITimerSpec(ctypes.Structure):
+    _fields_ = [("it_interval_s", ctypes.c_long), ("it_interval_ns", ctypes.c_long),
+                ("it_value_s", ctypes.c_long), ("it_value_ns", ctypes.c_long)]
+
+
+_SIGEV_THREAD = 2
+_CLOCK_MONOTONIC = 1
+_teardown_timer = ctypes.c_void_p()  # kept: one per process
+
+
+def exit_code_in_flight() -> int:
+    """The exit code the main would end with, called in a `finally` around its spin: 0 after a
+    normal end or a shutdown (as node_main makes it), a SystemExit's code, 1 for an error."""
+    exc = sys.exc_info()[1]
+    if exc is None or isinstance(exc, (ExternalShutdownException, KeyboardInterrupt)):
+        return 0
+    if isinstance(exc, SystemExit):
+        return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 1)
+    return 0 if interrupted() else 1
+
+
+def exit_if_teardown_hangs(code: int | None = None, after_s: float = TEARDOWN_S) -> bool:
+    """From now on the process ends with `code` `after_s` s later should it still be alive:
+    for the teardown of the DDS entities after the node's own cleanup is done (see the module
+    doc). A native POSIX timer (SIGEV_THREAD) calls libc's _exit(code) in a thread of its own,
+    so it runs while the main thread holds the GIL; faulthandler writes every Python thread's
+    stack half a second before (where it hung). `code` None: exit_code_in_flight(). False where
+    the timer is not available."""
+    if code is None:
+        code = exit_code_in_flight()
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        exit_fn = ctypes.cast(libc._exit, ctypes.c_void_p).value  # noqa: SLF001 - libc's _exit(2)
+        ev = _SigEvent(sigev_value=int(code) & 0xFF, sigev_notify=_SIGEV_THREAD, sigev_notify_function=exit_fn)
+        if libc.timer_create(_CLOCK_MONOTONIC, ctypes.byref(ev), ctypes.byref(_teardown_timer)) != 0:
+            return False
+        whole = int(after_s)
+        spec = _ITimerSpec(0, 0, whole, int((after_s - whole) * 1e9))
+        if libc.timer_settime(_teardown_timer, 0, ctypes.byref(spec), None) != 0:
+            return False
+    except (OSError, AttributeError):
+        return False
+    faulthandler.dump_traceback_later(max(0.1, after_s - 0.5), exit=False)
+    return True
 
 
 def _on_signal(signum: int, frame: FrameType | None) -> None:

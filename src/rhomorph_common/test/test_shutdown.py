@@ -37,6 +37,12 @@ with node_main(sys.argv):
         executor.spin()
     finally:
         executor.shutdown(timeout_sec=2.0)
+        if "--hung-teardown" in sys.argv:
+            import ctypes
+            from rhomorph_common.shutdown import exit_if_teardown_hangs
+
+            print("teardown armed", exit_if_teardown_hangs(after_s=1.5), flush=True)
+            ctypes.PyDLL(None).sleep(30)  # as Fast DDS's set_listener: in C, holding the GIL
         node.destroy_node()
         print("spin ended", flush=True)
         if "--slow-cleanup" in sys.argv:
@@ -73,6 +79,21 @@ def test_a_node_still_alive_after_the_signal_writes_every_threads_stack() -> Non
     out, note = _interrupt(signal.SIGINT, False, "--slow-cleanup")
     stacks = out[out.index("spin ended"):]
     assert "most recent call first" in stacks and "in slow_cleanup" in stacks, out
+
+
+def test_a_teardown_that_hangs_in_c_with_the_gil_held_still_ends_the_process_with_its_code() -> None:
+    """fake_hardware hung for good in its DDS teardown after Ctrl-C (Fast DDS's
+    DomainParticipant::set_listener spinning with a mutex that a receive thread waits for,
+    the GIL held; see rhomorph_common.shutdown): ros2 launch SIGKILLed it. A teardown armed with
+    exit_if_teardown_hangs ends 1.5 s later with the exit code the main meant (0 after a
+    signal), after faulthandler wrote where it hung; nothing in Python could (no thread of it
+    runs while the GIL is held)."""
+    t0 = time.monotonic()
+    out, _ = _interrupt(signal.SIGINT, False, "--hung-teardown")
+    assert "teardown armed True" in out, out
+    assert "spin ended" not in out  # it never came back from the C call
+    assert "Timeout (0:00:01)!" in out and "most recent call first" in out, out
+    assert time.monotonic() - t0 < 15.0  # not the 30 s of the C call
 
 
 def _interrupt(signum: int, race: bool, *args: str) -> tuple[str, str]:

@@ -23,7 +23,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from rhomorph_common import topics
 from rhomorph_common.params import ParamSpec, declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
-from rhomorph_common.shutdown import node_main
+from rhomorph_common.shutdown import exit_if_teardown_hangs, node_main
 from rclpy.subscription import Subscription
 from rhomorph_msgs.msg import FleetConfiguration
 from rhomorph_msgs.msg import KinematicTree as KinematicTreeMsg
@@ -233,6 +233,7 @@ def main(args: list[str] | None = None) -> None:
         finally:
             executor.shutdown()
             if node is not None:
+                exit_if_teardown_hangs()
                 node.destroy_node()
 
 

@@ -27,7 +27,7 @@ from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValu
 from rhomorph_common import topics
 from rhomorph_common.params import ParamSpec, declare
 from rhomorph_common.qos import COMMAND_QOS, LATCHED_QOS, SENSOR_QOS
-from rhomorph_common.shutdown import node_main
+from rhomorph_common.shutdown import exit_if_teardown_hangs, node_main
 
 from rhomorph_common.threads import CommandThread, ThreadServedCallbackGroup
 from rhomorph_kinematics.configuration import Configuration, Connection, load_slack_counts
@@ -671,6 +671,7 @@ def main(args: list[str] | None = None) -> None:
             if executor is not None:
                 executor.shutdown()
             if node is not None:
+                exit_if_teardown_hangs()  # the state is saved by now
                 node.destroy_node()
 
 

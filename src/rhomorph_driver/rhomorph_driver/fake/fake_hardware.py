@@ -26,7 +26,7 @@ from rclpy.parameter import Parameter
 from rhomorph_common import topics
 from rhomorph_common.params import declare
 from rhomorph_common.qos import LATCHED_QOS, SENSOR_QOS
-from rhomorph_common.shutdown import node_main
+from rhomorph_common.shutdown import exit_if_teardown_hangs, node_main
 from rhomorph_kinematics.configuration import load_fleet_file
 from rhomorph_kinematics.errors import KinematicsError
 
@@ -221,6 +221,7 @@ def main(args: list[str] | None = None) -> None:
         finally:
             executor.shutdown(timeout_sec=2.0)
             if node is not None:
-                node.close()
+                node.close()  # the simulation is stopped, the ports file gone: only DDS is left
+                exit_if_teardown_hangs(code)
                 node.destroy_node()
     sys.exit(code)
