@@ -186,10 +186,13 @@ class Transitions:
             if getattr(self, f"trigger_{name}")() != SUCCESS:
                 raise DriverError(self.last_transition_failure or f"{name} failed")
 
-    def close(self) -> None:
+    def close(self, before_destroy: Callable[[], object] | None = None) -> None:
         """Release everything and destroy the node (at exit, after the executor stopped: no
-        transition, the context may be gone)."""
+        transition, the context may be gone); `before_destroy()` runs in between (the main's
+        exit_if_teardown_hangs: the node's own resources are released by then)."""
         self._release()
+        if before_destroy is not None:
+            before_destroy()
         self.destroy_node()
 
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 import rclpy
 from rclpy.executors import SingleThreadedExecutor
-from rhomorph_common.shutdown import node_main
+from rhomorph_common.shutdown import exit_code_in_flight, exit_if_teardown_hangs, node_main
 
 from .driver_process import DriverProcess, driver_overrides
 from .errors import DriverError
@@ -34,7 +34,8 @@ def _serve(args: list[str] | None, make: Callable[[], FleetProcess | DriverProce
             sys.exit(1)
         finally:
             if node is not None:
-                node.close()
+                code = exit_code_in_flight()  # here: close() runs no except clause of its own
+                node.close(before_destroy=lambda: exit_if_teardown_hangs(code))
 
 
 def main_fleet(args: list[str] | None = None) -> None:
