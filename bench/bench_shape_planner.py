@@ -12,7 +12,9 @@ for most, `exact` for some.
   `Planner.morphpivoting` (no filter, no cache). Per n: share of plans of optimal length,
   planning time median / max (the wall clock around the whole `plan_to_target` call, its
   set-up included, as the reference's time includes its own; one untimed run of each side
-  first, so neither pays the process's first calls), speed-up (reference time / planner time: median of the
+  first, so neither pays the process's first calls; a cold planner run or a reference run under
+  2 s is repeated, RHOMORPH_BENCH_REPEATS runs in all (default 3), and its median taken — the same
+  rule for both sides), speed-up (reference time / planner time: median of the
   per-case ratios and ratio of the sums). A reference that exceeds its budget is counted
   and left out of the ratios. The planner runs cold (closure.MEMO empty, the shipped
   closure_table in use: the headline), cold without the table (every chain proven in the run), and
@@ -34,7 +36,9 @@ import random
 import statistics
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
 
 ROOT = Path(__file__).resolve().parents[1]
 for pkg in ("rhomorph_kinematics", "rhomorph_planner"):
@@ -52,6 +56,7 @@ from rhomorph_planner.target import EXACT, TRANSLATE, TargetShape, load_target
 from rhomorph_kinematics import lattice
 
 CONFIG = ROOT / "src" / "rhomorph_bringup" / "config"
+T = TypeVar("T")
 
 
 def grow_fleet(n: int, rng: random.Random) -> Configuration:
@@ -139,6 +144,24 @@ def timed_plan(config: Configuration, target: TargetShape, deadline_s: float
     return res, time.perf_counter() - t0
 
 
+REPEAT_UNDER_S = 2.0  # a timed run shorter than this is repeated (RHOMORPH_BENCH_REPEATS runs in all)
+
+
+def median_of_runs(run: Callable[[], tuple[T, float]], repeats: int) -> tuple[T, float]:
+    """run() -> (result, seconds): the last result and the median time of `repeats` runs if the
+    first took under REPEAT_UNDER_S, else the first run alone. The same rule for the planner
+    and the reference: a run of a few ms measured once on a loaded machine is mostly the
+    scheduler's time slices (the other sessions' load), not the run's own."""
+    result, t = run()
+    if t >= REPEAT_UNDER_S or repeats <= 1:
+        return result, t
+    times = [t]
+    for _ in range(repeats - 1):
+        result, t = run()
+        times.append(t)
+    return result, statistics.median(times)
+
+
 def warm_up() -> None:
     """One untimed run of each side, so that neither pays the process's first calls (imports
     done lazily, numpy's first dispatches) inside a timed region."""
@@ -182,8 +205,10 @@ def main() -> int:
     large = [int(v) for v in os.environ.get("RHOMORPH_BENCH_LARGE", "20,50,100").split(",") if v]
     deadline = float(os.environ.get("RHOMORPH_BENCH_DEADLINE_S", "60"))
     large_cases = int(os.environ.get("RHOMORPH_BENCH_LARGE_CASES", "5"))
+    repeats = int(os.environ.get("RHOMORPH_BENCH_REPEATS", "3"))
     rng = random.Random(seed)
-    print(f"bench_shape_planner: seed {seed}, {per_n} cases per n, reference budget {ref_budget:g} s")
+    print(f"bench_shape_planner: seed {seed}, {per_n} cases per n, reference budget {ref_budget:g} s, "
+          f"cold planner and reference: median of {repeats} runs where a run takes < {REPEAT_UNDER_S:g} s")
     print("| n | cases | optimal | planner median / max [s] | plain BFS median [s] | speed-up median "
           "(sum ratio) | reference over budget | speed-up median, over-budget cases at budget/planner "
           "(a lower bound) | dry runs reference / planner (median) | warm memo: planner median [s], "
@@ -198,8 +223,12 @@ def main() -> int:
         bare_times, bare_ratios = [], []
         for label, config, target in cases:
             before = dict(learned)
-            closure.MEMO.clear()  # cold: no chain shape known yet
-            res, plan_t = timed_plan(config, target, max(ref_budget, 60.0))
+
+            def cold() -> tuple[SearchResult, float]:
+                closure.MEMO.clear()  # cold: no chain shape known yet
+                return timed_plan(config, target, max(ref_budget, 60.0))
+
+            res, plan_t = median_of_runs(cold, repeats)
             learned.update(closure.MEMO)
             closure.MEMO.clear()
             closure.MEMO.update(before)  # warm: what the earlier cases taught the process
@@ -212,7 +241,12 @@ def main() -> int:
             closure.MEMO.clear()
             bare_times.append(bare_t)
             assert len(bare.pairs) == len(res.pairs) == len(warm.pairs)
-            ref_len, ref_states, ref_t, ref_cands = plain_bfs(config, target, ref_budget)
+
+            def reference() -> tuple[tuple[int | None, int, int], float]:
+                length, states, t, dry_runs = plain_bfs(config, target, ref_budget)
+                return (length, states, dry_runs), t
+
+            (ref_len, ref_states, ref_cands), ref_t = median_of_runs(reference, repeats)
             times.append(plan_t)
             found = res.outcome == FOUND
             st = res.stats
