@@ -111,12 +111,16 @@ def _outline_pair_depths(verts: npt.NDArray[np.float64], ks: npt.NDArray[np.intp
 
 
 def _near_pairs(centres: npt.NDArray[np.float64], moving: npt.NDArray[np.bool_] | None = None,
-                first_all: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                first_all: bool = False, tested: npt.NDArray[np.bool_] | None = None,
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(sample, i, j) of the pairs i < j of S samples of N outlines (centres (S, N, 2)) whose
     centres are closer than two circumradii (each ≤ half the long diagonal < 2a); the other
     pairs cannot overlap. `moving` (N,): only the pairs with a moving module (in every sample
-    but the first, with `first_all`)."""
+    but the first, with `first_all`). `tested` (one per pair i < j, np.triu_indices order):
+    only those pairs."""
     ii, jj = _pair_indices(centres.shape[1])
+    if tested is not None:
+        ii, jj = ii[tested], jj[tested]
     if moving is not None and not first_all:
         keep = moving[ii] | moving[jj]
         ii, jj = ii[keep], jj[keep]
@@ -223,13 +227,20 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     # sample 0. Samples 1.. only test the pairs in which one module moves; every sample's
     # pairs in one pass.
     moved = (verts != verts[:1]).any(axis=(0, 2, 3))
-    ks, i, j = _near_pairs(centres, moved, first_all=True)
-    depth = _outline_pair_depths(verts, ks, i, j)
-    over = depth > tol_mm
-    if skip and over.any():
-        order = tree.order
-        over[over] = [frozenset((order[a], order[b])) not in skip for a, b in zip(i[over], j[over])]
-    hit = ks[over]
+    # the skipped pairs (latched neighbours, in the dry run most near pairs) are left out
+    # before their depths are computed, not after: the same verdict, less work
+    tested = None
+    if skip:
+        n = len(tree.order)
+        tested = np.ones(n * (n - 1) // 2, dtype=bool)
+        index = tree._index
+        for pair in skip:
+            ends = sorted(index[m] for m in pair if m in index)
+            if len(pair) == 2 and len(ends) == 2:
+                a, b = ends
+                tested[a * (2 * n - a - 1) // 2 + (b - a - 1)] = False  # (a, b)'s np.triu_indices position
+    ks, i, j = _near_pairs(centres, moved, first_all=True, tested=tested)
+    hit = ks[_outline_pair_depths(verts, ks, i, j) > tol_mm]
     return int(hit.min()) if len(hit) else None
 
 
