@@ -18,14 +18,13 @@ CONFIG_DIR = Path(__file__).resolve().parents[2] / "rhomorph_bringup" / "config"
 ROOT = Path(__file__).resolve().parents[3]
 
 
-def bench_module() -> ModuleType:
-    """bench/bench_shape_planner.py (its fleet grower, random walk, cases and plain BFS),
-    imported from the checkout."""
-    spec = importlib.util.spec_from_file_location("bench_shape_planner",
-                                                  ROOT / "bench" / "bench_shape_planner.py")
+def bench_module(name: str = "bench_shape_planner") -> ModuleType:
+    """bench/<name>.py imported from the checkout: by default bench_shape_planner (its fleet
+    grower, random walk, cases and plain BFS); "fuzz_shape_planner" for the exhaustive search."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "bench" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("bench_shape_planner", mod)
+    sys.modules.setdefault(name, mod)
     spec.loader.exec_module(mod)
     return mod
 

@@ -4,9 +4,7 @@ move generator, no filter, no cache, its own goal test. Seeded slices of the fuz
 mismatches it found, each pinned by a test of its own."""
 from __future__ import annotations
 
-import importlib.util
 import math
-import sys
 from types import ModuleType
 
 import pytest
@@ -15,18 +13,12 @@ from rhomorph_planner.algorithm import Planner
 from rhomorph_planner.search import FOUND, NO_SEQUENCE, plan_to_target
 from rhomorph_planner.target import parse_target
 
-from planner_fleets import ROOT, three
+from planner_fleets import bench_module, three
 
 
 def fuzz_module() -> ModuleType:
     """bench/fuzz_shape_planner.py, imported from the checkout."""
-    spec = importlib.util.spec_from_file_location("fuzz_shape_planner",
-                                                  ROOT / "bench" / "fuzz_shape_planner.py")
-    assert spec is not None and spec.loader is not None
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules.setdefault("fuzz_shape_planner", mod)
-    spec.loader.exec_module(mod)
-    return mod
+    return bench_module("fuzz_shape_planner")
 
 
 def test_an_off_lattice_start_is_planned_as_the_dry_run_explores_it() -> None:
