@@ -14,6 +14,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent / "test"))
 
 from ros_testing import ProcessGroup, RosTestNode  # noqa: E402
 
+# A hang in C with the GIL held (pytest-timeout's signal cannot end it) ends the run instead.
+pytest_plugins = ("hang_watchdog",)
+
 
 def pytest_configure(config: pytest.Config) -> None:
     """Isolate this session's DDS traffic before anything imports rclpy."""

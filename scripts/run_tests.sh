@@ -10,7 +10,8 @@ for d in src/*/test test; do
 done
 scripts/lint.sh
 lint_rc=$?
-python -m pytest "${dirs[@]}" "$@"
+# fd 3: the terminal's stderr, for test/hang_watchdog.py's dump (pytest captures fd 2).
+RHOMORPH_WATCHDOG_FD=3 python -m pytest "${dirs[@]}" "$@" 3>&2
 rc=$?
 # pytest's 5 means "no test collected": that is a failure for us, not a pass.
 [ $rc = 0 ] && rc=$lint_rc
