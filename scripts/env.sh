@@ -11,6 +11,10 @@ if [ "$RHOMORPH_ROS_MODE" = wheels ]; then
   export CMAKE_PREFIX_PATH="$VIRTUAL_ENV${CMAKE_PREFIX_PATH:+:$CMAKE_PREFIX_PATH}"
   export RMW_IMPLEMENTATION="${RMW_IMPLEMENTATION:-rmw_fastrtps_cpp}"
 fi
+# Fast DDS without intra-process delivery (see the file for why), unless a profile is set.
+if [ -z "${FASTRTPS_DEFAULT_PROFILES_FILE:-}" ] && [ -z "${FASTDDS_DEFAULT_PROFILES_FILE:-}" ]; then
+  export FASTRTPS_DEFAULT_PROFILES_FILE="$_ws/src/rhomorph_bringup/config/fastdds_no_intraprocess.xml"
+fi
 if [ "$RHOMORPH_ROS_MODE" = wheels ]; then
   # The upstream ros2 CLI and launch, built by scripts/ros2_tools.sh (if archives were found),
   # under the workspace: `ros2 run/launch/action/topic/param/interface` find our packages.
