@@ -44,6 +44,8 @@ def penetration_mm(p: npt.NDArray[np.float64], q: npt.NDArray[np.float64]) -> fl
 
 _PAIRS: dict[int, tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]] = {}
 _NEXT: dict[tuple[int, int], npt.NDArray[np.intp]] = {}
+_FEW_ALL_PAIRS = 4  # overlapping_pairs of up to this many modules: every pair, unfiltered
+_FRACTIONS: dict[int, npt.NDArray[np.float64]] = {}  # samples -> the path fractions k / samples, (samples + 1, 1)
 
 
 def _pair_indices(n: int) -> tuple[npt.NDArray[np.intp], npt.NDArray[np.intp]]:
@@ -148,7 +150,14 @@ def _near_pair_depths(verts: npt.NDArray[np.float64], centres: npt.NDArray[np.fl
 def overlapping_pairs(poses: Poses, tol_mm: float = 0.5) -> list[tuple[int, int, float]]:
     """Return (a, b, depth) for every pair of modules overlapping by more than tol_mm, sorted."""
     ids = poses.ids
-    _, ii, jj, depths = _near_pair_depths(poses.vertex_array[None], poses.center_array[None])
+    if len(ids) <= _FEW_ALL_PAIRS:
+        # a few modules: every pair through the separating axes, no centre-distance filter
+        # first (a pair it would leave out is millimetres apart: depth < 0, never reported)
+        ii, jj = _pair_indices(len(ids))
+        verts = poses.vertex_array
+        depths = _sat_depths(np.concatenate((verts[ii], verts[jj]), axis=1), 4, 4)
+    else:
+        _, ii, jj, depths = _near_pair_depths(poses.vertex_array[None], poses.center_array[None])
     out = []
     for i, j, depth in zip(ii.tolist(), jj.tolist(), depths.tolist()):
         if depth > tol_mm:
@@ -220,13 +229,21 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     Every sample in one vectorised pass (FK, centre distances, separating axes); the same
     verdict as `overlapping_pairs` sample by sample.
     """
-    f = np.arange(samples + 1, dtype=float)[:, None] / samples
+    f = _FRACTIONS.get(samples)
+    if f is None:
+        f = _FRACTIONS[samples] = np.arange(samples + 1, dtype=float)[:, None] / samples
+        f.setflags(write=False)
     verts, centres = tree.outlines_batch(at(f))
     # Two modules that both keep their outline (their own θ and every ancestor's unchanged)
     # have the same relative pose, bit for bit, at every sample: their pair is decided by
     # sample 0. Samples 1.. only test the pairs in which one module moves; every sample's
     # pairs in one pass.
     moved = (verts != verts[:1]).any(axis=(0, 2, 3))
+    n = len(tree.order)
+    if n <= _FEW_MODULES:
+        few = _first_colliding_few(tree, verts, moved, samples, tol_mm, skip)
+        if few is not _MANY:
+            return few  # type: ignore[return-value]
     # the skipped pairs (latched neighbours, in the dry run most near pairs) are left out
     # before their depths are computed, not after: the same verdict, less work
     tested = None
@@ -241,6 +258,45 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
                 tested[a * (2 * n - a - 1) // 2 + (b - a - 1)] = False  # (a, b)'s np.triu_indices position
     ks, i, j = _near_pairs(centres, moved, first_all=True, tested=tested)
     hit = ks[_outline_pair_depths(verts, ks, i, j) > tol_mm]
+    return int(hit.min()) if len(hit) else None
+
+
+_FEW_MODULES = 6  # up to this many modules the tested pairs are listed in plain Python
+_FEW_PAIRS = 2  # ... and up to this many tested pairs go through the separating axes unfiltered
+_MANY = object()
+_SAMPLE_INDEX: dict[int, npt.NDArray[np.intp]] = {}  # samples -> arange(samples + 1)
+
+
+def _first_colliding_few(tree: KinematicTree, verts: npt.NDArray[np.float64],
+                         moved: npt.NDArray[np.bool_], samples: int, tol_mm: float,
+                         skip: frozenset[frozenset[int]]) -> int | None | object:
+    """`_first_colliding_sample` when at most _FEW_PAIRS module pairs are tested (at 3 modules
+    with two latched pairs ignored, the dry run's usual case): every sample of a pair with a
+    moving module (sample 0 of the others) through the separating axes, without the
+    centre-distance filter first. The same verdict: a pair the filter leaves out (centres two
+    circumradii apart or more) is separated by millimetres, its depth < 0 < tol_mm. _MANY if
+    more pairs are tested (the caller's filtered pass then runs)."""
+    order = tree.order
+    n = len(order)
+    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)
+             if frozenset((order[a], order[b])) not in skip]
+    if len(pairs) > _FEW_PAIRS:
+        return _MANY
+    if not pairs:
+        return None
+    every = _SAMPLE_INDEX.get(samples)
+    if every is None:
+        every = _SAMPLE_INDEX[samples] = np.arange(samples + 1)
+        every.setflags(write=False)
+    mv = moved.tolist()
+    blocks, index = [], []
+    for a, b in pairs:
+        rows = slice(None) if mv[a] or mv[b] else slice(0, 1)
+        blocks.append(np.concatenate((verts[rows, a], verts[rows, b]), axis=1))
+        index.append(every if mv[a] or mv[b] else every[:1])
+    pq = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
+    ks = index[0] if len(index) == 1 else np.concatenate(index)
+    hit = ks[_sat_depths(pq, 4, 4) > tol_mm]
     return int(hit.min()) if len(hit) else None
 
 

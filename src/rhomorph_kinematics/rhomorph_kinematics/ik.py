@@ -96,7 +96,7 @@ class _Problem:
 
     def errors_at(self, poses: Poses) -> tuple[float, float]:
         """errors() from an FK already computed (the poses the overlap check uses)."""
-        w = np.exp(1j * poses.sigma_array)
+        w = poses._w  # np.exp(1j * poses.sigma_array), made by the FK already
         u, z = poses.u, poses.z
         ia, ib = self.ia, self.ib
         mid_a = z[ia] + u[ia] * (self.c0a + self.c1a * A_MM * w[ia])

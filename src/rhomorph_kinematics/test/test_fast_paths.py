@@ -128,3 +128,58 @@ def test_derived_configurations_equal_the_fully_checked_ones() -> None:
             config.with_thetas({config.root: THETA_MAX + 0.1})
         with pytest.raises(ThetaOutOfRangeError):
             config.with_thetas({config.root: float("nan")})
+
+
+def test_sigmas_and_the_fks_own_w_are_what_the_full_fk_computes() -> None:
+    """The dry run takes σ from `tree.sigmas` (not a whole FK: `forward(θ).sigma`), and the
+    IK's residual at an FK from the e^{iσ} the FK made (not np.exp(1j σ) again): bit for bit
+    the same numbers."""
+    from rhomorph_kinematics import ik
+    checked = 0
+    for rng, config in _fleets(46, 30, (2, 9)):
+        tree = KinematicTree.build(config)
+        th = {m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules}
+        poses = tree.forward(th)
+        assert tree.sigmas(th) == poses.sigma
+        assert list(tree.sigmas(th)) == list(poses.sigma)
+        assert np.array_equal(poses._w, np.exp(1j * poses.sigma_array))
+        assert poses._w.tobytes() == np.exp(1j * poses.sigma_array).tobytes()
+        free = [(m, e) for m in config.modules for e in range(4) if config.connection_at(m, e) is None]
+        (a, ea), (b, eb) = rng.sample([x for x in free], 2)
+        if a == b:
+            continue
+        from rhomorph_kinematics.configuration import Connection
+        problem = ik._Problem(tree, [Connection(a, ea, b, eb)], sorted(config.modules))
+        assert problem.errors_at(poses) == problem.errors(np.array([th[m] for m in tree.order]))
+        checked += 1
+    assert checked >= 15
+
+
+def test_overlapping_pairs_of_a_few_modules_equal_the_per_pair_depths() -> None:
+    """overlapping_pairs of up to 4 modules runs every pair through the separating axes
+    unfiltered (the morph IK's overlap refusal at 3 modules): the pairs and depths of the
+    per-pair `penetration_mm`, at random θ (folded loops overlap), and the filtered pass's
+    answer on the same poses."""
+    import itertools
+
+    from rhomorph_kinematics import collision
+    hits = 0
+    for rng, config in _fleets(47, 150, (2, 5)):
+        tree = KinematicTree.build(config)
+        th = {m: rng.choice((THETA_MIN, THETA_MAX, rng.uniform(THETA_MIN, THETA_MAX)))
+              for m in config.modules}
+        poses = tree.forward(th)
+        want = []
+        for i, j in itertools.combinations(range(len(tree.order)), 2):
+            depth = collision.penetration_mm(poses.vertex_array[i], poses.vertex_array[j])
+            if depth > 0.5:
+                want.append((*sorted((tree.order[i], tree.order[j])), depth))
+        got = collision.overlapping_pairs(poses, 0.5)
+        assert [g[:2] for g in got] == [w[:2] for w in sorted(want)]
+        assert [g[2] for g in got] == pytest.approx([w[2] for w in sorted(want)], abs=1e-9)
+        _, ii, jj, depths = collision._near_pair_depths(poses.vertex_array[None], poses.center_array[None])
+        filtered = sorted((*sorted((tree.order[i], tree.order[j])), d)
+                          for i, j, d in zip(ii.tolist(), jj.tolist(), depths.tolist()) if d > 0.5)
+        assert got == filtered
+        hits += bool(got)
+    assert 10 <= hits <= 140, hits

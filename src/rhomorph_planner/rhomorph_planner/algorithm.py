@@ -245,8 +245,9 @@ class Planner:
         # DetermineChild / AssignNewParent / UpdateInform / RebuildConns.
         new_parents, new_parent = self._new_parents(tree_c, released, child, pair.disconnect)
         tree_r = self.rebuild(released, new_parents)
-        sigma_before = tree_c.forward(goal_thetas).sigma
-        sigma_after = tree_r.forward(goal_thetas).sigma
+        # σ alone (what forward(...).sigma holds, without the rest of the FK)
+        sigma_before = tree_c.sigmas(goal_thetas)
+        sigma_after = tree_r.sigmas(goal_thetas)
 
         # Morph back: the modules that moved return to the lattice θ if they sit on lattice
         # cells (bug 14.7: after a cancelled morph they hold another θ, and "restore the start"
@@ -424,8 +425,9 @@ class Planner:
         if capture:
             return
         poses = tree.forward(dict(goal))
-        for c in contacts.find_contacts(config.with_thetas(dict(goal)), poses,
-                                        s.contact_tol_mm, s.contact_tol_deg):
+        # find_contacts reads only the latched connections of the configuration (the same at
+        # the goal θ): no copy of it at the goal θ
+        for c in contacts.find_contacts(config, poses, s.contact_tol_mm, s.contact_tol_deg):
             if allowed is not None and c == allowed:
                 continue
             raise PlanningError(f"{where}: {phase}: free edges {describe(c)} would meet and latch "

@@ -264,6 +264,14 @@ def _subtree(tree: KinematicTree, top: int) -> set[int]:
 _STEP = ((0, -1), (1, 0), (0, 1), (-1, 0))
 
 
+def _landed_cells(cells: Mapping[int, Cell], landed: Mapping[int, tuple[Cell, int]]) -> dict[int, Cell]:
+    """The cells `cells` with the far side moved to where `_land` puts it."""
+    out = dict(cells)
+    for m, (cell, _) in landed.items():
+        out[m] = cell
+    return out
+
+
 def _land(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int,
           ) -> dict[int, tuple[tuple[int, int], int]]:
     """Cells and orientations of the far side `far` once the connect (a, ea)–(b, eb) is made
@@ -329,7 +337,31 @@ class MoveGenerator:
         search's last layer), before the dearer closure proof. `defer_closure` leaves the
         closure proof out and records each pair's chain signature instead (`signature`), for a
         caller that runs `closes` only on the pairs it is about to use."""
+        self._predictions: dict[Pair, dict[int, tuple[tuple[int, int], int]]] = {}
+        self._signatures: dict[Pair, Signature] = {}
+        cells = lattice_cells(config) if lattice_state(config) else None
+        self._cells = (config, cells) if cells is not None else None  # for predicted_cells
+        out: list[Pair] = []
+        for pair, sig, landed in self.iter_candidates(config, tree, landing, defer_closure, cells):
+            if landed is not None:
+                self._predictions[pair] = landed
+            if defer_closure:
+                self._signatures[pair] = sig
+            out.append(pair)
+        return out
+
+    def iter_candidates(self, config: Configuration, tree: KinematicTree,
+                        landing: Callable[[dict[int, Cell]], bool] | None = None,
+                        defer_closure: bool = False, cells: dict[int, Cell] | None = None,
+                        ) -> Iterator[tuple[Pair, Signature, dict[int, tuple[Cell, int]] | None]]:
+        """`candidates` one at a time, in the same order, as (pair, its chain signature, its
+        predicted landing: module -> (cell, orientation) of the far side, None off the
+        lattice): a caller that needs only the first few (the lazy search's goal layer) does
+        not pay for the rest. Keeps its own state (several may run interleaved); `cells`: the
+        configuration's lattice cells if the caller has them."""
         on_lattice = lattice_state(config)
+        if on_lattice and cells is None:
+            cells = lattice_cells(config)
         latched = {end for c in config.connections for end in c.ends()}
         free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
         # A tree link is a bridge of the connection graph unless a latched loop runs through it:
@@ -343,12 +375,8 @@ class MoveGenerator:
         # module by, and its bridges (link, the module below it) in path order
         routes: dict[tuple[int, int], tuple[list[int], list[int], list[int],
                                             list[tuple[Connection, int]]]] = {}
-        out: list[Pair] = []
-        self._predictions: dict[Pair, dict[int, tuple[tuple[int, int], int]]] = {}
-        self._signatures: dict[Pair, Signature] = {}
         subtrees: dict[int, set[int]] = {}
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
-        self._cells = (config, lattice_cells(config)) if on_lattice else None  # for predicted_cells
         for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
             self.stats.edge_pairs += 1
             route = routes.get((a, b))
@@ -370,28 +398,27 @@ class MoveGenerator:
                 continue
             self.stats.after_lattice_filter += 1
             connect = Connection(a, ea, b, eb)
-            mine: list[Pair] = []
+            mine: list[tuple[Pair, dict[int, tuple[Cell, int]] | None]] = []
             for link, child in bridges:
                 pair = Pair(connect, link)
+                landed = None
                 if on_lattice:
+                    assert cells is not None
                     if child not in subtrees:
                         subtrees[child] = _subtree(tree, child)
                     landed = _land(config, subtrees[child], a, ea, b, eb)
                     if any(occupied.get(cell) not in (None, *subtrees[child])
                            for cell, _ in landed.values()):
                         continue
-                    self._predictions[pair] = landed
-                    if landing is not None and not landing(self.predicted_cells(config, pair)):
+                    if landing is not None and not landing(_landed_cells(cells, landed)):
                         continue
-                mine.append(pair)
-            if mine and defer_closure:
-                self._signatures.update((pair, sig) for pair in mine)
+                mine.append((pair, landed))
             # the closure proof last: it is the dearest of the necessary conditions
-            elif mine and self.closure_filter and not self._can_close(sig):
+            if mine and not defer_closure and self.closure_filter and not self._can_close(sig):
                 self.stats.closure_rejected += 1
                 continue
-            out.extend(mine)
-        return out
+            for pair, landed in mine:
+                yield pair, sig, landed
 
     def signature(self, pair: Pair) -> Signature:
         """The chain signature of a pair of the last `candidates(..., defer_closure=True)`."""
@@ -410,10 +437,8 @@ class MoveGenerator:
     def predicted_cells(self, config: Configuration, pair: Pair) -> dict[int, tuple[int, int]]:
         """Cells after `pair` as `predict` lands it (for a pair of the last `candidates`)."""
         known = self._cells
-        cells = dict(known[1]) if known is not None and known[0] is config else lattice_cells(config)
-        for m, (cell, _) in self._predictions[pair].items():
-            cells[m] = cell
-        return cells
+        return _landed_cells(known[1] if known is not None and known[0] is config
+                             else lattice_cells(config), self._predictions[pair])
 
     def _edge_pairs(self, config: Configuration, free: list[tuple[int, int]],
                     on_lattice: bool) -> Iterator[tuple[tuple[int, int], tuple[int, int]]]:

@@ -138,6 +138,40 @@ class _Edge:
     succ: StateKey | None = None
 
 
+class _LazyEdges:
+    """The candidate moves of a state, made on demand in `MoveGenerator.iter_candidates`'s
+    order and kept: iterating gives every edge, in that order, however often it is iterated
+    (a loop that stops early leaves the rest unmade until a later loop asks for them)."""
+
+    def __init__(self, source: Iterator[_Edge]) -> None:
+        self._made: list[_Edge] = []
+        self._source: Iterator[_Edge] | None = source
+
+    def __iter__(self) -> Iterator[_Edge]:
+        made = self._made
+        i = 0
+        while True:
+            if i < len(made):
+                yield made[i]
+                i += 1
+                continue
+            if self._source is None:
+                return
+            edge = next(self._source, None)
+            if edge is None:
+                self._source = None
+                return
+            made.append(edge)
+
+
+def _landed(cells: Mapping[int, Cell], landed: Mapping[int, tuple[Cell, int]] | None) -> dict[int, Cell]:
+    """The cells after a candidate move (its far side where `_land` puts it)."""
+    out = dict(cells)
+    for m, (cell, _) in (landed or {}).items():
+        out[m] = cell
+    return out
+
+
 class _Eager(Exception):
     """The lazy search hands over to the eager one (see Search._lazy_bfs)."""
 
@@ -348,12 +382,12 @@ class Search:
         plain = Planner(self.settings)
         start = state_key(self.config, self.parents)
         states: dict[StateKey, tuple[Configuration, Parents]] = {start: (self.config, self.parents)}
-        expanded: dict[StateKey, list[_Edge]] = {}
+        expanded: dict[StateKey, _LazyEdges] = {}
         refused: set[tuple[StateKey, Pair]] = set()
         proven: dict[tuple[StateKey, Pair], StepPlan] = {}
         bound = 1  # no plan shorter than this exists (every depth below it was looked at)
 
-        def expand(key: StateKey) -> list[_Edge]:
+        def expand(key: StateKey) -> _LazyEdges:
             edges = expanded.get(key)
             if edges is None:
                 self._check(len(states))
@@ -362,11 +396,15 @@ class Search:
                     raise _Eager()  # predictions hold for lattice states only
                 tree = gen.planner._build(config, parents)
                 gen.stats.states_expanded += 1
-                # the closure proof deferred to the edges the search uses (`usable`)
-                edges = expanded[key] = [
-                    _Edge(pair, self.target.matches(gen.predicted_cells(config, pair)),
-                          gen.signature(pair))
-                    for pair in gen.candidates(config, tree, defer_closure=True)]
+                # the closure proof deferred to the edges the search uses (`usable`); the
+                # candidates made as the search asks for them (the goal layer of a one-step plan
+                # stops at the first target-forming move that proves)
+                cells = cells_of(config)
+                matches = self.target.matches
+                edges = expanded[key] = _LazyEdges(
+                    _Edge(pair, matches(_landed(cells, landed)), sig)
+                    for pair, sig, landed in gen.iter_candidates(config, tree, defer_closure=True,
+                                                                 cells=cells))
             return edges
 
         def usable(key: StateKey, edge: _Edge) -> bool:

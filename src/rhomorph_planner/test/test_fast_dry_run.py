@@ -318,3 +318,84 @@ def test_candidates_equal_the_reference_generator() -> None:
             _, step = rng.choice(options)
             config, parents = step.after, step.parents
     assert compared >= 16
+
+
+def test_candidates_one_at_a_time_are_the_candidates() -> None:
+    """`MoveGenerator.iter_candidates` (the lazy search's goal layer stops at the first
+    target-forming move that proves) yields `candidates`' pairs in the same order, with their
+    chain signatures and landing cells, with or without the closure proof and the landing test;
+    and the lazy search's edge list gives the same edges however often and however far it is
+    iterated."""
+    from rhomorph_planner.search import _landed, _LazyEdges
+    bench = bench_module()
+    rng = random.Random(36)
+    planner = Planner()
+    compared = 0
+    for _ in range(16):
+        config = bench.grow_fleet(rng.randint(3, 9), rng)
+        parents = tree_parents(planner.initialize_ktree(config))
+        gen = MoveGenerator()
+        for _ in range(rng.randint(1, 3)):
+            tree = planner._build(config, parents)
+            cells = {m: s.cell for m, s in config.modules.items()}
+            for defer in (True, False):
+                want = gen.candidates(config, tree, defer_closure=defer)
+                got = list(gen.iter_candidates(config, tree, defer_closure=defer))
+                assert [p for p, _, _ in got] == want
+                for pair, sig, landed in got:
+                    assert _landed(cells, landed) == gen.predicted_cells(config, pair)
+                    assert sig == chain_signature(tree, tree.path(pair.connect.module_a,
+                                                                  pair.connect.module_b),
+                                                  pair.connect.edge_a, pair.connect.edge_b)
+            some = set(rng.sample(sorted(set(cells.values())), 1))
+            landing = (lambda cs: some <= set(cs.values()))  # noqa: E731
+            assert [p for p, _, _ in gen.iter_candidates(config, tree, landing=landing)] == \
+                gen.candidates(config, tree, landing=landing)
+            every = gen.candidates(config, tree)
+            lazy = _LazyEdges(iter(every))
+            stop = rng.randint(0, len(every))
+            assert [e for e, _ in zip(lazy, range(stop))] == every[:stop]
+            assert list(lazy) == every and list(lazy) == every
+            compared += 1
+            options = list(gen.moves(config, parents))
+            if not options:
+                break
+            _, step = rng.choice(options)
+            config, parents = step.after, step.parents
+    assert compared >= 16
+
+
+def test_morph_path_collisions_of_few_tested_pairs_equal_the_per_sample_check() -> None:
+    """check_morph_path's path for at most two tested module pairs (every sample through the
+    separating axes, no centre-distance filter: 3 modules with their two latched pairs ignored,
+    the dry run's usual case) against the per-sample, per-pair reference: the same first
+    collision, fraction and depth, on fleets of 2..6 modules with 0..3 pairs left to test."""
+    bench = bench_module()
+    rng = random.Random(37)
+    found = few = 0
+    for _ in range(320):
+        n = rng.randint(2, 6)
+        config = bench.grow_fleet(n, rng)
+        tree = KinematicTree.build(config)
+        ids = sorted(config.modules)
+        start = {m: rng.uniform(THETA_MIN, THETA_MAX) if rng.random() < 0.3 else config.modules[m].theta
+                 for m in ids}
+        goal = {m: rng.choice((THETA_MIN, THETA_MAX, rng.uniform(THETA_MIN, THETA_MAX)))
+                if rng.random() < 0.8 else start[m] for m in ids}
+        every = list(itertools.combinations(ids, 2))
+        latched = {(c.module_a, c.module_b) for c in config.connections}
+        apart = [p for p in every if p not in latched]  # latched neighbours never overlap
+        keep = rng.randint(0, 3)
+        tested = set(rng.sample(apart, min(keep, len(apart))) if rng.random() < 0.8
+                     else rng.sample(every, min(keep, len(every))))
+        ignore = [p for p in every if p not in tested]
+        few += len(tested) <= 2
+        got = collision.check_morph_path(config, start, goal, tree=tree, samples=24, path="cable",
+                                         ignore=ignore)
+        want = reference_morph_path(config, start, goal, tree, 24, {frozenset(p) for p in ignore})
+        assert (got is None) == (want is None)
+        if got is not None and want is not None:
+            found += 1
+            assert (got.module_a, got.module_b, got.fraction) == (want.module_a, want.module_b, want.fraction)
+            assert got.depth_mm == pytest.approx(want.depth_mm, abs=1e-9)
+    assert few >= 200 and 14 <= found <= 200, (few, found)
