@@ -233,17 +233,19 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
     if f is None:
         f = _FRACTIONS[samples] = np.arange(samples + 1, dtype=float)[:, None] / samples
         f.setflags(write=False)
+    n = len(tree.order)
+    if n <= _FEW_MODULES:
+        order = tree.order
+        pairs = [(a, b) for a in range(n) for b in range(a + 1, n)
+                 if frozenset((order[a], order[b])) not in skip]
+        if len(pairs) <= _FEW_PAIRS:
+            return _first_colliding_few(tree.vertices_batch(at(f)), pairs, samples, tol_mm)
     verts, centres = tree.outlines_batch(at(f))
     # Two modules that both keep their outline (their own θ and every ancestor's unchanged)
     # have the same relative pose, bit for bit, at every sample: their pair is decided by
     # sample 0. Samples 1.. only test the pairs in which one module moves; every sample's
     # pairs in one pass.
     moved = (verts != verts[:1]).any(axis=(0, 2, 3))
-    n = len(tree.order)
-    if n <= _FEW_MODULES:
-        few = _first_colliding_few(tree, verts, moved, samples, tol_mm, skip)
-        if few is not _MANY:
-            return few  # type: ignore[return-value]
     # the skipped pairs (latched neighbours, in the dry run most near pairs) are left out
     # before their depths are computed, not after: the same verdict, less work
     tested = None
@@ -263,37 +265,31 @@ def _first_colliding_sample(tree: KinematicTree, at: Callable[[npt.ArrayLike], n
 
 _FEW_MODULES = 6  # up to this many modules the tested pairs are listed in plain Python
 _FEW_PAIRS = 2  # ... and up to this many tested pairs go through the separating axes unfiltered
-_MANY = object()
 _SAMPLE_INDEX: dict[int, npt.NDArray[np.intp]] = {}  # samples -> arange(samples + 1)
 
 
-def _first_colliding_few(tree: KinematicTree, verts: npt.NDArray[np.float64],
-                         moved: npt.NDArray[np.bool_], samples: int, tol_mm: float,
-                         skip: frozenset[frozenset[int]]) -> int | None | object:
-    """`_first_colliding_sample` when at most _FEW_PAIRS module pairs are tested (at 3 modules
-    with two latched pairs ignored, the dry run's usual case): every sample of a pair with a
-    moving module (sample 0 of the others) through the separating axes, without the
-    centre-distance filter first. The same verdict: a pair the filter leaves out (centres two
-    circumradii apart or more) is separated by millimetres, its depth < 0 < tol_mm. _MANY if
-    more pairs are tested (the caller's filtered pass then runs)."""
-    order = tree.order
-    n = len(order)
-    pairs = [(a, b) for a in range(n) for b in range(a + 1, n)
-             if frozenset((order[a], order[b])) not in skip]
-    if len(pairs) > _FEW_PAIRS:
-        return _MANY
+def _first_colliding_few(verts: npt.NDArray[np.float64], pairs: list[tuple[int, int]],
+                         samples: int, tol_mm: float) -> int | None:
+    """`_first_colliding_sample` when at most _FEW_PAIRS module pairs (row indices a < b) are
+    tested (at 3 modules with two latched pairs ignored, the dry run's usual case): every
+    sample of a pair with a moving module (sample 0 of the others) through the separating
+    axes, without the centre-distance filter first. The same verdict: a pair the filter leaves
+    out (centres two circumradii apart or more) is separated by millimetres, its depth < 0 <
+    tol_mm."""
     if not pairs:
         return None
     every = _SAMPLE_INDEX.get(samples)
     if every is None:
         every = _SAMPLE_INDEX[samples] = np.arange(samples + 1)
         every.setflags(write=False)
-    mv = moved.tolist()
     blocks, index = [], []
     for a, b in pairs:
-        rows = slice(None) if mv[a] or mv[b] else slice(0, 1)
-        blocks.append(np.concatenate((verts[rows, a], verts[rows, b]), axis=1))
-        index.append(every if mv[a] or mv[b] else every[:1])
+        pa, pb = verts[:, a], verts[:, b]
+        # the pair's relative pose changes only if one of them changes its outline
+        moving = bool((pa != pa[:1]).any() or (pb != pb[:1]).any())
+        rows = slice(None) if moving else slice(0, 1)
+        blocks.append(np.concatenate((pa[rows], pb[rows]), axis=1))
+        index.append(every if moving else every[:1])
     pq = blocks[0] if len(blocks) == 1 else np.concatenate(blocks)
     ks = index[0] if len(index) == 1 else np.concatenate(index)
     hit = ks[_sat_depths(pq, 4, 4) > tol_mm]

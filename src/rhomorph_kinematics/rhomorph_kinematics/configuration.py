@@ -268,6 +268,24 @@ class Configuration:
             mods[mid] = self.require_module(mid).with_theta(th)
         return self._same_structure(mods, self.connections)
 
+    def with_cells(self, cells: Mapping[int, tuple[tuple[int, int], int]]) -> Configuration:
+        """Return a copy with every module's (cell, orientation) replaced, θ and connections kept
+        (the dry run's cells from FK after every step). Only what changes is checked (cells two
+        ints, orientations 0..3): every other check of __post_init__ passed for self."""
+        mods: dict[int, ModuleSpec] = {}
+        for mid, spec in self.modules.items():
+            (x, y), orientation = cells[mid]
+            if not (type(x) is int and type(y) is int and type(orientation) is int  # noqa: E721
+                    and 0 <= orientation < NUM_EDGES):
+                raise ConfigurationFileError(f"module {mid}: cell {(x, y)!r} / orientation "
+                                             f"{orientation!r} are not two integers and 0..3")
+            new = object.__new__(ModuleSpec)
+            for name, value in (("id", mid), ("theta", spec.theta), ("cell", (x, y)),
+                                ("orientation", orientation)):
+                object.__setattr__(new, name, value)
+            mods[mid] = new
+        return self._same_structure(mods, self.connections)
+
     def connect(self, connection: Connection) -> Configuration:
         """Return a copy with one more latched connection (errors if an edge is taken)."""
         if connection in self.connections:

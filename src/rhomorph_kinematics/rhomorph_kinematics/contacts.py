@@ -79,8 +79,15 @@ def coincident_edges(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol
 def _coincident_few(vertex_array: npt.NDArray[np.float64], free: FreeEdges, tol_mm: float,
                     tol_deg: float) -> list[Connection]:
     """coincident_edges for a few free edges: the same arithmetic term by term, plain floats."""
-    rows, ks = free.rows.tolist(), free.ks.tolist()
-    mods, phys = free.modules.tolist(), free.phys.tolist()
+    return _coincident_lists(vertex_array, free.rows.tolist(), free.ks.tolist(),
+                             free.modules.tolist(), free.phys.tolist(), tol_mm, tol_deg)
+
+
+def _coincident_lists(vertex_array: npt.NDArray[np.float64], rows: list[int], ks: list[int],
+                      mods: list[int], phys: list[int], tol_mm: float, tol_deg: float) -> list[Connection]:
+    """_coincident_few of free edges given as plain lists (row, tree edge, module, physical edge)."""
+    if len(rows) < 2:
+        return []
     verts = vertex_array.tolist()
     edges = []
     for r, k in zip(rows, ks):
@@ -109,5 +116,19 @@ def find_contacts(config: Configuration, poses: Poses, tol_mm: float = 2.0, tol_
     if tol_mm < 0 or tol_deg < 0:
         raise ValueError(f"tolerances must be >= 0 (got {tol_mm} mm, {tol_deg}°)")
     latched = {end for c in config.connections for end in c.ends()}
+    if len(poses.ids) * NUM_EDGES - len(latched) <= _FEW:
+        # a few free edges: listed and compared in plain floats (no arrays made to be read back)
+        rows, ks, mods, phys = [], [], [], []
+        e0_edge = poses.e0_edge
+        for n, mid in enumerate(poses.ids):
+            e0 = e0_edge[mid]
+            for k in range(NUM_EDGES):
+                ph = (k + e0) % NUM_EDGES
+                if (mid, ph) not in latched:
+                    rows.append(n)
+                    ks.append(k)
+                    mods.append(mid)
+                    phys.append(ph)
+        return _coincident_lists(poses.vertex_array, rows, ks, mods, phys, tol_mm, tol_deg)
     free = free_edges(poses.ids, poses.e0_edge, latched)
     return coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)

@@ -84,6 +84,19 @@ def base_to_lattice(config: Configuration) -> SE2:
     return side_frame_lattice(spec.cell, side_of(config.root_edge, spec.orientation))
 
 
+def _base_to_lattice_floats(config: Configuration) -> tuple[float, float, float, float]:
+    """base_to_lattice's (cos, sin, x, y) as plain floats: the same numbers side_frame_lattice
+    and se2.transform put into the 3x3 matrix, without making it."""
+    spec = config.modules[config.root]
+    if spec.cell is None:
+        raise ConfigurationFileError(f"root module {config.root} has no cell")
+    a = A_MM
+    cell, side = spec.cell, side_of(config.root_edge, spec.orientation)
+    cx, cy = (cell[0] + 0.5) * 2 * a, (cell[1] + 0.5) * 2 * a
+    ang = side * math.pi / 2
+    return math.cos(ang), math.sin(ang), cx + a * math.sin(ang), cy - a * math.cos(ang)
+
+
 def configuration_from_lattice(
     cells: Mapping[int, tuple[int, int]], orientations: Mapping[int, int] | None = None,
     root: int | None = None, root_edge: int = 0, connections: frozenset[Connection] | None = None,
@@ -129,8 +142,7 @@ def cells_from_poses(config: Configuration, poses: Poses) -> dict[int, tuple[tup
     `cells_from_frames` of the poses' frames, composed in plain floats from the unit complex
     rotation u and position z of each frame (the 3x3 products term by term, no per-module
     numpy call: the dry run asks this after every step)."""
-    b = base_to_lattice(config)
-    bc, bs, bx, by = float(b[0, 0]), float(b[1, 0]), float(b[0, 2]), float(b[1, 2])
+    bc, bs, bx, by = _base_to_lattice_floats(config)
     a, tol_mm, quarter = A_MM, 1.0, math.pi / 2
     e0_edges = poses.e0_edge
     out: dict[int, tuple[tuple[int, int], int]] = {}

@@ -272,6 +272,13 @@ class KinematicTree:
         self._c1 = _C1[k_idx]
         self._dir = _DIR[k_idx]
         self._k_odd = (k_idx % 2 == 1)
+        # folded constants of _compose_w, the same numbers bit for bit: c1·(a·w) = (c1·a)·w as
+        # c1 ∈ {0, 1, 2} scales exactly; −dir·(w or 1), with the root's entry 1 (its frame is
+        # the base: c0 = c1 = 0 give z = 0 exactly, and u = 1 as assigned before)
+        self._c1a = self._c1 * A_MM
+        neg_dir = -self._dir
+        neg_dir[self._is_root] = 1.0
+        self._neg_dir = neg_dir
         jumps = []
         anc = parent_idx.copy()
         max_depth = max(self.depth.values()) if self.depth else 0
@@ -374,10 +381,8 @@ class KinematicTree:
         w = np.exp(1j * sigma)
         if w.ndim == 1:  # the hot path: plain fancy indexing is ~30 % faster than [..., idx]
             wp = w[self._parent_idx]
-            z = self._c0 + self._c1 * (A_MM * wp)
-            u = -self._dir * np.where(self._k_odd, wp, 1.0)
-            u[self._is_root] = 1.0
-            z[self._is_root] = 0.0
+            z = self._c0 + self._c1a * wp
+            u = self._neg_dir * np.where(self._k_odd, wp, 1.0)
             for anc in self._jumps:
                 ua = u[anc]
                 z = z[anc] + ua * z
@@ -385,10 +390,8 @@ class KinematicTree:
             return u, z, w
         wp = w[..., self._parent_idx]
         # child frame = (midpoint of parent's Ek, direction(Ek) + π)
-        z = self._c0 + self._c1 * (A_MM * wp)
-        u = -self._dir * np.where(self._k_odd, wp, 1.0)
-        u[..., self._is_root] = 1.0
-        z[..., self._is_root] = 0.0
+        z = self._c0 + self._c1a * wp
+        u = self._neg_dir * np.where(self._k_odd, wp, 1.0)
         for anc in self._jumps:
             ua = u[..., anc]
             z = z[..., anc] + ua * z
@@ -402,14 +405,24 @@ class KinematicTree:
         The same FK as `forward` (Poses.vertex_array / center_array), for many θ at once: a
         morph's collision check evaluates every sample of the path in one pass.
         """
+        verts, (u, z, w) = self._vertices_batch(theta)
+        centres = z + u * (A_MM * w)
+        return verts, _xy(centres)
+
+    def vertices_batch(self, theta: npt.NDArray[np.float64]) -> npt.NDArray[np.float64]:
+        """The vertices of `outlines_batch` alone (S, N, 4, 2) [mm]: the same numbers."""
+        return self._vertices_batch(theta)[0]
+
+    def _vertices_batch(self, theta: npt.NDArray[np.float64]) -> tuple[
+            npt.NDArray[np.float64],
+            tuple[npt.NDArray[np.complex128], npt.NDArray[np.complex128], npt.NDArray[np.complex128]]]:
         th = np.asarray(theta, dtype=float)
         if th.ndim != 2 or th.shape[1] != len(self.order):
             raise UnknownModuleError(f"θ batch has shape {th.shape}, expected (S, {len(self.order)})")
         sigma = np.where(self._odd_e0, np.pi - th, th)
         u, z, w = self._compose_w(sigma)
         world = z[..., None] + u[..., None] * _outline_local(w[..., None])
-        centres = z + u * (A_MM * w)
-        return _xy(world), _xy(centres)
+        return _xy(world), (u, z, w)
 
     def forward_naive(self, thetas: Mapping[int, float] | None = None) -> dict[int, SE2]:
         """Return id -> 3x3 frame by a per-module Python loop of 3x3 matmuls (reference/baseline)."""
@@ -439,8 +452,22 @@ class KinematicTree:
 
 
 def connection_residual(poses: Poses, c: Connection) -> LoopResidual:
-    """Return how far the two edges of a connection are from mated (midpoints, antiparallel)."""
-    ma, da = poses.edge_midpoint_direction(c.module_a, c.edge_a)
-    mb, db = poses.edge_midpoint_direction(c.module_b, c.edge_b)
+    """Return how far the two edges of a connection are from mated (midpoints, antiparallel).
+
+    In plain floats: what `Poses.edge_midpoint_direction` of both ends computes with 2-vectors
+    (midpoint (s + e) / 2, direction atan2 of e − s, then np.hypot of the midpoints' offset),
+    operation by operation on the same doubles, so the same numbers to the last bit."""
+    ax, ay, da = _edge_mid_dir(poses, c.module_a, c.edge_a)
+    bx, by, db = _edge_mid_dir(poses, c.module_b, c.edge_b)
     dang = (da - db - math.pi + math.pi) % (2 * math.pi) - math.pi
-    return LoopResidual(c, float(np.hypot(*(ma - mb))), abs(math.degrees(dang)))
+    return LoopResidual(c, float(np.hypot(ax - bx, ay - by)), abs(math.degrees(dang)))
+
+
+def _edge_mid_dir(poses: Poses, module: int, physical_edge: int) -> tuple[float, float, float]:
+    """Midpoint (x, y) [mm] and direction [rad] of a module's physical edge, plain floats."""
+    n = poses.tree.index_of(module)
+    k = (check_edge(physical_edge) - poses.e0_edge[module]) % NUM_EDGES
+    v = poses.vertex_array[n]
+    sx, sy = v[k].tolist()
+    ex, ey = v[(k + 1) % NUM_EDGES].tolist()
+    return (sx + ex) / 2.0, (sy + ey) / 2.0, math.atan2(ey - sy, ex - sx)

@@ -59,6 +59,8 @@ def test_few_edge_contacts_equal_the_numpy_comparison(monkeypatch: pytest.Monkey
             general = contacts.coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)
             monkeypatch.undo()
             assert few == general
+            # find_contacts lists a few free edges in plain Python (no FreeEdges arrays)
+            assert contacts.find_contacts(config, poses, tol_mm, tol_deg) == general
             found += len(few)
     assert found >= 20  # contacts were found, not only their absence
 
@@ -183,3 +185,94 @@ def test_overlapping_pairs_of_a_few_modules_equal_the_per_pair_depths() -> None:
         assert got == filtered
         hits += bool(got)
     assert 10 <= hits <= 140, hits
+
+
+def test_connection_residual_in_plain_floats_is_the_2_vector_formula() -> None:
+    """connection_residual (the dry run's alignment and separation checks, the loop residuals)
+    in plain floats gives, bit for bit, what edge_midpoint_direction's 2-vectors give, for
+    every free edge pair at random θ."""
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_kinematics.tree import connection_residual
+    checked = 0
+    for rng, config in _fleets(48, 25, (2, 7)):
+        tree = KinematicTree.build(config)
+        poses = tree.forward({m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules})
+        edges = [(m, e) for m in config.modules for e in range(4)]
+        for (a, ea), (b, eb) in rng.sample([(x, y) for x in edges for y in edges if x[0] < y[0]], 6):
+            c = Connection(a, ea, b, eb)
+            ma, da = poses.edge_midpoint_direction(a, ea)
+            mb, db = poses.edge_midpoint_direction(b, eb)
+            dang = (da - db - math.pi + math.pi) % (2 * math.pi) - math.pi
+            got = connection_residual(poses, c)
+            assert got.position_mm == float(np.hypot(*(ma - mb)))
+            assert got.angle_deg == abs(math.degrees(dang))
+            checked += 1
+    assert checked >= 100
+
+
+def test_base_to_lattice_floats_are_the_matrix_entries() -> None:
+    """cells_from_poses reads the base-to-lattice transform as four floats: exactly the entries
+    of base_to_lattice's 3x3 matrix, for every root cell side and orientation."""
+    checked = 0
+    for rng, config in _fleets(49, 40, (1, 5)):
+        for root_edge in range(4):
+            c = config.with_root(config.root, root_edge)
+            b = lattice.base_to_lattice(c)
+            assert lattice._base_to_lattice_floats(c) == (b[0, 0], b[1, 0], b[0, 2], b[1, 2])
+            checked += 1
+    assert checked == 160
+
+
+def _compose_unfolded(tree: KinematicTree, sigma: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The pointer-jumping FK as written before its constants were folded (c1·(a·w), −dir,
+    the root's frame assigned)."""
+    from rhomorph_kinematics.constants import A_MM
+    w = np.exp(1j * sigma)
+    wp = w[..., tree._parent_idx]
+    z = tree._c0 + tree._c1 * (A_MM * wp)
+    u = -tree._dir * np.where(tree._k_odd, wp, 1.0)
+    u[..., tree._is_root] = 1.0
+    z[..., tree._is_root] = 0.0
+    for anc in tree._jumps:
+        ua = u[..., anc]
+        z = z[..., anc] + ua * z
+        u = ua * u
+    return u, z
+
+
+def test_folded_fk_constants_give_the_same_frames_bit_for_bit() -> None:
+    """_compose_w with c1·a and −dir (root 1) folded into constants: the frames of the
+    unfolded formula, bit for bit, one θ row and batches, chains deep enough for several
+    pointer jumps."""
+    for rng, config in _fleets(50, 40, (1, 12)):
+        tree = KinematicTree.build(config)
+        rows = np.array([[rng.uniform(THETA_MIN, THETA_MAX) for _ in tree.order] for _ in range(7)])
+        sigma = np.where(tree._odd_e0, np.pi - rows, rows)
+        for s in (sigma[0], sigma):
+            u, z, _ = tree._compose_w(s)
+            u0, z0 = _compose_unfolded(tree, s)
+            assert u.tobytes() == u0.tobytes() and z.tobytes() == z0.tobytes()
+
+
+def test_with_cells_equals_the_fully_checked_configuration() -> None:
+    """Configuration.with_cells (the dry run's cells from FK after a step) checks only the
+    cells and orientations: the result equals the configuration built and checked from
+    scratch (same modules in the same order, θ, connections, name, base frame, hash), and a
+    cell that is not two ints or an orientation outside 0..3 is refused."""
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    from rhomorph_kinematics.errors import ConfigurationFileError
+    for rng, config in _fleets(51, 30, (1, 9)):
+        config = config.with_thetas({m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules})
+        cells = {m: ((rng.randint(-9, 9), rng.randint(-9, 9)), rng.randrange(4)) for m in config.modules}
+        fast = config.with_cells(cells)
+        mods = {m: ModuleSpec(m, s.theta, cells[m][0], cells[m][1]) for m, s in config.modules.items()}
+        full = Configuration(mods, config.connections, config.root, config.root_edge,
+                             name=config.name, base_frame=config.base_frame)
+        assert fast == full and hash(fast) == hash(full)
+        assert list(fast.modules) == list(full.modules)
+        assert (fast.name, fast.base_frame) == (full.name, full.base_frame)
+        assert all(fast.modules[m].__dict__ == full.modules[m].__dict__ for m in config.modules)
+        m = rng.choice(sorted(config.modules))
+        for bad in (((1.0, 2), 0), ((1, 2), 4), ((1, True), 0)):
+            with pytest.raises(ConfigurationFileError):
+                config.with_cells({**cells, m: bad})

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from rhomorph_kinematics import collision, contacts, ik, lattice, mechanics
 from rhomorph_kinematics import errors as kerr
-from rhomorph_kinematics.configuration import Configuration, Connection, ModuleSpec
+from rhomorph_kinematics.configuration import Configuration, Connection
 from rhomorph_kinematics.constants import THETA_LATTICE, THETA_MAX, THETA_MIN
 from rhomorph_kinematics.tree import KinematicTree, connection_residual
 
@@ -459,10 +459,7 @@ class Planner:
             cells = lattice.cells_from_poses(config, poses)
         except kerr.KinematicsError:
             return config
-        mods = {m: ModuleSpec(m, spec.theta, cells[m][0], cells[m][1])
-                for m, spec in config.modules.items()}
-        return Configuration(mods, config.connections, config.root, config.root_edge,
-                             name=config.name, base_frame=config.base_frame)
+        return config.with_cells(cells)
 
 
 def loop_openings(tree: KinematicTree, theta: npt.NDArray[np.float64],
