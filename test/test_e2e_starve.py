@@ -31,7 +31,7 @@ from test_e2e_support import CONFIG_DIR, Probe, start_hardware, start_planner
 
 MU = CONFIG_DIR / "mu_seven.yaml"
 B_START = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (5, 0, 6, 2), (6, 1, 7, 3)}
-PAUSE_S = 0.3
+PAUSE_S = 0.3  # the found fault's; 0.15 s tore it once in two
 STEP2_M6_DEG = 135.0  # M6's target in step 2's morph (90° -> 135°); step 1 sends 120° and 90°
 # the simulator tears a latched loop whose edges are pulled more than 15 mm apart
 # (World.tear_tol_mm); a quiet machine stays near 3-4 mm
@@ -116,12 +116,13 @@ class _World:
 
 
 @pytest.mark.slow
-def test_a_planner_starved_for_0_3_s_as_step_2s_loop_starts_to_morph_tears_nothing(
-        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path) -> None:
+@pytest.mark.parametrize("pause_s", [PAUSE_S])
+def test_a_planner_starved_as_step_2s_loop_starts_to_morph_tears_nothing(
+        processes: ProcessGroup, ros_node: RosTestNode, tmp_path: Path, pause_s: float) -> None:
     start_hardware(processes, MU, tmp_path)
     start_planner(processes, MU, tmp_path / "state.yaml")
     world = _World(ros_node)
-    starver = _Starver(ros_node, processes.popen("planner").pid, PAUSE_S)
+    starver = _Starver(ros_node, processes.popen("planner").pid, pause_s)
     try:
         probe = Probe(ros_node, range(1, 8))
         probe.wait_server()
@@ -138,6 +139,7 @@ def test_a_planner_starved_for_0_3_s_as_step_2s_loop_starts_to_morph_tears_nothi
     seen = world.updates
     wait_for(lambda: world.updates >= seen + 2, 10.0, what="the fake hardware's status")
     residual = world.max_residual_mm
+    print(f"planner stopped {pause_s:.1f} s: largest loop residual {residual} mm")
     assert result.success, (result.error_msg, residual, probe.latch_history)
     # no latch opened but the two the plan released: the loop M3-M4-M7-M5 held
     assert probe.latches_lost() == {(5, 0, 6, 2), (6, 1, 7, 3)}, (residual, probe.latch_history)

@@ -25,7 +25,7 @@ from .errors import ErrorCode, ExecutionError
 from .fleet_io import (ExecutionResult, ExecutionSettings, Feedback, FleetIO, LatchConfirmation, LatchTopic, Magnet,
                        Phase, ThetaReading)
 from .measure import compare_reported, measure_configuration
-from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
+from .timing import loop_modules, loop_speeds, morph_schedule, slack_taken_up, slack_to_take_up_mm
 
 
 # weights of the phases in the progress bar (sum 1)
@@ -175,48 +175,94 @@ class Executor:
     # ---------------------------------------------------------------- phases
     def _morph(self, step: StepPlan, total: int, phase: Phase, targets: Mapping[int, float],
                speed: float) -> None:
-        s = self.settings
         i = step.index
         if not targets:
             return
         self._check_cancel(i, phase)  # a cancel that came in between phases: nothing starts
-        start = {m: self._read(i, m).theta for m in targets}
-        slack = slack_to_take_up_mm(self.wind_dir, start, targets, s.slack_mm_of(targets))
         # the latched loops while it moves: after a release, the released connection is open
         latched = step.released if phase == Phase.MORPH_BACK else self._current
-        plan = lockstep_schedule(start, targets, speed, slack, loop_modules(latched))
-        speeds, duration = plan.speeds, plan.duration
+        self._drive(i, phase, [targets], loop_modules(latched), speed, lambda m: (f"step {i + 1}", i),
+                    lambda t, frac, measured: self._fb(step, total, phase, t, frac, measured))
+        self._moving = set()
+
+    def _drive(self, index: int, phase: Phase, groups: Sequence[Mapping[int, float]],
+               loops: set[int], speed: float, where: Callable[[int], tuple[str, int]],
+               feedback: Callable[[Mapping[int, float], float, Mapping[int, float] | None], Feedback]
+               ) -> None:
+        """Drive every group's targets (each group on its own synchronised schedule,
+        timing.morph_schedule) until every module is within theta_tol, or raise.
+
+        A group's latched-loop modules get their take-up commands first and their targets
+        only when telemetry shows every take-up done (timing.slack_taken_up), all of them in
+        one go (the loops of every group together): no PC-timed delay between the members of
+        a loop, so a planner starved of the CPU only delays the loop as a whole. `where(m)`:
+        the text and step index that name module m in an error; `index`: the step of cancels.
+        """
+        s = self.settings
+        targets = {m: th for t in groups for m, th in t.items()}
+        start = {m: self._read(where(m)[1], m).theta for m in targets}
+        speeds: dict[int, float] = {}
+        take_up: dict[int, float] = {}
+        gated: list[tuple[dict[int, float], float]] = []  # per group: the loop's targets that wait, its time
+        duration = 0.0
+        for t in groups:
+            if not t:
+                continue
+            g_start = {m: start[m] for m in t}
+            slack = slack_to_take_up_mm(self.wind_dir, g_start, t, s.slack_mm_of(t))
+            sched = morph_schedule(g_start, t, speed, slack, loops)
+            speeds.update(sched.speeds)
+            take_up.update(sched.take_up)
+            # a module whose whole move is its take-up is not commanded again
+            gated.append(({m: t[m] for m, th in sched.take_up.items() if th != t[m]}, sched.loop_duration))
+            duration = max(duration, sched.duration)
         for m in targets:
             self.wind_dir[m] = 1 if targets[m] > start[m] else -1
-        self._moving = set(targets)
-        pending = sorted((plan.delays[m], m) for m in targets)
+        self._moving |= set(targets)
         t0 = self.io.now()
+        self._commanded = True
+        for m in sorted(take_up):
+            self.io.send_servo(m, take_up[m], speed)
+        for m in sorted(speeds):
+            self.io.send_servo(m, targets[m], speeds[m])
+        waiting = bool(take_up)  # the loop's targets wait for the take-up
         deadline = t0 + duration * s.deadline_factor + s.deadline_margin_s
         while True:
-            while pending and self.io.now() - t0 >= pending[0][0]:
-                m = pending.pop(0)[1]
-                self._commanded = True
-                self.io.send_servo(m, targets[m], speeds[m])
-            measured = {m: self._read(i, m).theta for m in targets}
-            if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
+            measured = {m: self._read(where(m)[1], m).theta for m in targets}
+            if waiting and all(slack_taken_up(start[m], measured[m], th, s.theta_tol)
+                               for m, th in take_up.items()):
+                waiting = False
+                for g, g_time in gated:
+                    if not g:
+                        continue
+                    g_speeds, g_duration = loop_speeds({m: measured[m] for m in g}, g, speed, g_time)
+                    for m in sorted(g):
+                        self.io.send_servo(m, g[m], g_speeds[m])
+                    deadline = max(deadline, self.io.now() + g_duration * s.deadline_factor
+                                   + s.deadline_margin_s)
+            if not waiting and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
                 break
-            self._check_cancel(i, phase)
-            self._check_alive(i, sorted(targets))
+            self._check_cancel(index, phase)
+            for t in groups:
+                if t:
+                    self._check_alive(where(next(iter(t)))[1], sorted(t))
             if self.io.now() > deadline:
                 late = [m for m in sorted(targets) if abs(measured[m] - targets[m]) > s.theta_tol]
-                raise ExecutionError(
-                    f"step {i + 1}: {phase.name.lower()}: " + ", ".join(
-                        f"M{m} at {math.degrees(measured[m]):.1f}° (target "
-                        f"{math.degrees(targets[m]):.1f}°)" for m in late)
-                    + f" after {self.io.now() - t0:.1f} s", i, ErrorCode.TIMEOUT)
+                text, idx = where(late[0] if late else min(targets))
+                what = ", ".join(f"M{m} at {math.degrees(measured[m]):.1f}° (target "
+                                 f"{math.degrees(targets[m]):.1f}°)" for m in late)
+                if waiting:
+                    what += "; cable slack take-up not confirmed for " + ", ".join(
+                        f"M{m}" for m in sorted(take_up)
+                        if not slack_taken_up(start[m], measured[m], take_up[m], s.theta_tol))
+                raise ExecutionError(f"{text}: {phase.name.lower()}: {what} after "
+                                     f"{self.io.now() - t0:.1f} s", idx, ErrorCode.TIMEOUT)
             frac = min(1.0, (self.io.now() - t0) / duration) if duration > 0 else 1.0
-            self._emit(self._fb(step, total, phase, targets, frac, measured))
-            wait = s.poll_s if not pending else max(0.0, min(s.poll_s, t0 + pending[0][0] - self.io.now()))
-            self.io.wait_update(wait)
-        self._moving = set()
+            self._emit(feedback(targets, frac, measured))
+            self.io.wait_update(s.poll_s)
         self._current = self._current.with_thetas(self._measured_thetas())
-        self._emit(self._fb(step, total, phase, targets, 1.0,
-                            {m: self._read(i, m).theta for m in targets}), force=True)
+        self._emit(feedback(targets, 1.0, {m: self._read(where(m)[1], m).theta for m in targets}),
+                   force=True)
 
     def _wait_latch(self, index: int, c: Connection, present: bool, what: str) -> None:
         """Wait for the latch confirmation to show `c` latched (present) or gone."""

@@ -24,7 +24,7 @@ from .algorithm import describe, edge_alignment
 from .errors import ErrorCode, ExecutionError
 from .executor import _BEFORE, _W, Executor, _keep_cells
 from .fleet_io import ExecutionResult, Feedback, Magnet, Phase
-from .timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
+from .timing import loop_modules
 from .rounds import RoundPlan, RoundsPlan
 
 
@@ -190,60 +190,20 @@ class RoundExecutor(Executor):
 
     def _morph_groups(self, rnd: RoundPlan, total: int, phase: Phase, latched: Configuration,
                       speed: float, targets_by_step: Mapping[int, Mapping[int, float]]) -> None:
-        """Every group's morph at once: each group on its own synchronised (lockstep) schedule,
-        one deadline for the longest; a group's phase is reported until all have arrived."""
-        s = self.settings
+        """Every group's morph at once: each group on its own synchronised schedule, the
+        latched loops of every group started together once their slack take-up is confirmed
+        (Executor._drive), one deadline for the longest; a group's phase is reported until all
+        have arrived."""
         first = rnd.groups[0].index
         self._check_cancel(first, phase)
         self._set_phase(rnd, phase, total)
-        loops = loop_modules(latched)
         owner = {m: i for i, t in targets_by_step.items() for m in t}
-        targets = {m: th for t in targets_by_step.values() for m, th in t.items()}
-        if not targets:
+        if not owner:
             return
-        start = {m: self._read(first, m).theta for m in targets}
-        pending: list[tuple[float, int]] = []
-        speeds: dict[int, float] = {}
-        longest = 0.0
-        for t in targets_by_step.values():
-            if not t:
-                continue
-            g_start = {m: start[m] for m in t}
-            slack = slack_to_take_up_mm(self.wind_dir, g_start, t, s.slack_mm_of(t))
-            sched = lockstep_schedule(g_start, t, speed, slack, loops)
-            speeds.update(sched.speeds)
-            pending.extend((sched.delays[m], m) for m in t)
-            longest = max(longest, sched.duration)
-        for m in targets:
-            self.wind_dir[m] = 1 if targets[m] > start[m] else -1
-        pending.sort()
-        t0 = self.io.now()
-        deadline = t0 + longest * s.deadline_factor + s.deadline_margin_s
-        while True:
-            while pending and self.io.now() - t0 >= pending[0][0]:
-                m = pending.pop(0)[1]
-                self._commanded = True
-                self.io.send_servo(m, targets[m], speeds[m])
-            measured = {m: self._read(first, m).theta for m in targets}
-            if not pending and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
-                break
-            self._check_cancel(first, phase)
-            for i in targets_by_step:
-                self._check_alive(i, sorted(targets_by_step[i]))
-            if self.io.now() > deadline:
-                late = [m for m in sorted(targets) if abs(measured[m] - targets[m]) > s.theta_tol]
-                raise ExecutionError(
-                    f"{self._where(rnd)}, step {owner[late[0]] + 1}: {phase.name.lower()}: "
-                    + ", ".join(f"M{m} at {math.degrees(measured[m]):.1f}° (target "
-                                f"{math.degrees(targets[m]):.1f}°)" for m in late)
-                    + f" after {self.io.now() - t0:.1f} s", owner[late[0]], ErrorCode.TIMEOUT)
-            frac = min(1.0, (self.io.now() - t0) / longest) if longest > 0 else 1.0
-            self._emit(self._round_fb(rnd, total, phase, targets, frac, measured))
-            wait = s.poll_s if not pending else max(0.0, min(s.poll_s, t0 + pending[0][0] - self.io.now()))
-            self.io.wait_update(wait)
-        self._current = self._current.with_thetas(self._measured_thetas())
-        self._emit(self._round_fb(rnd, total, phase, targets, 1.0,
-                                  {m: self._read(first, m).theta for m in targets}), force=True)
+        where = self._where(rnd)
+        self._drive(first, phase, list(targets_by_step.values()), loop_modules(latched), speed,
+                    lambda m: (f"{where}, step {owner[m] + 1}", owner[m]),
+                    lambda t, frac, measured: self._round_fb(rnd, total, phase, t, frac, measured))
 
     # ---------------------------------------------------------------- feedback
     @staticmethod

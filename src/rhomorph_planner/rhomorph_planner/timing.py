@@ -80,53 +80,89 @@ def loop_modules(config: Configuration) -> set[int]:
             for m in (c.module_a, c.module_b)}
 
 
+TAKE_UP_STEP_RAD = math.radians(0.5)  # a loop module's first command: this far toward its target
+
+
 @dataclass(frozen=True)
 class MorphSchedule:
-    """When to command each module [s after the first command], at which θ speed limit
-    [rad/s, at its start θ], and the morph's duration [s]."""
+    """How a morph is commanded (see `morph_schedule`).
+
+    `speeds`: the θ speed limit [rad/s, at the start θ] of every module commanded its target
+    at the start. `take_up`: the θ [rad] each gated loop module is commanded to at the start,
+    at `max_speed`, a small step toward its target; `targets` of these wait until
+    `slack_taken_up` holds for every one of them, then go out together at `loop_speeds`.
+    `duration`: the expected morph [s], the take-up at the speed limit included;
+    `loop_duration`: the time [s] the loop's motion is given after the take-up (the rest of
+    `duration`).
+    """
 
     speeds: dict[int, float]
-    delays: dict[int, float]
+    take_up: dict[int, float]
     duration: float
+    loop_duration: float = 0.0
 
 
-def lockstep_schedule(start: Mapping[int, float], targets: Mapping[int, float], max_speed: float,
-                      slack_mm: Mapping[int, float], lockstep: set[int],
-                      ratio_cap: float = 1.0, min_travel_mm: float = 1.0) -> MorphSchedule:
-    """synchronised_speeds, plus lockstep for the modules of a closed loop.
+def morph_schedule(start: Mapping[int, float], targets: Mapping[int, float], max_speed: float,
+                   slack_mm: Mapping[int, float], lockstep: set[int],
+                   take_up_step: float = TAKE_UP_STEP_RAD) -> MorphSchedule:
+    """synchronised_speeds, with a latched loop's modules started on telemetry, not a clock.
 
-    The modules of a latched loop must move together all the way, not only arrive at
-    once: the dry run proved the cable path (every cable winding linearly, at one common
-    fraction), and a loop whose modules leave that path is pulled apart. A module that
-    reverses first takes up its cable slack while θ stands still; when every module starts
-    at once, the others move θ during that time and the loop opens (15.7 mm in the μ → F
-    demonstration's step 2; the simulator tore the latch). So the loop's modules get one common θ-motion interval [t_s, D] ending with the
-    phase: module m winds its θ travel T_m over τ = D − t_s and is commanded S_m / v_m before
-    t_s (S_m its slack, v_m = T_m / τ), the one with the largest S/T first, at once. With
-    r = max S/T, t_s = r τ, and D grows only if the loop's fastest module would otherwise
-    exceed the speed limit. A module with S/T above `ratio_cap` (a short move after a
-    reversal) would make the loop crawl; it keeps the plain synchronised schedule.
+    The modules of a latched loop must move together all the way, not only arrive at once:
+    the dry run proved the cable path (every cable winding linearly, at one common fraction),
+    and a loop whose modules leave that path is pulled apart. A module that reverses takes up
+    its cable slack first while θ stands still; when every module started at once, the others
+    moved θ during that time and the loop opened (15.7 mm in the μ → F demonstration's step 2;
+    the simulator tore the latch). Until 2026-12-17 the planner then staggered the loop's
+    commands by the slack each saves (0.128 s and 0.151 s in that step), timed by the PC's
+    clock: a planner paused 0.3 s between them (SIGSTOP; a GC pause or a loaded 2-core
+    machine does the same) let the first ones move alone and tore the loop (18-21 mm).
+
+    Now every moving module of a loop (`lockstep`, at least two of them) is first commanded
+    only `take_up_step` toward its target: its driver takes up whatever slack it has (the
+    driver's own record of the last direction, as in every target), θ moves that step and no
+    more. The loop's targets are sent together once telemetry shows every such θ moved
+    (`slack_taken_up`), from taut cables, at `loop_speeds`: a starved planner only delays the
+    whole loop, and no loop module moves far alone. Modules outside the loop keep the plain
+    synchronised schedule, commanded at the start, slowed to arrive with the loop when it
+    sets the pace.
     """
     speeds, duration = synchronised_speeds(start, targets, max_speed, slack_mm)
-    delays = {m: 0.0 for m in targets}
-    travel = _cable_travel_mm(start, targets)
-    ratio = {m: slack_mm.get(m, 0.0) / travel[m] for m in targets if travel[m] > min_travel_mm}
-    group = [m for m in targets if m in lockstep and m in ratio and ratio[m] <= ratio_cap]
+    group = [m for m in targets if m in lockstep and abs(targets[m] - start[m]) > 1e-6]
     if len(group) < 2 or duration <= 0.0:
-        return MorphSchedule(speeds, delays, duration)
-    r = max(ratio[m] for m in group)
+        return MorphSchedule(speeds, {}, duration)
+    take_up = {m: start[m] + math.copysign(min(take_up_step, abs(targets[m] - start[m])),
+                                           targets[m] - start[m]) for m in group}
     v_max = _cable_speed_mm_s(max_speed)
-    need = max(travel[m] for m in group) / v_max * (1.0 + r)
+    travel = _cable_travel_mm(start, targets)
+    take_up_s = max(slack_mm.get(m, 0.0) for m in group) / v_max
+    need = take_up_s + max(travel[m] for m in group) / v_max
+    others = {m: v for m, v in speeds.items() if m not in take_up}
     if need > duration:  # the loop sets the pace: every other module slows to arrive with it
-        for m in targets:
-            if m not in group:
-                speeds[m] *= duration / need
+        others = {m: v * duration / need for m, v in others.items()}
         duration = need
-    tau = duration / (1.0 + r)
-    for m in group:
-        speeds[m] = _theta_speed(travel[m] / tau, start[m])
-        delays[m] = tau * (r - ratio[m])
-    return MorphSchedule(speeds, delays, duration)
+    return MorphSchedule(others, take_up, duration, duration - take_up_s)
+
+
+def slack_taken_up(start: float, measured: float, take_up: float, theta_tol: float) -> bool:
+    """Whether a loop module's take-up command shows a taut cable: θ [rad] moved half its step
+    from `start` toward `take_up` (θ follows the servo only once the slack is taken up). A
+    step under half of `theta_tol` (the module's whole move is that small) is not told from
+    encoder noise: it counts as taken up at once."""
+    step = take_up - start
+    return abs(step) < 0.5 * theta_tol or math.copysign(1.0, step) * (measured - start) >= 0.5 * abs(step)
+
+
+def loop_speeds(start: Mapping[int, float], targets: Mapping[int, float], max_speed: float,
+                duration: float = 0.0) -> tuple[dict[int, float], float]:
+    """The loop's speeds once its slack is taken up: synchronised from the measured θ, with no
+    slack left, so every cable winds at one common fraction from one instant (the proven
+    path), over `duration` [s] (MorphSchedule.loop_duration: the loop ends with the phase, no
+    faster than it must) or the speed limit's shorter time; and that duration."""
+    speeds, fastest = synchronised_speeds(start, targets, max_speed)
+    if duration <= fastest or fastest <= 0.0:
+        return speeds, fastest
+    travel = _cable_travel_mm(start, targets)
+    return {m: _theta_speed(travel[m] / duration, start[m]) for m in targets}, duration
 
 
 def physical_minimum_s(plan: Plan, max_speed: float, magnet_switch_s: float) -> float:

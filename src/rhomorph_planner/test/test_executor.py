@@ -294,51 +294,158 @@ def test_loop_modules_are_the_ends_of_connections_on_a_cycle() -> None:
     assert loop_modules(plan.steps[1].before) == {3, 4, 5, 7}  # step 1 closed M3-M4-M7-M5
 
 
-def test_lockstep_moves_a_loop_through_theta_together() -> None:
-    """μ → F step 2: the loop's modules move θ over one common interval ending with the phase;
-    M6 (not on the loop) keeps the plain synchronised schedule; the phase is not longer."""
-    from rhomorph_kinematics.mechanics import cable_length_mm
-
-    from rhomorph_planner.timing import lockstep_schedule, loop_modules, slack_to_take_up_mm
+def _step2() -> tuple[Any, dict[int, float], dict[int, float], dict[int, float]]:
+    """μ → F step 2: the step, its start θ, its targets, and the slack each module takes up
+    (M5, M6, M7 wound the other way in step 1's morph back; M3 and M4 never moved)."""
+    from rhomorph_planner.timing import slack_to_take_up_mm
 
     config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
     step = Planner().plan(config, pairs).steps[1]
     targets = dict(step.morph_targets)
     start = {m: step.before.thetas()[m] for m in targets}
-    # what step 1 left: M5, M6, M7 wound the other way in its morph back, M3 and M4 never moved
     last = {m: (1 if start[m] > targets[m] else -1) for m in (5, 6, 7)}
-    slack = slack_to_take_up_mm(last, start, targets, 23.0)
+    return step, start, targets, slack_to_take_up_mm(last, start, targets, 23.0)
+
+
+def test_a_loop_gets_take_up_steps_first_and_the_modules_outside_it_their_targets() -> None:
+    """μ → F step 2: every moving module of the loop M3-M4-M7-M5 is first commanded a 0.5°
+    step toward its target (no delay between them); M6, outside the loop, keeps the plain
+    synchronised schedule; the expected duration covers the take-up and the loop's travel."""
+    from rhomorph_planner.timing import TAKE_UP_STEP_RAD, loop_modules, morph_schedule
+
+    step, start, targets, slack = _step2()
     assert slack[5] == slack[7] == 23.0 and slack[3] == slack[4] == 11.5
-    loop = loop_modules(step.before)
-    sched = lockstep_schedule(start, targets, 0.5, slack, loop)
+    sched = morph_schedule(start, targets, 0.5, slack, loop_modules(step.before))
+    assert sorted(sched.take_up) == [3, 4, 5, 7]
+    for m, th in sched.take_up.items():
+        assert th - start[m] == pytest.approx(math.copysign(TAKE_UP_STEP_RAD, targets[m] - start[m]))
+    assert sorted(sched.speeds) == [6]
     plain, plain_duration = synchronised_speeds(start, targets, 0.5, slack)
-    assert sched.duration == pytest.approx(plain_duration)
-    begin, end = {}, {}
-    for m in targets:
-        cable_speed = sched.speeds[m] * 280.0 * math.sin(start[m] / 2.0)
-        travel = abs(cable_length_mm(targets[m]) - cable_length_mm(start[m]))
-        begin[m] = sched.delays[m] + slack[m] / cable_speed  # θ starts to move: slack taken up
-        end[m] = begin[m] + travel / cable_speed
-        assert end[m] == pytest.approx(sched.duration)
-    group = sorted(loop & set(targets))
-    assert group == [3, 4, 5, 7]
-    assert max(begin[m] for m in group) - min(begin[m] for m in group) < 1e-9
-    assert min(sched.delays[m] for m in group) == 0.0 < max(sched.delays[m] for m in group)
-    assert sched.delays[6] == 0.0 and sched.speeds[6] == pytest.approx(plain[6])
-    # the plain schedule starts them together: the loop's θ motions begin 0.1 s and more apart
-    plain_begin = {m: slack[m] / (plain[m] * 280.0 * math.sin(start[m] / 2.0)) for m in group}
-    assert max(plain_begin.values()) - min(plain_begin.values()) > 0.1
+    assert sched.speeds[6] == pytest.approx(plain[6])
+    assert sched.duration == pytest.approx(plain_duration)  # M6's 45° with its slack is the longest
+    # without a loop (or with one module of it moving) nothing waits
+    assert morph_schedule(start, targets, 0.5, slack, set()).take_up == {}
+    assert morph_schedule(start, targets, 0.5, slack, {5, 1, 2}).take_up == {}
 
 
-def test_lockstep_leaves_a_short_move_after_a_reversal_alone() -> None:
-    """A loop module whose slack exceeds ratio_cap × its travel would make the loop crawl."""
-    from rhomorph_planner.timing import lockstep_schedule
+def test_a_loop_module_whose_whole_move_is_smaller_than_the_step_takes_it_up_at_once() -> None:
+    from rhomorph_planner.timing import morph_schedule, slack_taken_up
 
     start = {1: math.radians(90), 2: math.radians(90)}
-    targets = {1: math.radians(110), 2: math.radians(92)}  # M2: ~3.5 mm of travel, 23 mm slack
-    sched = lockstep_schedule(start, targets, 0.5, {1: 0.0, 2: 23.0}, {1, 2})
-    plain, duration = synchronised_speeds(start, targets, 0.5, {1: 0.0, 2: 23.0})
-    assert sched.delays == {1: 0.0, 2: 0.0} and sched.speeds == plain and sched.duration == duration
+    targets = {1: math.radians(110), 2: math.radians(90.2)}  # M2: 0.2°, under half theta_tol
+    sched = morph_schedule(start, targets, 0.5, {1: 0.0, 2: 23.0}, {1, 2})
+    assert sched.take_up[2] == targets[2] and sched.take_up[1] == pytest.approx(math.radians(90.5))
+    tol = math.radians(0.5)
+    # θ half the step on: the cable is taut; at the start or backwards: not yet
+    assert slack_taken_up(start[1], math.radians(90.3), sched.take_up[1], tol)
+    assert not slack_taken_up(start[1], math.radians(90.2), sched.take_up[1], tol)  # noise, not taut
+    assert not slack_taken_up(start[1], math.radians(90.0), sched.take_up[1], tol)
+    assert not slack_taken_up(start[1], math.radians(89.0), sched.take_up[1], tol)
+    assert slack_taken_up(math.radians(100), math.radians(99.7), math.radians(99.5), tol)
+    assert not slack_taken_up(math.radians(100), math.radians(100.1), math.radians(99.5), tol)
+    assert slack_taken_up(start[2], start[2], sched.take_up[2], tol)  # 0.2°: not told from noise
+
+
+class SlackFleet(SimFleet):
+    """Modules as the drivers and the fake hardware make them: the cable L(θ) winds at a
+    constant speed (the θ speed limit at the θ of the command), after a reversal the servo
+    first runs `slack_mm` of cable travel with θ still (half of it when it never moved).
+    `starve_on` (module, θ target): right after that command the planner gets no CPU for
+    `starve_s` while the modules go on (a SIGSTOP: its clock jumps). `history`: (t, θ of
+    every module) per tick."""
+
+    def __init__(self, thetas: dict[int, float], slack_mm: float, starve_on: tuple[int, float] | None = None,
+                 starve_s: float = 0.0) -> None:
+        super().__init__(thetas)
+        self.slack_mm, self.starve_on, self.starve_s = slack_mm, starve_on, starve_s
+        self.last_dir = {m: 0 for m in thetas}
+        self.slack_left = {m: 0.0 for m in thetas}
+        self.cable_speed = {m: 0.0 for m in thetas}
+        self.history: list[tuple[float, dict[int, float]]] = []
+
+    def sleep(self, seconds: float) -> None:
+        from rhomorph_kinematics.mechanics import cable_length_mm
+
+        end = self.t + max(seconds, 1e-6)
+        while self.t < end:
+            self.t += self.dt
+            for m in self.th:
+                run = self.cable_speed[m] * self.dt
+                if self.slack_left[m] > 0.0:  # the servo winds through the slack, θ stands still
+                    used = min(run, self.slack_left[m])
+                    self.slack_left[m] -= used
+                    run -= used
+                length, goal = cable_length_mm(self.th[m]), cable_length_mm(self.target[m])
+                length += max(-run, min(run, goal - length))
+                self.th[m] = 2.0 * math.acos(max(-1.0, min(1.0, length / (4.0 * 140.0))))
+                self.stamp[m] = self.t
+            self.history.append((self.t, dict(self.th)))
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        d = 1 if target_theta > self.th[module] else -1
+        if d != self.last_dir[module]:
+            self.slack_left[module] = self.slack_mm * (0.5 if self.last_dir[module] == 0 else 1.0)
+        self.last_dir[module] = d
+        self.cable_speed[module] = max_speed * 2.0 * 140.0 * math.sin(self.th[module] / 2.0)
+        super().send_servo(module, target_theta, max_speed)
+        if self.starve_on and module == self.starve_on[0] and abs(target_theta - self.starve_on[1]) < 1e-9:
+            self.starve_on = None
+            self.sleep(self.starve_s)
+
+    def send_hold(self, module: int) -> None:
+        super().send_hold(module)
+        self.slack_left[module] = 0.0
+
+
+def _loop_spread(fleet: SlackFleet, start: dict[int, float], targets: dict[int, float], loop: list[int],
+                 t_from: float) -> float:
+    """Largest difference between the loop modules' fractions of their cable travel, from t_from
+    until they arrive."""
+    from rhomorph_kinematics.mechanics import cable_length_mm
+
+    spread = 0.0
+    for t, th in fleet.history:
+        if t >= t_from:
+            frac = [(cable_length_mm(th[m]) - cable_length_mm(start[m]))
+                    / (cable_length_mm(targets[m]) - cable_length_mm(start[m])) for m in loop]
+            if min(frac) > 0.999:
+                break
+            spread = max(spread, max(frac) - min(frac))
+    return spread
+
+
+@pytest.mark.parametrize("starve_s", [0.0, 0.3, 1.0])
+def test_a_starved_planner_never_lets_a_loop_module_run_ahead(starve_s: float) -> None:
+    """The fault of test_e2e_starve, pure: μ → F on modules with slack, the planner starved
+    right after step 2's first command to M6. Before 2026-12-17 M5 and M7 were commanded at
+    once and M3, M4 0.128 / 0.151 s later by the PC's clock: starved 0.3 s, M5 and M7 ran 35 %
+    of their travel ahead (the loop tore). Now the loop modules take up their slack on a
+    0.5° step and get their targets in one go once every θ shows it: however long the planner
+    is starved, the loop's fractions of travel stay together."""
+    step, start, targets, _ = _step2()
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    plan = Planner().plan(config, pairs)
+    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_on=(6, targets[6]),
+                       starve_s=starve_s)
+    result = Executor(fleet, ExecutionSettings(max_speed=1.0)).run(plan)
+    assert result.success, result.message
+    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
+    loop = [3, 4, 5, 7]
+    # ≤ 0.5° of 22.5° before the loop starts, then synchronised from one instant (0.35 before)
+    spread = _loop_spread(fleet, start, targets, loop, t2)
+    assert spread < 0.05, spread
+    connect = min(t for t, _, _ in fleet.magnet_log if t > t2)  # step 2's morph ends
+    step2 = [(t, m, th) for t, kind, m, th in fleet.log if kind == "servo" and m in loop
+             and t2 <= t < connect]
+    take_ups = [x for x in step2 if x[2] != targets[x[1]]]
+    finals = [x for x in step2 if x[2] == targets[x[1]]]
+    assert sorted(m for _, m, _ in take_ups) == loop and {t for t, *_ in take_ups} == {t2}
+    assert sorted(m for _, m, _ in finals) == loop and len({t for t, *_ in finals}) == 1
+    # the loop's targets went out only once every θ had moved (the slack taken up)
+    t_final = finals[0][0]
+    th_then = next(th for t, th in fleet.history if t >= t_final)
+    assert all(abs(th_then[m] - start[m]) >= math.radians(0.24) for m in loop), th_then
+    assert t_final >= t2 + starve_s
 
 
 def test_cancel_after_the_release_starts_no_morph_back_and_holds_the_connector() -> None:

@@ -3,6 +3,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from pathlib import Path
+
+import pytest
+import yaml
 
 from rhomorph_kinematics.configuration import Configuration
 
@@ -157,3 +161,58 @@ def test_no_command_goes_out_before_every_driver_subscribed_to_its_commands() ->
                                                     ready_timeout_s=0.3)).run_rounds(plan)
     assert result.code == ErrorCode.NOT_READY and f"commands of M{teeth[1].g2}" in result.message
     assert _servo_log(never) == []
+
+
+def _two_mu(tmp: Path) -> tuple[Configuration, RoundsPlan]:
+    """Two μ of experiment (b), the second 4 cells above the first, joined by a stem of three
+    modules (M15-M17 on M1): μ → F on both, each step of the one in a round with the other's."""
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_planner.algorithm import Pair
+    from rhomorph_planner.persistence import load_configuration
+
+    cells = {1: (0, 2), 2: (1, 2), 3: (2, 2), 4: (3, 2), 5: (2, 1), 6: (2, 0), 7: (3, 0)}
+    cells |= {m + 7: (x, y + 4) for m, (x, y) in list(cells.items())} | {15: (0, 3), 16: (0, 4), 17: (0, 5)}
+    doc = {"fleet": {"name": "two_mu", "root": 1, "root_edge": 0},
+           "modules": [{"id": m, "cell": list(c), "orientation": 0, "theta_deg": 90} for m, c in sorted(cells.items())],
+           "connections": "lattice"}
+    path = tmp / "two_mu.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    config, _ = load_configuration(path)
+
+    def pair(k: int, c: tuple[int, int, int, int], d: tuple[int, int, int, int]) -> Pair:
+        return Pair(Connection(c[0] + k, c[1], c[2] + k, c[3]), Connection(d[0] + k, d[1], d[2] + k, d[3]))
+    step1, step2 = ((5, 1, 7, 2), (6, 1, 7, 3)), ((6, 1, 7, 3), (5, 0, 6, 2))
+    plan = plan_rounds(Planner(), config, [pair(0, *step1), pair(7, *step1), pair(0, *step2), pair(7, *step2)])
+    assert [r.step_indices for r in plan.rounds] == [(0, 1), (2, 3)]
+    return config, plan
+
+
+@pytest.mark.parametrize("starve_s", [0.0, 0.3])
+def test_a_starved_planner_never_lets_a_loop_of_a_round_run_ahead(tmp_path: Path, starve_s: float) -> None:
+    """The round executor's morphs get test_executor's fix too: round 2 moves the latched loops
+    M3-M4-M7-M5 and M10-M11-M14-M12 at once; the planner starved right after the round's first
+    command to M6. Every loop module takes up its slack first (all in the first instant), the
+    loops' targets go out together once every take-up shows, and neither loop's fractions of
+    travel spread apart."""
+    from test_executor import SlackFleet, _loop_spread
+
+    config, plan = _two_mu(tmp_path)
+    rnd = plan.rounds[1]
+    targets = {m: t for g in rnd.groups for m, t in g.morph_targets.items()}
+    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_on=(6, targets[6]), starve_s=starve_s)
+    result = RoundExecutor(fleet, ExecutionSettings(max_speed=1.0)).run_rounds(plan)
+    assert result.success, result.message
+    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
+    loops = [[3, 4, 5, 7], [10, 11, 12, 14]]
+    start = {m: th for m, th in next(th for t, th in fleet.history if t >= t2).items()}
+    for loop in loops:
+        spread = _loop_spread(fleet, {m: th for m, th in start.items()}, targets, loop, t2)
+        assert spread < 0.05, (loop, spread)
+    connect = min(t for t, _, _ in fleet.magnet_log if t > t2)
+    sent = [(t, m, th) for t, kind, m, th in fleet.log if kind == "servo" and t2 <= t < connect]
+    loop_modules = {m for loop in loops for m in loop}
+    take_ups = {(t, m) for t, m, th in sent if m in loop_modules and th != targets[m]}
+    finals = {(t, m) for t, m, th in sent if m in loop_modules and th == targets[m]}
+    assert {m for _, m in take_ups} == loop_modules and {t for t, _ in take_ups} == {t2}
+    assert {m for _, m in finals} == loop_modules and len({t for t, _ in finals}) == 1
+    assert min(t for t, _ in finals) >= t2 + starve_s
