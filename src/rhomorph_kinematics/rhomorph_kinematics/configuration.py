@@ -82,6 +82,18 @@ class Connection:
         object.__setattr__(self, "module_b", mb)
         object.__setattr__(self, "edge_b", eb)
 
+    @classmethod
+    def trusted(cls, module_a: int, edge_a: int, module_b: int, edge_b: int) -> Connection:
+        """The connection of two ends already known valid and in canonical order (module ids
+        and edges read from a checked configuration, module_a < module_b): the object the
+        constructor makes, without its checks (the move generator makes one per edge pair)."""
+        c = object.__new__(cls)
+        object.__setattr__(c, "module_a", module_a)
+        object.__setattr__(c, "edge_a", edge_a)
+        object.__setattr__(c, "module_b", module_b)
+        object.__setattr__(c, "edge_b", edge_b)
+        return c
+
     def other(self, module: int) -> int:
         """Return the module at the other end from `module`."""
         if module == self.module_a:

@@ -68,6 +68,14 @@ class _Problem:
         self.c0a, self.c1a, self.da, self.oa = _C0[ka_], _C1[ka_], _DIR[ka_], ka_ % 2 == 1
         self.c0b, self.c1b, self.db, self.ob = _C0[kb_], _C1[kb_], _DIR[kb_], kb_ % 2 == 1
         self.odd = tree._odd_e0
+        # both ends of every constraint in one array (errors_at: one pass instead of two), the
+        # same numbers: c1·a·w is (c1·a)·w as written, u·dir·(w or 1) in that order
+        self._n = len(constraints)
+        self._i2 = np.concatenate([self.ia, self.ib])
+        self._c02 = np.concatenate([self.c0a, self.c0b])
+        self._c1a2 = np.concatenate([self.c1a, self.c1b]) * A_MM
+        self._d2 = np.concatenate([self.da, self.db])
+        self._o2 = np.concatenate([self.oa, self.ob])
 
     def edges(self, theta_all: npt.NDArray[np.float64]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Return (mid_a, dir_a, mid_b, dir_b) as complex numbers in the base frame; θ (N,) or (batch, N)."""
@@ -96,14 +104,13 @@ class _Problem:
 
     def errors_at(self, poses: Poses) -> tuple[float, float]:
         """errors() from an FK already computed (the poses the overlap check uses)."""
-        w = poses._w  # np.exp(1j * poses.sigma_array), made by the FK already
-        u, z = poses.u, poses.z
-        ia, ib = self.ia, self.ib
-        mid_a = z[ia] + u[ia] * (self.c0a + self.c1a * A_MM * w[ia])
-        mid_b = z[ib] + u[ib] * (self.c0b + self.c1b * A_MM * w[ib])
-        dir_a = u[ia] * self.da * np.where(self.oa, w[ia], 1.0)
-        dir_b = u[ib] * self.db * np.where(self.ob, w[ib], 1.0)
-        return float(np.max(np.abs(mid_a - mid_b))), float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b))))))
+        i2, n = self._i2, self._n
+        w = poses._w[i2]  # np.exp(1j * poses.sigma_array), made by the FK already
+        u = poses.u[i2]
+        mid = poses.z[i2] + u * (self._c02 + self._c1a2 * w)
+        dirs = u * self._d2 * np.where(self._o2, w, 1.0)
+        return (float(np.abs(mid[:n] - mid[n:]).max()),
+                float(np.degrees(np.abs(np.angle(dirs[:n] / (-dirs[n:]))).max())))
 
     def jacobian(self, theta_all: npt.NDArray[np.float64], r0: npt.NDArray[np.float64],
                  cols: npt.NDArray[np.intp]) -> npt.NDArray[np.float64]:

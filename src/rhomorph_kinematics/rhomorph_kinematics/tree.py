@@ -332,14 +332,16 @@ class KinematicTree:
             thetas = self.config.thetas()
         if isinstance(thetas, Mapping):
             try:
-                arr = np.fromiter((thetas[m] for m in self.order), dtype=float, count=len(self.order))
+                values = [thetas[m] for m in self.order]
             except KeyError as err:
                 raise UnknownModuleError(f"no θ given for module {err.args[0]}") from err
+            arr = np.fromiter(values, dtype=float, count=len(values))
         else:
             arr = np.asarray(thetas, dtype=float)
             if arr.shape != (len(self.order),):
                 raise UnknownModuleError(f"θ array has shape {arr.shape}, expected ({len(self.order)},) in BFS order")
-        if not math.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):  # the sum: one cheap call
+        # finite: a plain-float test of the few values (numpy's sum costs more than the values)
+        if not all(map(math.isfinite, arr.tolist())):
             bad = self.order[int(np.argmin(np.isfinite(arr)))]
             from .errors import ThetaOutOfRangeError
             raise ThetaOutOfRangeError(f"module {bad}: θ is not finite")

@@ -276,3 +276,44 @@ def test_with_cells_equals_the_fully_checked_configuration() -> None:
         for bad in (((1.0, 2), 0), ((1, 2), 4), ((1, True), 0)):
             with pytest.raises(ConfigurationFileError):
                 config.with_cells({**cells, m: bad})
+
+
+def test_ik_residual_at_an_fk_in_one_pass_is_the_two_sided_formula() -> None:
+    """_Problem.errors_at computes both ends of every constraint in one array: the worst
+    midpoint distance and antiparallel error of the two-sided formula, bit for bit."""
+    from rhomorph_kinematics import ik
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_kinematics.constants import A_MM
+    checked = 0
+    for rng, config in _fleets(52, 40, (2, 8)):
+        tree = KinematicTree.build(config)
+        poses = tree.forward({m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules})
+        edges = [(m, e) for m in config.modules for e in range(4)]
+        pairs = [(x, y) for x in edges for y in edges if x[0] < y[0]]
+        cons = [Connection(a, ea, b, eb) for (a, ea), (b, eb) in rng.sample(pairs, rng.randint(1, 3))]
+        p = ik._Problem(tree, cons, sorted(config.modules))
+        w = np.exp(1j * poses.sigma_array)
+        u, z, ia, ib = poses.u, poses.z, p.ia, p.ib
+        mid_a = z[ia] + u[ia] * (p.c0a + p.c1a * A_MM * w[ia])
+        mid_b = z[ib] + u[ib] * (p.c0b + p.c1b * A_MM * w[ib])
+        dir_a = u[ia] * p.da * np.where(p.oa, w[ia], 1.0)
+        dir_b = u[ib] * p.db * np.where(p.ob, w[ib], 1.0)
+        want = (float(np.max(np.abs(mid_a - mid_b))),
+                float(np.degrees(np.max(np.abs(np.angle(dir_a / (-dir_b)))))))
+        assert p.errors_at(poses) == want
+        checked += 1
+    assert checked == 40
+
+
+def test_trusted_connection_is_the_checked_one() -> None:
+    """Connection.trusted (the move generator's edge pairs, ends read from a checked
+    configuration, a < b) is the object the checking constructor makes: equal, same hash,
+    same fields, same order."""
+    from rhomorph_kinematics.configuration import Connection
+    rng = random.Random(53)
+    for _ in range(200):
+        a, b = sorted(rng.sample(range(0, 0x10000), 2))
+        ea, eb = rng.randrange(4), rng.randrange(4)
+        fast, full = Connection.trusted(a, ea, b, eb), Connection(a, ea, b, eb)
+        assert fast == full and hash(fast) == hash(full) and fast.__dict__ == full.__dict__
+        assert not fast < full and not full < fast and str(fast) == str(full)

@@ -397,7 +397,8 @@ class MoveGenerator:
             if on_lattice and not self._could_meet(config, sig, a, ea, b, eb):
                 continue
             self.stats.after_lattice_filter += 1
-            connect = Connection(a, ea, b, eb)
+            # a < b and both ends free edges of this checked configuration (`free` is sorted)
+            connect = Connection.trusted(a, ea, b, eb)
             mine: list[tuple[Pair, dict[int, tuple[Cell, int]] | None]] = []
             for link, child in bridges:
                 pair = Pair(connect, link)

@@ -489,7 +489,7 @@ class Search:
                     steps.append(step)
                     config, parents = step.after, step.parents
                 else:
-                    states.setdefault(state_key(config, parents), (config, parents))  # the goal
+                    states.setdefault(nxt_key, (config, parents))  # the goal (the last step's state)
                     plan = Plan(initial=self.config, steps=tuple(steps), initial_parents=self.parents)
                     return self._found([p for _, p in path], len(path), len(states), True,
                                        proven_plan=plan)

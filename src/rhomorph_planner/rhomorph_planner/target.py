@@ -85,8 +85,8 @@ def _rotate(cell: Cell, k: int) -> Cell:
 
 def _normalise(cells: Iterable[Cell]) -> tuple[frozenset[Cell], Cell]:
     cs = list(cells)
-    mx, my = min(c[0] for c in cs), min(c[1] for c in cs)
-    return frozenset((x - mx, y - my) for x, y in cs), (mx, my)
+    mx, my = min([c[0] for c in cs]), min([c[1] for c in cs])
+    return frozenset([(x - mx, y - my) for x, y in cs]), (mx, my)
 
 
 @dataclass(frozen=True)
