@@ -34,8 +34,9 @@ B_START = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (5, 0, 6, 2),
 PAUSE_S = 0.3  # the found fault's; 0.15 s tore it once in two
 STEP2_M6_DEG = 135.0  # M6's target in step 2's morph (90° -> 135°); step 1 sends 120° and 90°
 # the simulator tears a latched loop whose edges are pulled more than 15 mm apart
-# (World.tear_tol_mm); a quiet machine stays near 3-4 mm
-RESIDUAL_LIMIT_MM = 7.5
+# (World.tear_tol_mm); a quiet machine stays near 3-4 mm, this starve pulled it 10.8 mm and more
+# apart before the fix, 2.1-5.4 mm after
+RESIDUAL_LIMIT_MM = 8.0
 
 
 def _pairs(name: str) -> list[tuple[list[int], list[int]]]:

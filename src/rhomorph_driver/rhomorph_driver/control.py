@@ -1,7 +1,7 @@
 """θ calibration and the closed θ loop on the AS5600 reading (pure, no rclpy).
 
 Angles in rad unless a name ends in _deg; servo positions in servo counts. The actuator model
-(CableModel, slack_to_take_up) is rhomorph_kinematics.mechanics'.
+(CableModel) is rhomorph_kinematics.mechanics'; the cable slack is followed here (ThetaController.track).
 """
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import math
 from dataclasses import dataclass, field
 
 from rhomorph_kinematics.constants import DEFAULT_SLACK_COUNTS, THETA_MAX, THETA_MIN
-from rhomorph_kinematics.mechanics import CableModel, slack_to_take_up
+from rhomorph_kinematics.mechanics import CableModel
 
 from .errors import CalibrationError, CommandRejectedError
 
@@ -90,7 +90,11 @@ class ThetaController:
     reached: bool = False
     failed: str = ""
     corrections: int = 0
-    _last_dir: int = 0
+    # servo minus cable position [counts], within ±slack/2: where the servo stands in the
+    # cable slack (the backlash), followed through every servo position reported; 0 (the
+    # middle) until known
+    _backlash: float = 0.0
+    _servo_seen: int | None = None
     _dir: int = 0
     _started: float = 0.0
     _history: list[float] = field(default_factory=list)
@@ -106,6 +110,30 @@ class ThetaController:
         """A target is being tracked (reached or not)."""
         return math.isfinite(self.target)
 
+    def track(self, servo_position: int) -> None:
+        """Follow the servo through the cable slack: the cable moves only once the servo has
+        crossed the slack, so the backlash is the running sum of the servo's moves, clipped to
+        ±slack/2. Called with every servo position the module reports (idempotent for the same
+        one). Until 2026-12-17 the slack to take up came from the last commanded direction
+        alone: a target that came while a reversal was still inside the slack (the planner's
+        next phase during the driver's overshoot correction) took up a whole slack again, and
+        θ ran up to 10° past a 0.5° step."""
+        if self._servo_seen is not None:
+            half = self.config.slack_counts / 2.0
+            self._backlash = max(-half, min(half, self._backlash + servo_position - self._servo_seen))
+        self._servo_seen = servo_position
+
+    def slack_towards(self, direction: int) -> float:
+        """Servo travel [counts] before the cable moves in `direction` (+1 wind, -1 unwind):
+        0 right after a move that way, the whole slack after one the other way, half when
+        nothing is known; the rest of it when a reversal was interrupted inside the slack."""
+        return self.config.slack_counts / 2.0 - direction * self._backlash
+
+    def forget_slack(self) -> None:
+        """The module reset (its servo counts start again): the backlash is unknown."""
+        self._backlash = 0.0
+        self._servo_seen = None
+
     def start(self, target: float, theta: float, servo_position: int, now: float) -> int:
         """Begin tracking θ target [rad] from the current θ [rad] / servo counts; returns the first servo target."""
         validate_theta_target(target)
@@ -116,9 +144,9 @@ class ThetaController:
         self._started = now
         self._history.clear()
         direction = 1 if target > theta else -1
-        slack = direction * slack_to_take_up(self._last_dir, direction, self.config.slack_counts)
+        self.track(servo_position)
+        slack = direction * self.slack_towards(direction)
         self._dir = direction
-        self._last_dir = direction
         self._taut = False
         self._fit = [0.0] * 5
         self._x0 = math.nan
@@ -182,6 +210,7 @@ class ThetaController:
 
     def update(self, theta: float, servo_position: int, servo_target_echo: int, now: float) -> int | None:
         """Feed one telemetry sample (θ [rad], servo counts, module's servo target); maybe return a new target."""
+        self.track(servo_position)
         if not self.active or self.servo_command is None:
             return None
         cfg = self.config
@@ -213,9 +242,7 @@ class ThetaController:
             return None
         delta = cfg.correction_gain * error * self.model.counts_per_rad(mean_theta)
         direction = 1 if delta > 0 else -1
-        if direction != self._last_dir:
-            delta += direction * cfg.slack_counts  # take up the cable slack on the other side first
-        self._last_dir = direction
+        delta += direction * self.slack_towards(direction)  # the slack on the other side first
         self.corrections += 1
         self._history.clear()
         self.servo_command = round(self.servo_command + delta)

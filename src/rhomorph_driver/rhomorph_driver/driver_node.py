@@ -264,9 +264,11 @@ class ModuleDriver(Node):
         with self._lock:
             if self._last_seq is not None and tel.sequence < self._last_seq and self._last_seq - tel.sequence < 2 ** 31:
                 self._brownout = True
+                self.controller.forget_slack()
                 self.get_logger().warning(f"module {self.module_id}: telemetry sequence went back "
                                           f"({self._last_seq} -> {tel.sequence}): module reset")
             self._last_seq = tel.sequence
+            self.controller.track(tel.servo_position)  # the slack, also while no target is tracked
             self._tel_count += 1
             self._tel = tel
             self._theta = theta

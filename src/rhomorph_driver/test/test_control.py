@@ -144,3 +144,52 @@ def test_reaim_learns_the_real_winch_and_arrives_without_stop_and_go() -> None:
     for corrections, _, error, overshoot in per_move:
         assert corrections == 0, per_move  # never stopped to correct
         assert error <= D(0.5) and overshoot <= D(0.5), per_move
+
+
+def _drive(mod: SimModule, ctl: ThetaController, cal: Calibration, cmd: int, t: float, seconds: float,
+           seq: list[int], until_servo: float | None = None) -> tuple[float, float]:
+    """Apply servo target `cmd`, run the θ loop for `seconds` (or until the servo has run
+    `until_servo` counts); returns (t, the largest θ seen)."""
+    seq[0] += 1
+    mod.apply(p.MsgType.SERVO_TARGET, seq[0], p.ServoTarget(cmd))
+    start, peak = mod.servo, mod.theta
+    for _ in range(int(seconds / 0.02)):
+        for _ in range(5):
+            mod.step(0.004)
+        t += 0.02
+        peak = max(peak, mod.theta)
+        tel = mod.telemetry()
+        if until_servo is not None and abs(tel.servo_position - start) >= until_servo:
+            ctl.update(cal.theta(tel.raw_count), tel.servo_position, tel.servo_target, t)
+            return t, peak
+        new = ctl.update(cal.theta(tel.raw_count), tel.servo_position, tel.servo_target, t)
+        if new is not None:
+            seq[0] += 1
+            mod.apply(p.MsgType.SERVO_TARGET, seq[0], p.ServoTarget(new))
+    return t, peak
+
+
+def test_a_target_that_arrives_while_the_servo_is_inside_the_slack_takes_up_only_what_is_left() -> None:
+    """A new target while a reversing servo move is still inside the cable slack (the planner
+    moved on within its tolerance while the driver corrected an overshoot, then the next
+    phase's command came): the controller counted a whole slack again from the last direction
+    alone, and the servo wound 1200 counts too far: θ ran 10° past a 0.5° step, alone, in a
+    latched loop. It follows the servo through the slack (the backlash) instead."""
+    cal = Calibration()
+    mod = SimModule(1, D(90), cal, PhysicsParams(), random.Random(7), servo_zero=0.0)
+    ctl = ThetaController()
+    seq = [0]
+    tel = mod.telemetry()
+    t, _ = _drive(mod, ctl, cal, ctl.start(D(100), cal.theta(tel.raw_count), tel.servo_position, 0.0),
+                  0.0, 6.0, seq)
+    assert abs(mod.theta - D(100)) < D(0.5)
+    tel = mod.telemetry()
+    # a reversal (the whole slack first), interrupted 300 counts in: θ has not moved yet
+    t, _ = _drive(mod, ctl, cal, ctl.start(D(99), cal.theta(tel.raw_count), tel.servo_position, t),
+                  t, 3.0, seq, until_servo=300)
+    assert abs(mod.theta - D(100)) < D(0.5)
+    tel = mod.telemetry()
+    before = mod.theta
+    _, peak = _drive(mod, ctl, cal, ctl.start(before + D(0.5), cal.theta(tel.raw_count), tel.servo_position, t),
+                     t, 3.0, seq)
+    assert peak - before < D(1.0), math.degrees(peak - before)

@@ -98,8 +98,9 @@ def slack_to_take_up(last_dir: int, direction: int, slack: float) -> float:
     """Cable slack (unsigned, same unit as `slack`) a move in `direction` takes up first.
 
     Against the last winding direction: all of it; the same direction: none; the first move
-    (last_dir 0, the slack's side unknown): half. The drivers' θ loop and the planner's
-    morph timing both follow this rule.
+    (last_dir 0, the slack's side unknown): half. The planner's morph timing estimates with
+    it; the drivers' θ loop gives the same after a finished move and follows the servo
+    through the slack otherwise (rhomorph_driver.control.ThetaController.track).
     """
     if last_dir == 0:
         return slack / 2.0
