@@ -370,6 +370,9 @@ class SlackFleet(SimFleet):
         while self.t < end:
             self.t += self.dt
             for m in self.th:
+                self.stamp[m] = self.t
+                if m in self.stuck:
+                    continue
                 run = self.cable_speed[m] * self.dt
                 if self.slack_left[m] > 0.0:  # the servo winds through the slack, θ stands still
                     used = min(run, self.slack_left[m])
@@ -378,7 +381,6 @@ class SlackFleet(SimFleet):
                 length, goal = cable_length_mm(self.th[m]), cable_length_mm(self.target[m])
                 length += max(-run, min(run, goal - length))
                 self.th[m] = 2.0 * math.acos(max(-1.0, min(1.0, length / (4.0 * 140.0))))
-                self.stamp[m] = self.t
             self.history.append((self.t, dict(self.th)))
 
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
@@ -586,3 +588,30 @@ def test_after_an_outage_fk_only_re_reads_the_connections_from_fresh_theta() -> 
     assert fleet.releases() == []
     # θ in the result: the fresh ones
     assert result.configuration.modules[2].theta == pytest.approx(fleet.th[2])
+
+
+def test_a_loop_module_whose_take_up_never_shows_stops_the_loop_before_any_target() -> None:
+    """M4's θ never moves (a jammed cable): the loop's targets are never sent; past the
+    deadline the morph stops with TIMEOUT naming the take-up, every moving module is told to
+    hold where it is (MODE_HOLD, no target), and nothing of the loop moved beyond its step."""
+    _, _, targets, _ = _step2()
+    config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
+    plan = Planner().plan(config, pairs)
+    fleet = SlackFleet(config.thetas(), slack_mm=23.0)
+    original = fleet.send_servo
+
+    def jam_m4_in_step_2(module: int, target_theta: float, max_speed: float) -> None:
+        original(module, target_theta, max_speed)
+        if module == 6 and target_theta == targets[6]:
+            fleet.stuck.add(4)
+    fleet.send_servo = jam_m4_in_step_2  # type: ignore[method-assign]
+    result = Executor(fleet, ExecutionSettings(max_speed=1.0)).run(plan)
+    assert result.code == ErrorCode.TIMEOUT and result.steps_executed == 1, result.message
+    assert "cable slack take-up not confirmed for M4" in result.message, result.message
+    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
+    after = [(kind, m, th) for t, kind, m, th in fleet.log if t >= t2 and kind in ("servo", "hold")]
+    assert not [x for x in after if x[0] == "servo" and x[1] in (3, 4, 5, 7) and x[2] == targets[x[1]]]
+    assert {m for kind, m, _ in after if kind == "hold"} == {3, 4, 5, 6, 7}
+    at_t2 = next(th for t, th in fleet.history if t >= t2)
+    for m in (3, 5, 7):  # each moved its 0.5° step and no more
+        assert abs(fleet.th[m] - at_t2[m]) <= math.radians(0.51), (m, math.degrees(fleet.th[m] - at_t2[m]))
