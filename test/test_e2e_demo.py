@@ -37,4 +37,19 @@ def test_the_demo_runs_mu_to_f_and_leaves_its_artifacts(tmp_path: Path) -> None:
     assert {tuple(m["cell"]) for m in final["modules"]} == F_CELLS
     assert len(final["connections"]) == 7  # the 7 adjacent faces of the F, one loop
     meta = yaml.safe_load((out / "bag" / "metadata.yaml").read_text())
-    assert meta["rosbag2_bagfile_information"]["message_count"] > 1000
+    # The bag holds the run: every module's θ, the moving modules' commands, the goal's
+    # progress. (Not a message count: the telemetry rate is the simulator's, and a niced
+    # simulator on a loaded machine publishes fewer; 816 messages in one loaded run, 1574 quiet.)
+    info = meta["rosbag2_bagfile_information"]
+    counts = {t["topic_metadata"]["name"]: t["message_count"] for t in info["topics_with_message_count"]}
+    assert info["message_count"] == sum(counts.values())
+    for m in range(1, 8):
+        assert counts[f"/rhomorph/module_{m}/joint_states"] > 0, (m, counts)
+        assert counts[f"/rhomorph/module_{m}/telemetry"] > 0, (m, counts)
+    for m in (5, 6, 7):  # the step's modules: each was commanded to morph and to latch or release
+        assert counts[f"/rhomorph/module_{m}/servo_command"] >= 2, (m, counts)
+        assert counts[f"/rhomorph/module_{m}/magnet_command"] >= 1, (m, counts)
+    for m in (1, 2, 3, 4):  # the rest of the fleet stayed put
+        assert counts[f"/rhomorph/module_{m}/servo_command"] == 0, (m, counts)
+    assert counts["/rhomorph/reconfigure/_action/feedback"] > 0
+    assert counts["/rhomorph/ground_truth_latches"] > 0
