@@ -26,6 +26,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from rhomorph_common import topics
+
 SIM_SERVO_SPEED_COUNTS_S = 6750.0
 PLANNER_SPEED_RAD_S = 0.5
 GOAL_TIMEOUT_S = 170.0
@@ -102,8 +104,19 @@ def run_demo(out: Path, fleet: Path, pairs_file: Path | None, client_name: str =
             client.wait_for_server(60.0)
             client.wait_for_telemetry(sorted(config.modules), 60.0)  # the fleet is up
             sup.check_alive()
-            with Recording(bag, wait_topics=record_topics, timeout_s=60.0, overwrite=True,
+            # Every topic the run uses is subscribed by the recorder before the goal goes out,
+            # and each command topic shows that subscription in the graph (the planner's
+            # publishers send only to readers they have matched): a loaded run had recorded
+            # one of M5's two servo commands, the recorder having subscribed after the first.
+            commands = [topics.module_topic(m, t) for m in sorted(config.modules)
+                        for t in ("servo_command", "magnet_command")]
+            wait_topics = tuple(dict.fromkeys(
+                [*record_topics, *commands, topics.GROUND_TRUTH_LATCHES,
+                 *(topics.module_topic(m, t) for m in sorted(config.modules)
+                   for t in ("telemetry", "joint_states"))]))
+            with Recording(bag, wait_topics=wait_topics, timeout_s=60.0, overwrite=True,
                            log=spec.workdir / "record.log", announce=announce):
+                _wait_subscribers(client.node, commands, 2, 60.0)  # the driver and the recorder
                 sup.check_alive()
                 time.sleep(settle_s[0])
                 outcome = client.send(goal, GOAL_TIMEOUT_S, on_feedback)
@@ -118,6 +131,20 @@ def run_demo(out: Path, fleet: Path, pairs_file: Path | None, client_name: str =
                    for p in outcome.result.planned_pairs]
         plan = Planner().plan(config, planned, parents) if planned else None
     return DemoRun(plan, outcome, state, spec.workdir, bag)
+
+
+def _wait_subscribers(node: Any, names: list[str], count: int, timeout_s: float) -> None:
+    """Until every topic in `names` has `count` subscribers in `node`'s view of the graph."""
+    from .errors import ScenarioError
+
+    deadline = time.monotonic() + timeout_s
+    while True:
+        short = [t for t in names if node.count_subscribers(t) < count]
+        if not short:
+            return
+        if time.monotonic() > deadline:
+            raise ScenarioError(f"{short} have fewer than {count} subscribers after {timeout_s:g} s")
+        time.sleep(0.05)
 
 
 def main(argv: list[str] | None = None) -> int:
