@@ -27,9 +27,13 @@ class FreeEdges:
     phys: npt.NDArray[np.int64]
 
 
-def free_edges(ids: Sequence[int], e0_edge: Mapping[int, int], latched: Set[tuple[int, int]]) -> FreeEdges:
-    """The edges of the modules `ids` (row n = ids[n]) whose (module, physical edge) is not latched."""
-    rows, ks, mods, phys = [], [], [], []
+def _free_edge_lists(ids: Sequence[int], e0_edge: Mapping[int, int], latched: Set[tuple[int, int]]
+                     ) -> tuple[list[int], list[int], list[int], list[int]]:
+    """The free edges of `ids` as plain lists: (row, frame edge k, module, physical edge)."""
+    rows: list[int] = []
+    ks: list[int] = []
+    mods: list[int] = []
+    phys: list[int] = []
     for n, mid in enumerate(ids):
         e0 = e0_edge[mid]
         for k in range(NUM_EDGES):
@@ -39,6 +43,12 @@ def free_edges(ids: Sequence[int], e0_edge: Mapping[int, int], latched: Set[tupl
                 ks.append(k)
                 mods.append(mid)
                 phys.append(ph)
+    return rows, ks, mods, phys
+
+
+def free_edges(ids: Sequence[int], e0_edge: Mapping[int, int], latched: Set[tuple[int, int]]) -> FreeEdges:
+    """The edges of the modules `ids` (row n = ids[n]) whose (module, physical edge) is not latched."""
+    rows, ks, mods, phys = _free_edge_lists(ids, e0_edge, latched)
     return FreeEdges(np.array(rows, dtype=np.intp), np.array(ks, dtype=np.intp),
                      np.array(mods, dtype=np.int64), np.array(phys, dtype=np.int64))
 
@@ -118,17 +128,7 @@ def find_contacts(config: Configuration, poses: Poses, tol_mm: float = 2.0, tol_
     latched = {end for c in config.connections for end in c.ends()}
     if len(poses.ids) * NUM_EDGES - len(latched) <= _FEW:
         # a few free edges: listed and compared in plain floats (no arrays made to be read back)
-        rows, ks, mods, phys = [], [], [], []
-        e0_edge = poses.e0_edge
-        for n, mid in enumerate(poses.ids):
-            e0 = e0_edge[mid]
-            for k in range(NUM_EDGES):
-                ph = (k + e0) % NUM_EDGES
-                if (mid, ph) not in latched:
-                    rows.append(n)
-                    ks.append(k)
-                    mods.append(mid)
-                    phys.append(ph)
+        rows, ks, mods, phys = _free_edge_lists(poses.ids, poses.e0_edge, latched)
         return _coincident_lists(poses.vertex_array, rows, ks, mods, phys, tol_mm, tol_deg)
     free = free_edges(poses.ids, poses.e0_edge, latched)
     return coincident_edges(poses.vertex_array, free, tol_mm, tol_deg)
