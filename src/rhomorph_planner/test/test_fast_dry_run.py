@@ -16,7 +16,8 @@ from __future__ import annotations
 import itertools
 import math
 import random
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
+from typing import Any
 
 import networkx as nx
 import numpy as np
@@ -300,23 +301,32 @@ def reference_candidates(gen: MoveGenerator, config: Configuration, tree: Kinema
     return out
 
 
-def test_candidates_equal_the_reference_generator() -> None:
+def walked_states(rng: random.Random, sizes: tuple[int, int], steps: tuple[int, int],
+                  new_generator: Callable[[], MoveGenerator]
+                  ) -> Iterator[tuple[MoveGenerator, Configuration, Any]]:
+    """16 grown fleets (sizes[0]..sizes[1] modules), each walked steps[0]..steps[1] random legal
+    moves: (the fleet's generator, the state, its kinematic tree) before every move."""
     bench = bench_module()
-    rng = random.Random(35)
-    gen, planner = MoveGenerator(), Planner()
-    compared = 0
+    planner = Planner()
     for _ in range(16):
-        config = bench.grow_fleet(rng.randint(3, 10), rng)
+        config = bench.grow_fleet(rng.randint(*sizes), rng)
         parents = tree_parents(planner.initialize_ktree(config))
-        for _ in range(rng.randint(0, 4)):
-            tree = planner._build(config, parents)
-            assert gen.candidates(config, tree) == reference_candidates(gen, config, tree)
-            compared += 1
+        gen = new_generator()
+        for _ in range(rng.randint(*steps)):
+            yield gen, config, planner._build(config, parents)
             options = list(gen.moves(config, parents))
             if not options:
                 break
             _, step = rng.choice(options)
             config, parents = step.after, step.parents
+
+
+def test_candidates_equal_the_reference_generator() -> None:
+    shared = MoveGenerator()
+    compared = 0
+    for gen, config, tree in walked_states(random.Random(35), (3, 10), (0, 4), lambda: shared):
+        assert gen.candidates(config, tree) == reference_candidates(gen, config, tree)
+        compared += 1
     assert compared >= 16
 
 
@@ -327,41 +337,29 @@ def test_candidates_one_at_a_time_are_the_candidates() -> None:
     and the lazy search's edge list gives the same edges however often and however far it is
     iterated."""
     from rhomorph_planner.search import _landed, _LazyEdges
-    bench = bench_module()
     rng = random.Random(36)
-    planner = Planner()
     compared = 0
-    for _ in range(16):
-        config = bench.grow_fleet(rng.randint(3, 9), rng)
-        parents = tree_parents(planner.initialize_ktree(config))
-        gen = MoveGenerator()
-        for _ in range(rng.randint(1, 3)):
-            tree = planner._build(config, parents)
-            cells = {m: s.cell for m, s in config.modules.items()}
-            for defer in (True, False):
-                want = gen.candidates(config, tree, defer_closure=defer)
-                got = list(gen.iter_candidates(config, tree, defer_closure=defer))
-                assert [p for p, _, _ in got] == want
-                for pair, sig, landed in got:
-                    assert _landed(cells, landed) == gen.predicted_cells(config, pair)
-                    assert sig == chain_signature(tree, tree.path(pair.connect.module_a,
-                                                                  pair.connect.module_b),
-                                                  pair.connect.edge_a, pair.connect.edge_b)
-            some = set(rng.sample(sorted(set(cells.values())), 1))
-            landing = (lambda cs: some <= set(cs.values()))  # noqa: E731
-            assert [p for p, _, _ in gen.iter_candidates(config, tree, landing=landing)] == \
-                gen.candidates(config, tree, landing=landing)
-            every = gen.candidates(config, tree)
-            lazy = _LazyEdges(iter(every))
-            stop = rng.randint(0, len(every))
-            assert [e for e, _ in zip(lazy, range(stop))] == every[:stop]
-            assert list(lazy) == every and list(lazy) == every
-            compared += 1
-            options = list(gen.moves(config, parents))
-            if not options:
-                break
-            _, step = rng.choice(options)
-            config, parents = step.after, step.parents
+    for gen, config, tree in walked_states(rng, (3, 9), (1, 3), MoveGenerator):
+        cells = {m: s.cell for m, s in config.modules.items()}
+        for defer in (True, False):
+            want = gen.candidates(config, tree, defer_closure=defer)
+            got = list(gen.iter_candidates(config, tree, defer_closure=defer))
+            assert [p for p, _, _ in got] == want
+            for pair, sig, landed in got:
+                assert _landed(cells, landed) == gen.predicted_cells(config, pair)
+                assert sig == chain_signature(tree, tree.path(pair.connect.module_a,
+                                                              pair.connect.module_b),
+                                              pair.connect.edge_a, pair.connect.edge_b)
+        some = set(rng.sample(sorted(set(cells.values())), 1))
+        landing = (lambda cs: some <= set(cs.values()))  # noqa: E731
+        assert [p for p, _, _ in gen.iter_candidates(config, tree, landing=landing)] == \
+            gen.candidates(config, tree, landing=landing)
+        every = gen.candidates(config, tree)
+        lazy = _LazyEdges(iter(every))
+        stop = rng.randint(0, len(every))
+        assert [e for e, _ in zip(lazy, range(stop))] == every[:stop]
+        assert list(lazy) == every and list(lazy) == every
+        compared += 1
     assert compared >= 16
 
 
