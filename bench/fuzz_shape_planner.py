@@ -32,8 +32,26 @@ the reference's goal test, and equal to the planner's own final configuration.
 Checked per reachable state: the moves the dry run accepts ⊆ `MoveGenerator.candidates`,
 = `MoveGenerator.moves`, and `predict_lattice_step` / the predicted landing = the dry run's end.
 
+Optional dimensions (off by default; they draw from a random stream of their own, so a seed's
+fleets and targets stay those of the default run):
+- `--settings P`: a share P of the fleets under one of SETTINGS_VARIANTS (collision samples,
+  separation, contact / loop / lattice tolerances), the reference and the generator alike;
+- `--cellless P`: a share P of the lattice fleets given to the planner as a file with explicit
+  connections and no cells: with the root's cell it must answer as for the fleet with its
+  cells (the dry run recovers them from FK after its first step) and its plan must pass the
+  plain dry run of the cell-less fleet; without the root's cell it must refuse, naming it;
+- `--greedy`: also `method="greedy"` per target: a plan re-proven by `Planner.plan` that ends
+  in the target, no shorter than the optimum, its lower bound ≤ the optimum, "proven
+  shortest" only at the optimum, never "no sequence" (with `--walks`: against the BFS
+  planner's proven answer, n = 7..10);
+- `--stops K`: each search also stopped by its deadline and by a cancel at K points of its
+  run (`Ticks`: a clock that moves one unit per reading, so every point is reproducible):
+  either the full answer or no plan, nothing proven, and a lower bound ≤ the optimum.
+
     python bench/fuzz_shape_planner.py                      # defaults below
     python bench/fuzz_shape_planner.py --seed 7 --fleets 40 --sizes 3,4,5,6 --ref-budget-s 120
+    python bench/fuzz_shape_planner.py --seed 8 --settings 1 --cellless 0.3 --greedy --stops 6
+    python bench/fuzz_shape_planner.py --seed 9 --fleets 0 --walks 8 --walk-sizes 8,9,10 --greedy --stops 4
 
 Exit status 1 if any mismatch was found (each printed with a reproducer: fleet and target as
 YAML dicts).
@@ -65,7 +83,7 @@ from rhomorph_planner.algorithm import Pair, Planner, PlannerSettings, tree_pare
 from rhomorph_planner.errors import PlanningError  # noqa: E402
 from rhomorph_planner.moves import MoveGenerator  # noqa: E402
 from rhomorph_planner.persistence import configuration_document, load_configuration  # noqa: E402
-from rhomorph_planner.search import FOUND, NO_LEGAL_MOVE, NO_SEQUENCE, plan_to_target  # noqa: E402
+from rhomorph_planner.search import CANCELED, FOUND, NO_LEGAL_MOVE, NO_SEQUENCE, TIMEOUT, plan_to_target  # noqa: E402
 from rhomorph_planner.target import PLACEMENTS, parse_target  # noqa: E402
 
 Cell = tuple[int, int]
@@ -462,63 +480,166 @@ def check_generator(reach: Reachable, gen: MoveGenerator, tally: Tally, label: s
 def check_target(config: Configuration, reach: Reachable, kind: str, doc: dict[str, Any],
                  tally: Tally, label: str, deadline_s: float,
                  settings: PlannerSettings | None = None,
-                 parents: dict[int, Connection | None] | None = None) -> None:
+                 parents: dict[int, Connection | None] | None = None,
+                 extra: Extra | None = None, plan_config: Configuration | None = None) -> None:
+    """One target against the reference. `plan_config`: the fleet the planner is given when it
+    is not `config` itself (the same fleet without its cells: `--cellless`); `extra`: the
+    dimensions of `--greedy` / `--stops` checked on the same target."""
     truth = doc["truth"]
     doc = {k: v for k, v in doc.items() if k != "truth"}
-    where = (f"{label} [{kind}, {doc['placement']}]\n  fleet: {config.to_dict()}\n  target: {doc}"
+    given = config if plan_config is None else plan_config
+    where = (f"{label} [{kind}, {doc['placement']}]\n  fleet: {given.to_dict()}\n  target: {doc}"
              f"\n  settings: {settings}\n  parents: {parents}")
     target = parse_target(yaml.safe_load(yaml.safe_dump(doc)), "<fuzz target>")
     if (target.cells != frozenset(truth["cells"]) or dict(target.pins) != truth["pins"]
             or PLACEMENTS[truth["placement"]] != target.placement):
         tally.mismatches.append(f"{where}\n  parse_target read {target}")
     try:
-        target.check_fleet(config)
+        target.check_fleet(config)  # valid for the fleet itself (the planner must then plan it)
     except PlanningError:
         tally.invalid_targets += 1
         return
     tally.targets[f"{kind.split()[0]} {doc['placement']}{' pinned' if doc.get('pins') else ''}"] += 1
     want = ref_optimum(reach, truth)
+    kwargs: dict[str, Any] = {"settings": settings, "parents": parents or None}
     try:
-        res = plan_to_target(config, target, deadline_s=deadline_s, settings=settings,
-                             parents=parents or None)
+        res = plan_to_target(given, target, deadline_s=deadline_s, **kwargs)
     except Exception as err:  # noqa: BLE001 - any refusal of a valid problem is a mismatch
         tally.outcomes["raised"] += 1
         tally.mismatches.append(f"{where}\n  reference: {want}; planner raised {type(err).__name__}: {err}")
         return
     tally.outcomes[res.outcome] += 1
-    start = reach.states[reach.start]
-    if want is not None:
-        if res.outcome != FOUND:
-            tally.mismatches.append(f"{where}\n  reference: {want} steps; planner: {res.outcome}: {res.message}")
+    judge(res, "bfs", want, reach, truth, given, tally, where, settings, parents)
+    if extra is not None:
+        check_extra(given, target, want, reach, truth, tally, where, deadline_s, kwargs, extra)
+
+
+def judge(res: Any, mode: str, want: int | None, reach: Reachable | None, truth: dict[str, Any],
+          config: Configuration, tally: Tally, where: str, settings: PlannerSettings | None,
+          parents: dict[int, Connection | None] | None) -> None:
+    """One planner answer against the optimum `want` (None: no reachable state forms the
+    target; `reach` None: `want` is the BFS planner's own proven answer, no state count known).
+
+    mode "bfs": the exact answer (module docstring). "greedy": a valid plan no shorter than the
+    optimum, its lower bound true, "proven shortest" only at the optimum; no claim of "no
+    sequence" (the local moves prove nothing). "stopped" (a deadline or a cancel may have
+    ended it): the exact answer if it finished, else no plan, nothing proven, a true bound."""
+    tag = f"[{mode}] "
+    if res.outcome == FOUND:
+        if want is None:
+            tally.mismatches.append(f"{where}\n  {tag}reference: no plan among "
+                                    f"{len(reach.states) if reach else '?'} states; planner "
+                                    f"found {len(res.pairs)} steps: {res.pairs}")
             return
-        if len(res.pairs) != want or not res.proven_shortest or res.lower_bound != want:
-            tally.mismatches.append(f"{where}\n  reference: {want} steps; planner: {len(res.pairs)} steps, "
+        n = len(res.pairs)
+        if mode == "greedy":
+            bad = (n < want or res.lower_bound > want or res.lower_bound > n
+                   or (res.proven_shortest and n != want))
+        else:
+            bad = n != want or not res.proven_shortest or res.lower_bound != want
+        if bad:
+            tally.mismatches.append(f"{where}\n  {tag}reference: {want} steps; planner: {n} steps, "
                                     f"proven {res.proven_shortest}, bound {res.lower_bound}")
         if res.pairs:
-            plan = Planner(settings).plan(config, res.pairs, parents or None)  # raises if refused
+            try:
+                plan = Planner(settings).plan(config, res.pairs, parents or None)
+            except PlanningError as err:
+                tally.mismatches.append(f"{where}\n  {tag}Planner.plan refuses the plan: {err}")
+                return
             final = {m: s.cell for m, s in plan.final.modules.items()}
             if not on_lattice(plan.final) or not ref_matches(final, truth):
-                tally.mismatches.append(f"{where}\n  the re-proven plan does not end in the target")
+                tally.mismatches.append(f"{where}\n  {tag}the re-proven plan does not end in the target")
             if res.final is None or final != {m: s.cell for m, s in res.final.modules.items()}:
-                tally.mismatches.append(f"{where}\n  the plan's final configuration is not the dry run's")
+                tally.mismatches.append(f"{where}\n  {tag}the plan's final configuration is not the dry run's")
         return
-    if res.outcome == FOUND:
-        tally.mismatches.append(f"{where}\n  reference: no plan among {len(reach.states)} states; planner "
-                                f"found {len(res.pairs)} steps: {res.pairs}")
+    if res.pairs or res.proven_shortest:
+        tally.mismatches.append(f"{where}\n  {tag}{res.outcome} with pairs {res.pairs} / proven "
+                                f"{res.proven_shortest}")
+    if res.outcome in (TIMEOUT, CANCELED) and (mode != "bfs" or res.outcome == CANCELED):
+        if want is not None and res.lower_bound > want:
+            tally.mismatches.append(f"{where}\n  {tag}reference: {want} steps; planner {res.outcome} "
+                                    f"claims a lower bound {res.lower_bound}: {res.message}")
+        if mode == "bfs" and res.outcome == CANCELED:
+            tally.mismatches.append(f"{where}\n  {tag}canceled without a cancel")
         return
+    if want is not None:
+        tally.mismatches.append(f"{where}\n  {tag}reference: {want} steps; planner: {res.outcome}: "
+                                f"{res.message}")
+        return
+    if reach is None:
+        return  # the BFS planner's own answer is the reference: nothing to count
+    start = reach.states[reach.start]
     expect = NO_LEGAL_MOVE if not start.moves else NO_SEQUENCE
+    if mode == "greedy" and res.outcome == TIMEOUT:
+        return  # no plan among the local moves: not a proof, and none is claimed
     if res.outcome != expect:
-        tally.mismatches.append(f"{where}\n  reference: {expect} ({len(reach.states)} states); planner "
+        tally.mismatches.append(f"{where}\n  {tag}reference: {expect} ({len(reach.states)} states); planner "
                                 f"{res.outcome}: {res.message}")
     elif expect == NO_SEQUENCE and (res.states_searched != len(reach.states)
                                     or f"all {len(reach.states)} reachable" not in res.message):
-        tally.mismatches.append(f"{where}\n  reference: {len(reach.states)} reachable states; planner "
+        tally.mismatches.append(f"{where}\n  {tag}reference: {len(reach.states)} reachable states; planner "
                                 f"counted {res.states_searched}: {res.message}")
     elif expect == NO_SEQUENCE:
         configs = len({k[:2] for k in reach.states})
         if configs != len(reach.states) and f": {configs} distinct configurations" not in res.message:
-            tally.mismatches.append(f"{where}\n  reference: {configs} distinct configurations; planner: "
+            tally.mismatches.append(f"{where}\n  {tag}reference: {configs} distinct configurations; planner: "
                                     f"{res.message}")
+
+
+@dataclass
+class Extra:
+    """What `--greedy` / `--stops` add per target."""
+
+    greedy: bool = False
+    stops: int = 0                  # deadline and cancel points per target (each both ways)
+    rng: random.Random = field(default_factory=lambda: random.Random(0))
+
+
+class Ticks:
+    """A clock that moves one unit per reading: a deadline of K units expires at the K-th
+    reading after the start, wherever in the search that is (deterministic, load-free)."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        self.t += 1.0
+        return self.t
+
+
+def check_extra(config: Configuration, target: Any, want: int | None, reach: Reachable | None,
+                truth: dict[str, Any], tally: Tally, where: str, deadline_s: float,
+                kwargs: dict[str, Any], extra: Extra) -> None:
+    """`method="greedy"` on the same target (module docstring: a valid plan, a true bound), and
+    the search stopped by its deadline and by a cancel at `extra.stops` points of its run."""
+    settings, parents = kwargs["settings"], kwargs["parents"]
+    if extra.greedy:
+        res = plan_to_target(config, target, deadline_s=deadline_s, method="greedy", **kwargs)
+        tally.outcomes[f"greedy {res.outcome}"] += 1
+        if res.outcome == FOUND and want is not None and len(res.pairs) > want:
+            tally.outcomes["greedy longer than optimal"] += 1
+        judge(res, "greedy", want, reach, truth, config, tally, where, settings, parents)
+    if not extra.stops:
+        return
+    for method in ("auto", "greedy") if extra.greedy else ("auto",):
+        full = Ticks()
+        plan_to_target(config, target, deadline_s=1e12, method=method, clock=full, **kwargs)
+        total = int(full.t)
+        if total < 3:
+            continue  # the start forms the target: nothing to stop
+        points = sorted(set(extra.rng.sample(range(1, total), min(extra.stops, total - 1))))
+        for k in points:
+            res = plan_to_target(config, target, deadline_s=float(k), method=method, clock=Ticks(),
+                                 **kwargs)
+            tally.outcomes[f"stopped {method} {res.outcome}"] += 1
+            judge(res, "stopped" if method == "auto" else "greedy", want, reach, truth, config,
+                  tally, f"{where}\n  deadline at tick {k} of {total} ({method})", settings, parents)
+            calls = itertools.count(1)
+            res = plan_to_target(config, target, deadline_s=1e12, method=method, clock=Ticks(),
+                                 cancel=lambda k=k: next(calls) >= k, **kwargs)
+            tally.outcomes[f"cancel {method} {res.outcome}"] += 1
+            judge(res, "stopped" if method == "auto" else "greedy", want, reach, truth, config,
+                  tally, f"{where}\n  cancel at call {k} ({method})", settings, parents)
 
 
 def accepted_moves(planner: Planner, config: Configuration, parents: Any) -> dict[Pair, Any]:
@@ -542,12 +663,15 @@ def accepted_moves(planner: Planner, config: Configuration, parents: Any) -> dic
 
 
 def run_walks(seed: int, fleets: int, sizes: list[int], steps: int, deadline_s: float,
-              verbose: bool = True) -> Tally:
+              verbose: bool = True, greedy: bool = False, stops: int = 0) -> Tally:
     """Fleets too large for the exhaustive reference (n = 7..10): a random walk of `steps` moves
     of the plain dry run; on every state of the walk the generator check (every accepted move ⊆
     the candidates, = `moves`, predictions exact), and the walk's end as a target: a plan no
-    longer than the walk, proven shortest, re-proven by `Planner.plan`."""
+    longer than the walk, proven shortest, re-proven by `Planner.plan`. With `greedy` / `stops`
+    (`Extra`, a random stream of its own) the BFS planner's proven answer is the reference of
+    `method="greedy"` and of the search stopped by its deadline or a cancel."""
     rng = random.Random(seed)
+    extra = Extra(greedy, stops, random.Random(f"{seed}-extra")) if greedy or stops else None
     tally = Tally()
     for i in range(fleets):
         n = sizes[i % len(sizes)]
@@ -592,17 +716,84 @@ def run_walks(seed: int, fleets: int, sizes: list[int], steps: int, deadline_s: 
                 if not on_lattice(plan.final) or not ref_matches(
                         {m: s.cell for m, s in plan.final.modules.items()}, truth):
                     tally.mismatches.append(f"{where}\n  the re-proven plan does not end in the target")
+            if extra is not None and res.outcome == FOUND and res.proven_shortest:
+                check_extra(config, target, len(res.pairs), None, truth, tally, where, deadline_s,
+                            {"settings": None, "parents": parents}, extra)
         if verbose:
             print(f"# {label}: walked {len(walked) - 1}, {len(walked) - 1} states checked "
                   f"({time.perf_counter() - t0:.1f} s); mismatches {len(tally.mismatches)}", flush=True)
     return tally
 
 
+# Settings a user can choose (the planner node's parameters collision_samples 2..1000,
+# separation_mm 0.5..100, release_either_end; `plan --release-either-end`) and the other
+# PlannerSettings fields a caller of the library may set: `--settings` plans a share of the
+# fleets under one of these (the reference, the generator check and the planner alike).
+SETTINGS_VARIANTS: dict[str, dict[str, Any]] = {
+    "collision_samples=2": {"collision_samples": 2},
+    "collision_samples=6": {"collision_samples": 6},
+    "collision_samples=80": {"collision_samples": 80},
+    "separation_mm=0.5": {"separation_mm": 0.5},
+    "separation_mm=100": {"separation_mm": 100.0},
+    "contact 2 mm / 1 deg": {"contact_tol_mm": 2.0, "contact_tol_deg": 1.0},
+    "contact 15 mm / 8 deg": {"contact_tol_mm": 15.0, "contact_tol_deg": 8.0},
+    "contact 40 mm / 20 deg": {"contact_tol_mm": 40.0, "contact_tol_deg": 20.0},
+    "loop 0.5 mm / 0.2 deg": {"loop_tol_mm": 0.5, "loop_tol_deg": 0.2},
+    "loop 15 mm / 8 deg": {"loop_tol_mm": 15.0, "loop_tol_deg": 8.0},
+    "lattice_tol 0.01 deg": {"lattice_tol_rad": math.radians(0.01)},
+}
+
+
+def without_cells(config: Configuration, keep_root: bool) -> Configuration:
+    """The same fleet as a file that gives explicit connections and no cells (but the root's,
+    if keep_root), through `Configuration.from_dict`."""
+    doc = config.to_dict()
+    for entry in doc["modules"]:
+        if not (keep_root and entry["id"] == config.root):
+            entry.pop("cell", None)
+    return Configuration.from_dict(yaml.safe_load(yaml.safe_dump(doc)), "<fuzz fleet without cells>")
+
+
+def check_no_root_cell(config: Configuration, targets: list[tuple[str, dict[str, Any]]],
+                       tally: Tally, label: str, settings: PlannerSettings | None) -> None:
+    """A fleet without any cell: the dry run never recovers one (cells come from FK anchored
+    at the root's cell), so no reachable state has a shape to judge. The planner must refuse
+    every target with its own clear error (naming the root's missing cell), before a search."""
+    from rhomorph_planner.target import TargetError
+
+    for kind, doc in targets:
+        doc = {k: v for k, v in doc.items() if k != "truth"}
+        target = parse_target(yaml.safe_load(yaml.safe_dump(doc)), "<fuzz target>")
+        if len(target.cells) != len(config.modules):
+            continue
+        try:
+            res = plan_to_target(config, target, settings=settings)
+        except TargetError as err:
+            tally.outcomes["refused: no cells"] += 1
+            if f"M{config.root}" not in str(err) or "cell" not in str(err):
+                tally.mismatches.append(f"{label} [{kind}]: no cells: unclear refusal: {err}")
+            continue
+        tally.mismatches.append(f"{label} [{kind}]: no cells: planner answered {res.outcome}: "
+                                f"{res.message}\n  fleet: {config.to_dict()}\n  target: {doc}")
+
+
 def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_budget_s: float,
         deadline_s: float, verbose: bool = True, max_states: int = 400,
-        off_lattice: float = 0.0, either_end: float = 0.0, special: bool = False) -> Tally:
-    """Draw `fleets` fleets (sizes in turn) and check each (module docstring)."""
+        off_lattice: float = 0.0, either_end: float = 0.0, special: bool = False,
+        greedy: bool = False, stops: int = 0, settings_share: float = 0.0,
+        cellless: float = 0.0, variants: list[str] | None = None) -> Tally:
+    """Draw `fleets` fleets (sizes in turn) and check each (module docstring).
+
+    The new dimensions draw from a random stream of their own (`seed`-extra), so the fleets
+    and targets are those of the same seed without them: greedy / stops (`Extra`), a share
+    `settings_share` of the fleets under one of `variants` (default all SETTINGS_VARIANTS), a
+    share `cellless` of the fleets on the lattice given to the planner without their cells
+    (half of them keeping the root's: those must be planned as the fleet with its cells; the
+    other half none: refused)."""
     rng = random.Random(seed)
+    more = random.Random(f"{seed}-extra")
+    extra = Extra(greedy, stops, more) if greedy or stops else None
+    names = variants or list(SETTINGS_VARIANTS)
     tally = Tally()
     drawn = [None] * fleets + (special_fleets() if special else [])
     for i, fixed in enumerate(drawn):
@@ -615,8 +806,16 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
                     "loops": len(config.connections) - n + 1, "oriented": False,
                     "root_first": False, "root_edge": config.root_edge, "off_lattice": 0}
         either = rng.random() < either_end
-        settings = PlannerSettings(release_either_end=True) if either else None
+        variant = more.choice(names) if settings_share and more.random() < settings_share else None
+        fields = dict(SETTINGS_VARIANTS[variant]) if variant else {}
+        if either:
+            fields["release_either_end"] = True
+        settings = PlannerSettings(**fields) if fields else None
         kind["release_either_end"] = either
+        kind["settings"] = variant or "default"
+        no_cells = None
+        if cellless and on_lattice(config) and more.random() < cellless:
+            no_cells = "no cells but the root's" if more.random() < 0.5 else "no cells"
         label = f"seed {seed} fleet {i} (n={n})"
         reach = exhaustive(config, ref_budget_s, max_states, settings, parents)
         if not reach.complete:
@@ -636,13 +835,23 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
         before = len(tally.mismatches)
         tally.fleets["release by either end" if either else "release by the child"] += 1
         tally.fleets["tree parents from the file" if parents else "BFS tree"] += 1
+        if variant:
+            tally.fleets[f"settings {variant}"] += 1
+        if no_cells:
+            tally.fleets[no_cells] += 1
         check_generator(reach, MoveGenerator(settings), tally, label)
-        for tkind, doc in targets_for(config, reach, rng, targets_per_fleet):
-            check_target(config, reach, tkind, doc, tally, label, deadline_s, settings, parents)
+        targets = targets_for(config, reach, rng, targets_per_fleet)
+        if no_cells == "no cells":
+            check_no_root_cell(without_cells(config, False), targets, tally, label, settings)
+        else:
+            plan_config = without_cells(config, True) if no_cells else None
+            for tkind, doc in targets:
+                check_target(config, reach, tkind, doc, tally, label, deadline_s, settings, parents,
+                             extra, plan_config)
         if verbose:
             print(f"# {label}: {len(reach.states)} states, {reach.dry_runs} dry runs, "
-                  f"{reach.seconds:.1f} s; {kind}; mismatches {len(tally.mismatches) - before}",
-                  flush=True)
+                  f"{reach.seconds:.1f} s; {kind}; {no_cells or 'cells'}; mismatches "
+                  f"{len(tally.mismatches) - before}", flush=True)
     return tally
 
 
@@ -665,11 +874,23 @@ def main() -> int:
                     help="also this many random-walk fleets of --walk-sizes (generator check)")
     ap.add_argument("--walk-sizes", default="7,8,9,10")
     ap.add_argument("--walk-steps", type=int, default=3)
+    ap.add_argument("--greedy", action="store_true",
+                    help="also method=greedy on every target: a valid plan, a true lower bound")
+    ap.add_argument("--stops", type=int, default=0,
+                    help="also stop each search by its deadline and by a cancel at this many "
+                         "points of its run (a tick clock): no false claim, a true bound")
+    ap.add_argument("--settings", type=float, default=0.0,
+                    help="share of fleets planned under non-default PlannerSettings "
+                         "(SETTINGS_VARIANTS; reference alike)")
+    ap.add_argument("--variants", default="",
+                    help="comma-separated names of SETTINGS_VARIANTS to draw from (default all)")
+    ap.add_argument("--cellless", type=float, default=0.0,
+                    help="share of lattice fleets given to the planner without cells")
     args = ap.parse_args()
     t0 = time.perf_counter()
     if args.walks:
         walks = run_walks(args.seed, args.walks, [int(v) for v in args.walk_sizes.split(",")],
-                          args.walk_steps, args.deadline_s)
+                          args.walk_steps, args.deadline_s, greedy=args.greedy, stops=args.stops)
         print(f"walks: {walks.states_checked} states / {walks.moves_checked} accepted moves checked; "
               + ", ".join(f"{k}: {v}" for k, v in sorted((walks.fleets + walks.targets + walks.outcomes).items()))
               + f"; mismatches {len(walks.mismatches)}")
@@ -677,7 +898,9 @@ def main() -> int:
             print("MISMATCH " + m)
     tally = run(args.seed, args.fleets, [int(v) for v in args.sizes.split(",")], args.targets,
                 args.ref_budget_s, args.deadline_s, max_states=args.max_states,
-                off_lattice=args.off_lattice, either_end=args.either_end, special=args.special)
+                off_lattice=args.off_lattice, either_end=args.either_end, special=args.special,
+                greedy=args.greedy, stops=args.stops, settings_share=args.settings,
+                cellless=args.cellless, variants=[v for v in args.variants.split(",") if v] or None)
     print(f"fuzz_shape_planner: seed {args.seed}, {sum(tally.targets.values())} targets on "
           f"{args.fleets + (5 if args.special else 0) - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
           f"budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "
