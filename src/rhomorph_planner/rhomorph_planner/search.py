@@ -197,14 +197,15 @@ class Search:
             raise TargetError(f"planning deadline {deadline_s!r} s must be > 0")
         if method not in ("auto", "bfs", "greedy"):
             raise TargetError(f"search method {method!r} is not auto, bfs or greedy")
-        target.check_fleet(config)  # every module has a cell (θ may be off 90°: `forms`)
-        self.config = config
+        target.check_fleet(config)  # every module has a cell, or FK gives it (θ may be off 90°: `forms`)
         self.target = target
         self.settings = settings
         planner = Planner(settings)
         # the tree the dry run builds from these parents (BFS for modules they do not name)
         tree = planner.initialize_ktree(config, parents)
         self.parents = tree_parents(tree)
+        config = _complete_cells(config, tree)
+        self.config = config
         if lattice_state(config):
             _check_cells(config, tree)
         self.deadline_s = float(deadline_s)
@@ -579,6 +580,21 @@ class Search:
         except _Stop as stop:
             return self._stopped(stop.outcome, len(nodes), 1)
         return self._exhausted(len(nodes), first_moves)
+
+
+def _complete_cells(config: Configuration, tree: KinematicTree) -> Configuration:
+    """The fleet with the cells its file left out, from FK at θ = 90° anchored at the root's
+    cell (TargetError if its connections do not put it on the lattice): what the dry run
+    recovers after its first step. A fleet file may give explicit connections and the root's
+    cell only (check_fleet refuses one without the root's cell, or off θ = 90°)."""
+    if all(s.cell is not None for s in config.modules.values()):
+        return config
+    try:
+        fk = lattice.cells_from_poses(config, tree.forward(config.thetas()))
+    except KinematicsError as err:
+        raise TargetError(f"the fleet's connections do not put it on the lattice: {err}") from err
+    return config.with_cells({m: fk[m] if s.cell is None else (s.cell, s.orientation)
+                              for m, s in config.modules.items()})
 
 
 def _check_cells(config: Configuration, tree: KinematicTree) -> None:

@@ -29,6 +29,7 @@ modules. Each problem raises `TargetError` (code INVALID_TARGET) with its own me
 """
 from __future__ import annotations
 
+import math
 from collections import Counter
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
@@ -141,8 +142,17 @@ class TargetShape:
             if mid not in config.modules:
                 raise TargetError(f"pin names M{mid}, which is not a module of the fleet")
         missing = sorted(m for m, s in config.modules.items() if s.cell is None)
-        if missing:
-            raise TargetError(f"modules {missing} have no lattice cell: the fleet is not on the lattice")
+        if missing and config.modules[config.root].cell is None:
+            # the dry run recovers cells from FK anchored at the root's cell: none without it
+            raise TargetError(f"the fleet gives no lattice cell for the root M{config.root} "
+                              f"(modules {missing} have none): a target is placed by the "
+                              "root's cell; give the root its cell (the others follow from "
+                              "the connections)")
+        folded = sorted(m for m, s in config.modules.items() if abs(s.theta - math.pi / 2) > 1e-6)
+        if missing and folded:
+            raise TargetError(f"modules {missing} have no lattice cell and M{folded[0]} is at "
+                              f"θ = {math.degrees(config.modules[folded[0]].theta):.1f}°: their "
+                              "cells cannot be recovered from the connections off θ = 90°")
         if self.placement == EXACT:
             root_cell = config.modules[config.root].cell
             assert root_cell is not None
