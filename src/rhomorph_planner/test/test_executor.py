@@ -219,6 +219,58 @@ def test_a_module_going_silent_stops_with_its_code() -> None:
     assert fleet.releases() == []
 
 
+class StallFleet(SimFleet):
+    """The planner process stalls (a SIGSTOP, a swapped-out or starved PC) right after its
+    first command to `module`: its clock jumps `stall_s` while the modules go on, and their
+    telemetry of that time is not read yet when it runs again (its subscriptions were stopped
+    too): the stamps stay those of before the stall until the planner's next wait."""
+
+    def __init__(self, thetas: dict[int, float], module: int, stall_s: float) -> None:
+        super().__init__(thetas)
+        self.stall_module, self.stall_s = module, stall_s
+        self.stalled_at: float | None = None
+
+    def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
+        super().send_servo(module, target_theta, max_speed)
+        if self.stalled_at is None and module == self.stall_module:
+            self.stalled_at = self.t
+            before = dict(self.stamp)
+            self.sleep(self.stall_s)
+            self.stamp = before
+
+
+def test_a_planner_stalled_longer_than_the_silent_timeout_goes_on_when_the_modules_talk() -> None:
+    """Found with test_e2e_starve (2.5 s): the executor judged silence by the receive stamps of
+    telemetry it had not had the CPU to read, and aborted MODULE_SILENT although every module
+    had kept talking. Now silence counts over the planner's own running time."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = StallFleet(three().thetas(), module=1, stall_s=1.0)  # 5 silent timeouts
+    result = _run(fleet, plan)
+    assert fleet.stalled_at is not None
+    assert result.success, result.message
+
+
+def test_a_module_silent_after_a_planner_stall_is_still_found() -> None:
+    """The stall grants no module more than one silent timeout from the planner's return: M2,
+    silent from the stall on, stops the run with MODULE_SILENT within about a timeout."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = StallFleet(three().thetas(), module=1, stall_s=1.0)
+    original = fleet.send_servo
+
+    def silence_m2_from_the_stall(module: int, target_theta: float, max_speed: float) -> None:
+        if fleet.stalled_at is None and module == 1:
+            fleet.silent_after[2] = fleet.t
+        original(module, target_theta, max_speed)
+    fleet.send_servo = silence_m2_from_the_stall  # type: ignore[method-assign]
+    result = _run(fleet, plan)
+    assert result.code == ErrorCode.MODULE_SILENT and "M2" in result.message, result.message
+    assert fleet.stalled_at is not None
+    back = fleet.stalled_at + fleet.stall_s
+    held = min(t for t, kind, _, _ in fleet.log if kind == "hold")  # the safe stop
+    assert back + 0.2 <= held <= back + 0.2 + 0.05, (held, back)  # one timeout (0.2 s) after
+    assert fleet.releases() == []
+
+
 def test_a_latch_that_never_confirms_stops_before_any_release() -> None:
     plan = Planner().plan(three(), [PAIR_A])
     fleet = SimFleet(three().thetas())
@@ -307,25 +359,32 @@ def _step2() -> tuple[Any, dict[int, float], dict[int, float], dict[int, float]]
     return step, start, targets, slack_to_take_up_mm(last, start, targets, 23.0)
 
 
-def test_a_loop_gets_take_up_steps_first_and_the_modules_outside_it_their_targets() -> None:
-    """μ → F step 2: every moving module of the loop M3-M4-M7-M5 is first commanded a 0.5°
-    step toward its target (no delay between them); M6, outside the loop, keeps the plain
-    synchronised schedule; the expected duration covers the take-up and the loop's travel."""
+def test_a_loop_morph_gives_every_moving_module_a_take_up_step_first() -> None:
+    """μ → F step 2: every moving module, of the loop M3-M4-M7-M5 and M6 outside it, is first
+    commanded a 0.5° step toward its target (no delay between them); none is commanded its
+    target at the start; the expected duration covers the take-up and the longest travel (M6's
+    45° after its slack, as the plain synchronised schedule has it)."""
     from rhomorph_planner.timing import TAKE_UP_STEP_RAD, loop_modules, morph_schedule
 
     step, start, targets, slack = _step2()
-    assert slack[5] == slack[7] == 23.0 and slack[3] == slack[4] == 11.5
+    assert slack[5] == slack[6] == slack[7] == 23.0 and slack[3] == slack[4] == 11.5
+    assert loop_modules(step.before) >= {3, 4, 5, 7} and 6 not in loop_modules(step.before)
     sched = morph_schedule(start, targets, 0.5, slack, loop_modules(step.before))
-    assert sorted(sched.take_up) == [3, 4, 5, 7]
+    assert sorted(sched.take_up) == [3, 4, 5, 6, 7]
     for m, th in sched.take_up.items():
         assert th - start[m] == pytest.approx(math.copysign(TAKE_UP_STEP_RAD, targets[m] - start[m]))
-    assert sorted(sched.speeds) == [6]
-    plain, plain_duration = synchronised_speeds(start, targets, 0.5, slack)
-    assert sched.speeds[6] == pytest.approx(plain[6])
+    assert sched.speeds == {}
+    _, plain_duration = synchronised_speeds(start, targets, 0.5, slack)
     assert sched.duration == pytest.approx(plain_duration)  # M6's 45° with its slack is the longest
+    assert 0.0 < sched.loop_duration < sched.duration
     # without a loop (or with one module of it moving) nothing waits
     assert morph_schedule(start, targets, 0.5, slack, set()).take_up == {}
     assert morph_schedule(start, targets, 0.5, slack, {5, 1, 2}).take_up == {}
+    # a module that stays is commanded its own θ at the start, not gated
+    still = {**targets, 1: math.pi / 2}
+    sched = morph_schedule({**start, 1: math.pi / 2}, still, 0.5, {**slack, 1: 0.0},
+                           loop_modules(step.before))
+    assert 1 not in sched.take_up and 1 in sched.speeds
 
 
 def test_a_loop_module_whose_whole_move_is_smaller_than_the_step_takes_it_up_at_once() -> None:
@@ -350,14 +409,16 @@ class SlackFleet(SimFleet):
     """Modules as the drivers and the fake hardware make them: the cable L(θ) winds at a
     constant speed (the θ speed limit at the θ of the command), after a reversal the servo
     first runs `slack_mm` of cable travel with θ still (half of it when it never moved).
-    `starve_on` (module, θ target): right after that command the planner gets no CPU for
-    `starve_s` while the modules go on (a SIGSTOP: its clock jumps). `history`: (t, θ of
-    every module) per tick."""
+    `starve_on` (module, θ target) or `starve_when(module, θ target)`: right after the first
+    such command the planner gets no CPU for `starve_s` while the modules go on (a SIGSTOP:
+    its clock jumps); `starved_at`: when. `history`: (t, θ of every module) per tick."""
 
     def __init__(self, thetas: dict[int, float], slack_mm: float, starve_on: tuple[int, float] | None = None,
-                 starve_s: float = 0.0) -> None:
+                 starve_s: float = 0.0, starve_when: Callable[[int, float], bool] | None = None) -> None:
         super().__init__(thetas)
         self.slack_mm, self.starve_on, self.starve_s = slack_mm, starve_on, starve_s
+        self.starve_when = starve_when
+        self.starved_at: float | None = None
         self.last_dir = {m: 0 for m in thetas}
         self.slack_left = {m: 0.0 for m in thetas}
         self.cable_speed = {m: 0.0 for m in thetas}
@@ -390,8 +451,10 @@ class SlackFleet(SimFleet):
         self.last_dir[module] = d
         self.cable_speed[module] = max_speed * 2.0 * 140.0 * math.sin(self.th[module] / 2.0)
         super().send_servo(module, target_theta, max_speed)
-        if self.starve_on and module == self.starve_on[0] and abs(target_theta - self.starve_on[1]) < 1e-9:
-            self.starve_on = None
+        if self.starved_at is None and (
+                (self.starve_on and module == self.starve_on[0] and abs(target_theta - self.starve_on[1]) < 1e-9)
+                or (self.starve_when is not None and self.starve_when(module, target_theta))):
+            self.starved_at = self.t
             self.sleep(self.starve_s)
 
     def send_hold(self, module: int) -> None:
@@ -416,37 +479,63 @@ def _loop_spread(fleet: SlackFleet, start: dict[int, float], targets: dict[int, 
     return spread
 
 
+def first_command_after_90(module: int) -> Callable[[int, float], bool]:
+    """SlackFleet.starve_when: `module`'s first command after one to 90° (in μ → F: M6's first
+    command of step 2, after step 1's morph back brought it to 90°)."""
+    back = False
+
+    def when(m: int, target: float) -> bool:
+        nonlocal back
+        if m != module:
+            return False
+        if abs(target - math.pi / 2.0) < 1e-9:
+            back = True
+            return False
+        return back
+    return when
+
+
 @pytest.mark.parametrize("starve_s", [0.0, 0.3, 1.0])
-def test_a_starved_planner_never_lets_a_loop_module_run_ahead(starve_s: float) -> None:
+def test_a_starved_planner_never_lets_a_module_of_a_loop_morph_run_ahead(starve_s: float) -> None:
     """The fault of test_e2e_starve, pure: μ → F on modules with slack, the planner starved
     right after step 2's first command to M6. Before 2026-12-17 M5 and M7 were commanded at
     once and M3, M4 0.128 / 0.151 s later by the PC's clock: starved 0.3 s, M5 and M7 ran 35 %
-    of their travel ahead (the loop tore). Now the loop modules take up their slack on a
-    0.5° step and get their targets in one go once every θ shows it: however long the planner
-    is starved, the loop's fractions of travel stay together."""
+    of their travel ahead (the loop tore). Then the loop modules took up their slack on a
+    0.5° step and got their targets in one go once every θ showed it, but M6, outside the loop
+    (the module that makes step 2's connection), still got its target at once: it ran ahead
+    of the loop by the take-up's time, and by the whole starve when starved (the dry run
+    proved one path for the whole morph, every module at one fraction). Now every moving
+    module takes up its slack and starts with the others: however long the planner is
+    starved, the morph's fractions of travel stay together."""
     step, start, targets, _ = _step2()
     config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
     plan = Planner().plan(config, pairs)
-    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_on=(6, targets[6]),
+    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_when=first_command_after_90(6),
                        starve_s=starve_s)
     result = Executor(fleet, ExecutionSettings(max_speed=1.0)).run(plan)
     assert result.success, result.message
-    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
-    loop = [3, 4, 5, 7]
-    # ≤ 0.5° of 22.5° before the loop starts, then synchronised from one instant (0.35 before)
-    spread = _loop_spread(fleet, start, targets, loop, t2)
+    t2 = fleet.starved_at
+    assert t2 is not None
+    movers = [3, 4, 5, 6, 7]  # the loop M3-M4-M7-M5 and M6
+    assert sorted(m for m in targets if targets[m] != start[m]) == movers
+    # ≤ 0.5° of 22.5° (45° for M6) before the morph starts, then synchronised from one instant
+    # (0.35 before the first fix for the loop; M6 0.1 ahead unstarved, most of its travel
+    # ahead starved, before the second)
+    spread = _loop_spread(fleet, start, targets, movers, t2)
     assert spread < 0.05, spread
     connect = min(t for t, _, _ in fleet.magnet_log if t > t2)  # step 2's morph ends
-    step2 = [(t, m, th) for t, kind, m, th in fleet.log if kind == "servo" and m in loop
+    step2 = [(t, m, th) for t, kind, m, th in fleet.log if kind == "servo" and m in movers
              and t2 <= t < connect]
     take_ups = [x for x in step2 if x[2] != targets[x[1]]]
     finals = [x for x in step2 if x[2] == targets[x[1]]]
-    assert sorted(m for _, m, _ in take_ups) == loop and {t for t, *_ in take_ups} == {t2}
-    assert sorted(m for _, m, _ in finals) == loop and len({t for t, *_ in finals}) == 1
-    # the loop's targets went out only once every θ had moved (the slack taken up)
+    # the take-ups in one go (M7's after M6's, delayed by the starve that came in between)
+    assert sorted(m for _, m, _ in take_ups) == movers
+    assert max(t for t, *_ in take_ups) <= t2 + starve_s + 0.011
+    assert sorted(m for _, m, _ in finals) == movers and len({t for t, *_ in finals}) == 1
+    # the targets went out only once every θ had moved (the slack taken up)
     t_final = finals[0][0]
     th_then = next(th for t, th in fleet.history if t >= t_final)
-    assert all(abs(th_then[m] - start[m]) >= math.radians(0.24) for m in loop), th_then
+    assert all(abs(th_then[m] - start[m]) >= math.radians(0.24) for m in movers), th_then
     assert t_final >= t2 + starve_s
 
 
@@ -591,27 +680,31 @@ def test_after_an_outage_fk_only_re_reads_the_connections_from_fresh_theta() -> 
 
 
 def test_a_loop_module_whose_take_up_never_shows_stops_the_loop_before_any_target() -> None:
-    """M4's θ never moves (a jammed cable): the loop's targets are never sent; past the
+    """M4's θ never moves (a jammed cable): the morph's targets are never sent; past the
     deadline the morph stops with TIMEOUT naming the take-up, every moving module is told to
-    hold where it is (MODE_HOLD, no target), and nothing of the loop moved beyond its step."""
+    hold where it is (MODE_HOLD, no target), and nothing moved beyond its step (M6 outside
+    the loop included)."""
     _, _, targets, _ = _step2()
     config, pairs = demo("mu_seven.yaml", "mu_to_f_pairs.yaml")
     plan = Planner().plan(config, pairs)
     fleet = SlackFleet(config.thetas(), slack_mm=23.0)
     original = fleet.send_servo
+    step2_starts = first_command_after_90(6)
+    jammed_at: list[float] = []
 
     def jam_m4_in_step_2(module: int, target_theta: float, max_speed: float) -> None:
         original(module, target_theta, max_speed)
-        if module == 6 and target_theta == targets[6]:
+        if not jammed_at and step2_starts(module, target_theta):
             fleet.stuck.add(4)
+            jammed_at.append(fleet.t)
     fleet.send_servo = jam_m4_in_step_2  # type: ignore[method-assign]
     result = Executor(fleet, ExecutionSettings(max_speed=1.0)).run(plan)
     assert result.code == ErrorCode.TIMEOUT and result.steps_executed == 1, result.message
     assert "cable slack take-up not confirmed for M4" in result.message, result.message
-    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
+    t2 = jammed_at[0]  # step 2's first command to M6
     after = [(kind, m, th) for t, kind, m, th in fleet.log if t >= t2 and kind in ("servo", "hold")]
-    assert not [x for x in after if x[0] == "servo" and x[1] in (3, 4, 5, 7) and x[2] == targets[x[1]]]
+    assert not [x for x in after if x[0] == "servo" and x[2] == targets[x[1]]]
     assert {m for kind, m, _ in after if kind == "hold"} == {3, 4, 5, 6, 7}
     at_t2 = next(th for t, th in fleet.history if t >= t2)
-    for m in (3, 5, 7):  # each moved its 0.5° step and no more
+    for m in (3, 5, 6, 7):  # each moved its 0.5° step and no more
         assert abs(fleet.th[m] - at_t2[m]) <= math.radians(0.51), (m, math.degrees(fleet.th[m] - at_t2[m]))

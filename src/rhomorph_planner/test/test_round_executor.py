@@ -190,20 +190,22 @@ def _two_mu(tmp: Path) -> tuple[Configuration, RoundsPlan]:
 @pytest.mark.parametrize("starve_s", [0.0, 0.3])
 def test_a_starved_planner_never_lets_a_loop_of_a_round_run_ahead(tmp_path: Path, starve_s: float) -> None:
     """The round executor's morphs get test_executor's fix too: round 2 moves the latched loops
-    M3-M4-M7-M5 and M10-M11-M14-M12 at once; the planner starved right after the round's first
-    command to M6. Every loop module takes up its slack first (all in the first instant), the
-    loops' targets go out together once every take-up shows, and neither loop's fractions of
-    travel spread apart."""
-    from test_executor import SlackFleet, _loop_spread
+    M3-M4-M7-M5 and M10-M11-M14-M12 at once, with M6 and M13 outside them; the planner starved
+    right after the round's first command to M6. Every moving module takes up its slack first
+    (all in the first instant), the targets go out together once every take-up shows, and
+    neither group's fractions of travel spread apart."""
+    from test_executor import SlackFleet, _loop_spread, first_command_after_90
 
     config, plan = _two_mu(tmp_path)
     rnd = plan.rounds[1]
     targets = {m: t for g in rnd.groups for m, t in g.morph_targets.items()}
-    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_on=(6, targets[6]), starve_s=starve_s)
+    fleet = SlackFleet(config.thetas(), slack_mm=23.0, starve_when=first_command_after_90(6),
+                       starve_s=starve_s)
     result = RoundExecutor(fleet, ExecutionSettings(max_speed=1.0)).run_rounds(plan)
     assert result.success, result.message
-    t2 = next(t for t, kind, m, th in fleet.log if kind == "servo" and m == 6 and th == targets[6])
-    loops = [[3, 4, 5, 7], [10, 11, 12, 14]]
+    t2 = fleet.starved_at
+    assert t2 is not None
+    loops = [[3, 4, 5, 6, 7], [10, 11, 12, 13, 14]]  # each μ's loop and the module outside it
     start = {m: th for m, th in next(th for t, th in fleet.history if t >= t2).items()}
     for loop in loops:
         spread = _loop_spread(fleet, {m: th for m, th in start.items()}, targets, loop, t2)
@@ -213,6 +215,7 @@ def test_a_starved_planner_never_lets_a_loop_of_a_round_run_ahead(tmp_path: Path
     loop_modules = {m for loop in loops for m in loop}
     take_ups = {(t, m) for t, m, th in sent if m in loop_modules and th != targets[m]}
     finals = {(t, m) for t, m, th in sent if m in loop_modules and th == targets[m]}
-    assert {m for _, m in take_ups} == loop_modules and {t for t, _ in take_ups} == {t2}
+    # the take-ups in one go (those after M6's delayed by the starve that came in between)
+    assert {m for _, m in take_ups} == loop_modules and max(t for t, _ in take_ups) <= t2 + starve_s + 0.011
     assert {m for _, m in finals} == loop_modules and len({t for t, _ in finals}) == 1
     assert min(t for t, _ in finals) >= t2 + starve_s
