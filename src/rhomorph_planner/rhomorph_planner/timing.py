@@ -88,7 +88,7 @@ class MorphSchedule:
     """How a morph is commanded (see `morph_schedule`).
 
     `speeds`: the θ speed limit [rad/s, at the start θ] of every module commanded its target
-    at the start. `take_up`: the θ [rad] each gated loop module is commanded to at the start,
+    at the start. `take_up`: the θ [rad] each gated module is commanded to at the start,
     at `max_speed`, a small step toward its target; `targets` of these wait until
     `slack_taken_up` holds for every one of them, then go out together at `loop_speeds`.
     `duration`: the expected morph [s], the take-up at the speed limit included;
@@ -117,30 +117,30 @@ def morph_schedule(start: Mapping[int, float], targets: Mapping[int, float], max
     clock: a planner paused 0.3 s between them (SIGSTOP; a GC pause or a loaded 2-core
     machine does the same) let the first ones move alone and tore the loop (18-21 mm).
 
-    Now every moving module of a loop (`lockstep`, at least two of them) is first commanded
-    only `take_up_step` toward its target: its driver takes up whatever slack it has (the
-    driver's own record of the last direction, as in every target), θ moves that step and no
-    more. The loop's targets are sent together once telemetry shows every such θ moved
-    (`slack_taken_up`), from taut cables, at `loop_speeds`: a starved planner only delays the
-    whole loop, and no loop module moves far alone. Modules outside the loop keep the plain
-    synchronised schedule, commanded at the start, slowed to arrive with the loop when it
-    sets the pace.
+    Now, when at least two moving modules are on a loop (`lockstep`), every moving module of
+    the morph is first commanded only `take_up_step` toward its target: its driver takes up
+    whatever slack it has (the driver's own record of the last direction, as in every target),
+    θ moves that step and no more. The targets are sent together once telemetry shows every
+    such θ moved (`slack_taken_up`), from taut cables, at `loop_speeds`: a starved planner
+    only delays the whole morph, and no module moves far alone. The modules outside the loop
+    wait with it (until 2026-12-17 they were commanded at the start on the plain schedule):
+    the dry run proved one path for the whole morph, every module at one common fraction, and
+    a module outside the loop that runs ahead while the loop waits leaves that path (a starved
+    planner let M6, the module that makes step 2's connection, swing most of its 45° before
+    the loop had moved). Modules that do not move get their own θ at the start.
     """
     speeds, duration = synchronised_speeds(start, targets, max_speed, slack_mm)
-    group = [m for m in targets if m in lockstep and abs(targets[m] - start[m]) > 1e-6]
-    if len(group) < 2 or duration <= 0.0:
+    group = [m for m in targets if abs(targets[m] - start[m]) > 1e-6]
+    if sum(m in lockstep for m in group) < 2 or duration <= 0.0:
         return MorphSchedule(speeds, {}, duration)
     take_up = {m: start[m] + math.copysign(min(take_up_step, abs(targets[m] - start[m])),
                                            targets[m] - start[m]) for m in group}
     v_max = _cable_speed_mm_s(max_speed)
     travel = _cable_travel_mm(start, targets)
     take_up_s = max(slack_mm.get(m, 0.0) for m in group) / v_max
-    need = take_up_s + max(travel[m] for m in group) / v_max
-    others = {m: v for m, v in speeds.items() if m not in take_up}
-    if need > duration:  # the loop sets the pace: every other module slows to arrive with it
-        others = {m: v * duration / need for m, v in others.items()}
-        duration = need
-    return MorphSchedule(others, take_up, duration, duration - take_up_s)
+    duration = max(duration, take_up_s + max(travel[m] for m in group) / v_max)
+    still = {m: v for m, v in speeds.items() if m not in take_up}
+    return MorphSchedule(still, take_up, duration, duration - take_up_s)
 
 
 def slack_taken_up(start: float, measured: float, take_up: float, theta_tol: float) -> bool:
