@@ -53,6 +53,8 @@ class Executor:
         self._last_feedback = -math.inf
         self._commanded = False  # a servo or magnet command went out in this run
         self.reread_note = ""  # why the configuration after a stop is not fully re-read
+        self._last_tick: float | None = None  # see _tick
+        self._awake_since = -math.inf
 
     # ---------------------------------------------------------------- entry point
     def _begin(self, initial: Configuration, parents: Mapping[int, Connection | None],
@@ -69,6 +71,8 @@ class Executor:
         self._moving = set()
         self._commanded = False
         self.reread_note = ""
+        self._last_tick = None
+        self._awake_since = -math.inf
         self._timings: list[tuple[int, str, float]] = []
         self._t_mark = self.io.now()
         self._current = initial
@@ -192,10 +196,11 @@ class Executor:
         """Drive every group's targets (each group on its own synchronised schedule,
         timing.morph_schedule) until every module is within theta_tol, or raise.
 
-        A group's latched-loop modules get their take-up commands first and their targets
-        only when telemetry shows every take-up done (timing.slack_taken_up), all of them in
-        one go (the loops of every group together): no PC-timed delay between the members of
-        a loop, so a planner starved of the CPU only delays the loop as a whole. `where(m)`:
+        The moving modules of a group with a moving latched loop get their take-up commands
+        first and their targets only when telemetry shows every take-up done
+        (timing.slack_taken_up), all of them in one go (the loops of every group together): no
+        PC-timed delay between them, so a planner starved of the CPU only delays the morph as
+        a whole. `where(m)`:
         the text and step index that name module m in an error; `index`: the step of cancels.
         """
         s = self.settings
@@ -259,7 +264,7 @@ class Executor:
                                      f"{self.io.now() - t0:.1f} s", idx, ErrorCode.TIMEOUT)
             frac = min(1.0, (self.io.now() - t0) / duration) if duration > 0 else 1.0
             self._emit(feedback(targets, frac, measured))
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
         self._current = self._current.with_thetas(self._measured_thetas())
         self._emit(feedback(targets, 1.0, {m: self._read(where(m)[1], m).theta for m in targets}),
                    force=True)
@@ -276,7 +281,7 @@ class Executor:
                 code = ErrorCode.LATCH_NOT_CONFIRMED if present else ErrorCode.SEPARATION_FAILED
                 raise ExecutionError(f"step {index + 1}: {what} not confirmed within "
                                      f"{s.latch_timeout_s:.1f} s", index, code)
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
 
     def _wait_released(self, index: int, module: int, edge: int) -> None:
         """Wait for the module's telemetry to report connector `edge` released, then
@@ -288,13 +293,13 @@ class Executor:
         """
         s = self.settings
         if self.io.magnets(module) is None:
-            self.io.sleep(s.magnet_switch_s)
+            self._sleep(s.magnet_switch_s)
             return
         deadline = self.io.now() + s.latch_timeout_s
         while True:
             state = self.io.magnets(module)
             if state is not None and not state[edge]:
-                self.io.sleep(s.magnet_settle_s)
+                self._sleep(s.magnet_settle_s)
                 return
             self._check_cancel(index, Phase.DISCONNECT)
             self._check_alive(index, [module])
@@ -302,7 +307,7 @@ class Executor:
                 raise ExecutionError(f"step {index + 1}: M{module} did not report connector P{edge} "
                                      f"released within {s.latch_timeout_s:.1f} s", index,
                                      ErrorCode.SEPARATION_FAILED)
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
 
     def _wait_connections(self, index: int, expected: frozenset[Connection]) -> None:
         """Wait until the latch source shows exactly the planned connections (auto-latches too)."""
@@ -319,7 +324,7 @@ class Executor:
                                      f"(missing: {missing}; unexpected: {extra})", index,
                                      ErrorCode.LATCH_NOT_CONFIRMED)
             self._check_cancel(index, Phase.MORPH_BACK)
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
 
     # ---------------------------------------------------------------- safety
     def _safe_stop(self) -> None:
@@ -349,8 +354,8 @@ class Executor:
         t0 = self.io.now()
         while True:
             now = self.io.now()
-            missing = [m for m in modules if (r := self.io.theta(m)) is None
-                       or now - r.stamp > s.silent_timeout_s]
+            self._tick(0.0)
+            missing = [m for m in modules if self._silent(self.io.theta(m), now)]
             no_latches = not self.latches.ready()
             # a command published before the driver's subscription is matched is lost: the
             # module would not move (seen on a loaded machine with 25 modules, where DDS
@@ -372,7 +377,7 @@ class Executor:
                                      f"{s.ready_waited_s + now - t0:.1f} s); nothing moved", 0,
                                      ErrorCode.NOT_READY)
             self._check_cancel(0, Phase.MORPH)
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
 
     def _await_fresh(self) -> None:
         """After a stop: wait up to `reread_timeout_s` for telemetry of every module that arrived
@@ -403,7 +408,7 @@ class Executor:
                     f"M{m}" for m in waiting) + f" within {s.reread_timeout_s:.1f} s "
                     "(their last θ kept)")
                 return
-            self.io.wait_update(s.poll_s)
+            self._wait(s.poll_s)
 
     def _await_alive(self, index: int, modules: Sequence[int]) -> None:
         """Before a step: give the modules one silent timeout to show a fresh reading (a goal
@@ -417,20 +422,48 @@ class Executor:
                 if self.io.now() > deadline:
                     raise
             self._check_cancel(index, Phase.MORPH)
-            self.io.wait_update(self.settings.poll_s)
+            self._wait(self.settings.poll_s)
 
     def _check_alive(self, index: int, modules: Sequence[int]) -> None:
+        self._tick(0.0)
         now = self.io.now()
-        silent = []
-        for m in modules:
-            r = self.io.theta(m)
-            if r is None or now - r.stamp > self.settings.silent_timeout_s:
-                silent.append(m)
+        silent = [m for m in modules if self._silent(self.io.theta(m), now)]
         if silent:
             raise ExecutionError(f"step {index + 1}: no telemetry from "
                                  + ", ".join(f"M{m}" for m in silent)
                                  + f" for {self.settings.silent_timeout_s:.1f} s", index,
                                  ErrorCode.MODULE_SILENT)
+
+    # ------------------------------------------------------ the planner's own stalls
+    def _wait(self, seconds: float) -> None:
+        """io.wait_update, noting a stall of the planner itself (`_tick`)."""
+        self.io.wait_update(seconds)
+        self._tick(seconds)
+
+    def _sleep(self, seconds: float) -> None:
+        self.io.sleep(seconds)
+        self._tick(seconds)
+
+    def _tick(self, asked: float) -> None:
+        """The executor is running now; if it was not for more than half a silent timeout
+        beyond what it asked to wait (`asked`) since the last tick, the planner itself was
+        stalled (SIGSTOP, swapped out, starved on a loaded machine): it counts silence from now
+        (`_silent`). Called after every wait and in every liveness check."""
+        now = self.io.now()
+        last, self._last_tick = self._last_tick, now
+        if last is not None and now - last > asked + 0.5 * self.settings.silent_timeout_s:
+            self._awake_since = now
+
+    def _silent(self, r: ThetaReading | None, now: float) -> bool:
+        """No reading, or no fresh one for `silent_timeout_s` of the planner's own running time.
+
+        A stalled planner process stops its subscriptions too: the telemetry that came in
+        meanwhile is still queued when the executor runs again, and judged by its receive
+        stamps every module looked silent (a planner stopped 2.5 s in μ → F step 2 aborted
+        MODULE_SILENT although every module had kept talking). After a stall a module is
+        silent only if it shows nothing fresh for a whole timeout from the planner's return;
+        a module that is really silent is then found one timeout later, not never."""
+        return r is None or now - max(r.stamp, self._awake_since) > self.settings.silent_timeout_s
 
     def _read(self, index: int, module: int) -> ThetaReading:
         r = self.io.theta(module)
