@@ -194,6 +194,18 @@ def check_morph_path(
             dst[m] = check_theta(m, th)
     a = np.array([start[m] for m in tree.order])
     b = np.array([end[m] for m in tree.order])
+    return path_collision(tree, a, b, samples=samples, tol_mm=tol_mm, refine=refine, path=path,
+                          ignore=ignore)
+
+
+def path_collision(tree: KinematicTree, a: npt.NDArray[np.float64], b: npt.NDArray[np.float64], *,
+                   samples: int = 40, tol_mm: float = 0.5, refine: int = 20, path: str = "theta",
+                   ignore: Collection[tuple[int, int]] = ()) -> Collision | None:
+    """`check_morph_path` of θ already checked: a, b the start and end θ of every module in the
+    tree's BFS order (floats, each within the range: what check_morph_path makes of its
+    mappings after checking them). The dry run calls it with θ it has range-checked itself."""
+    if path not in ("theta", "cable"):
+        raise ValueError(f"path must be 'theta' or 'cable', got {path!r}")
 
     def at(f: npt.ArrayLike) -> npt.NDArray[np.float64]:
         return cable_path(a, b, f) if path == "cable" else a + np.asarray(f) * (b - a)

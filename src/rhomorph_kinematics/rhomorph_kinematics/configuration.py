@@ -88,10 +88,8 @@ class Connection:
         and edges read from a checked configuration, module_a < module_b): the object the
         constructor makes, without its checks (the move generator makes one per edge pair)."""
         c = object.__new__(cls)
-        object.__setattr__(c, "module_a", module_a)
-        object.__setattr__(c, "edge_a", edge_a)
-        object.__setattr__(c, "module_b", module_b)
-        object.__setattr__(c, "edge_b", edge_b)
+        # the four fields in one step (what four object.__setattr__ calls store, in that order)
+        c.__dict__.update(module_a=module_a, edge_a=edge_a, module_b=module_b, edge_b=edge_b)
         return c
 
     def other(self, module: int) -> int:
@@ -303,6 +301,22 @@ class Configuration:
         if connection in self.connections:
             raise EdgeAlreadyLatchedError(f"{connection} is already latched")
         return self._replace(connections=self.connections | {connection})
+
+    def connect_free(self, connection: Connection) -> Configuration:
+        """`connect` of a connection whose two ends are free edges of modules of this
+        configuration (the dry run's Connect, after IdentifyEdges checked them): the same
+        configuration, with only what the new connection could break checked (its modules
+        known, its ends not latched), not the whole structure again."""
+        mods = self.modules
+        a, b = connection.ends()
+        if connection.module_a not in mods or connection.module_b not in mods:
+            raise UnknownModuleError(f"connection {connection} names a module not in the configuration")
+        for c in self.connections:
+            for end in c.ends():
+                if end == a or end == b:
+                    raise EdgeAlreadyLatchedError(
+                        f"module {end[0]} edge {end[1]} is latched twice: {c} and {connection}")
+        return self._same_structure(dict(mods), self.connections | {connection})
 
     def disconnect(self, connection: Connection) -> Configuration:
         """Return a copy without the connection (ConnectionNotLatchedError if not latched)."""

@@ -703,7 +703,9 @@ def _prepare(config: Configuration, connect: Connection, thetas: Mapping[int, fl
     """Check the input; return (tree, θ_current, constraints, variables in BFS order)."""
     if tree is None:
         tree = KinematicTree.build(config)  # validates first, as below
-    else:
+    elif tree.config is not config:
+        # (a tree built for this very configuration was built from its validated structure:
+        # KinematicTree.build validates the first configuration of every topology it keeps)
         config.validate()
     for module, edge in connect.ends():
         config.require_module(module)

@@ -267,6 +267,7 @@ class KinematicTree:
         self._k_idx = k_idx
         self._is_root = parent_idx == np.arange(n)
         self._odd_e0 = np.array([self.e0_edge[m] % 2 == 1 for m in self.order])
+        self._odd_list = self._odd_e0.tolist()
         self._ids_arr = np.array(self.order)
         self._c0 = _C0[k_idx]
         self._c1 = _C1[k_idx]
@@ -321,9 +322,19 @@ class KinematicTree:
 
     def sigmas(self, thetas: Mapping[int, float] | None = None) -> dict[int, float]:
         """Return id -> σ [rad] for θ (default: the configuration's θ)."""
-        th = self._theta_array(thetas)
-        s = np.where(self._odd_e0, np.pi - th, th)
-        return {m: float(v) for m, v in zip(self.order, s)}
+        if thetas is None or not isinstance(thetas, Mapping):
+            th = self._theta_array(thetas)
+            s = np.where(self._odd_e0, np.pi - th, th)
+            return {m: float(v) for m, v in zip(self.order, s)}
+        # a mapping: in plain floats, π − θ being the same IEEE subtraction numpy makes
+        try:
+            values = [float(thetas[m]) for m in self.order]
+        except KeyError as err:
+            raise UnknownModuleError(f"no θ given for module {err.args[0]}") from err
+        if not all(map(math.isfinite, values)):
+            self._theta_array(values)  # raises, naming the module
+        pi = math.pi
+        return {m: (pi - v if odd else v) for m, v, odd in zip(self.order, values, self._odd_list)}
 
     # -- forward kinematics ------------------------------------------------------------
     def _theta_array(self, thetas: Mapping[int, float] | Sequence[float] | npt.NDArray[np.float64] | None) -> npt.NDArray[np.float64]:

@@ -317,3 +317,51 @@ def test_trusted_connection_is_the_checked_one() -> None:
         fast, full = Connection.trusted(a, ea, b, eb), Connection(a, ea, b, eb)
         assert fast == full and hash(fast) == hash(full) and fast.__dict__ == full.__dict__
         assert not fast < full and not full < fast and str(fast) == str(full)
+
+
+def test_connect_of_free_edges_equals_the_checked_connect() -> None:
+    """`Configuration.connect_free` (the dry run's Connect after IdentifyEdges) gives the
+    configuration `connect` builds and checks from scratch, for every pair of free edges of
+    different modules (same modules in the same order, connections, root, hash), and still
+    refuses an end that is latched, as `connect` does."""
+    from rhomorph_kinematics.configuration import Connection
+    from rhomorph_kinematics.errors import EdgeAlreadyLatchedError
+    compared = refused = 0
+    for rng, config in _fleets(54, 20, (2, 7)):
+        free = [(m, e) for m in config.modules for e in range(4) if config.connection_at(m, e) is None]
+        for (a, ea), (b, eb) in [(x, y) for i, x in enumerate(free) for y in free[i + 1:] if x[0] != y[0]]:
+            c = Connection(a, ea, b, eb)
+            fast, full = config.connect_free(c), config.connect(c)
+            assert fast == full and hash(fast) == hash(full)
+            assert list(fast.modules) == list(full.modules) and fast.connections == full.connections
+            assert (fast.root, fast.root_edge, fast.name) == (full.root, full.root_edge, full.name)
+            compared += 1
+        latched = rng.choice(sorted(config.connections))
+        (m, e), _ = latched.ends()
+        other = next(((n, f) for n, f in free if n != m), None)
+        if other is not None:
+            c = Connection(m, e, *other)
+            for connect in (config.connect, config.connect_free):
+                with pytest.raises(EdgeAlreadyLatchedError):
+                    connect(c)
+            refused += 1
+    assert compared >= 200 and refused >= 10
+
+
+def test_sigmas_of_a_mapping_in_plain_floats_are_the_numpy_formula() -> None:
+    """`tree.sigmas` of a θ mapping (plain floats, π − θ where E0 is odd) gives, bit for bit,
+    what np.where(odd, π − θ, θ) gives, and still refuses a θ that is not finite."""
+    from rhomorph_kinematics.errors import ThetaOutOfRangeError
+    checked = 0
+    for rng, config in _fleets(55, 30, (2, 9)):
+        tree = KinematicTree.build(config)
+        th = {m: rng.uniform(THETA_MIN, THETA_MAX) for m in config.modules}
+        arr = np.array([th[m] for m in tree.order])
+        want = np.where(tree._odd_e0, np.pi - arr, arr)
+        got = tree.sigmas(th)
+        assert list(got) == tree.order
+        assert np.array(list(got.values())).tobytes() == want.tobytes()
+        checked += int(any(tree._odd_e0))
+        with pytest.raises(ThetaOutOfRangeError):
+            tree.sigmas({**th, tree.order[-1]: float("nan")})
+    assert checked >= 10

@@ -58,6 +58,9 @@ class PlannerSettings:
     release_either_end: bool = False
 
 
+_DEFAULT_SETTINGS = PlannerSettings()
+
+
 @dataclass(frozen=True)
 class StepPlan:
     """One simulated morphpivoting step; θ maps are module id -> θ [rad]."""
@@ -127,7 +130,8 @@ class Planner:
     """Dry-run planner: Algorithm 1 simulated on the kinematic model."""
 
     def __init__(self, settings: PlannerSettings | None = None) -> None:
-        self.settings = settings or PlannerSettings()
+        # the defaults are frozen: one instance shared by every planner (a search makes three)
+        self.settings = settings or _DEFAULT_SETTINGS
 
     # ----------------------------------------------------------------- InitializeKTree
     def initialize_ktree(self, config: Configuration,
@@ -217,7 +221,7 @@ class Planner:
         # Connect: the two edges must coincide at the targets.
         morphed = config.with_thetas(goal_thetas)
         self._check_aligned(index, morphed, tree, pair.connect)
-        connected = morphed.connect(pair.connect)
+        connected = morphed.connect_free(pair.connect)  # IdentifyEdges: both ends free
 
         # Disconnect: connectivity must hold, and the single-sided release needs M_f < M_d.
         released = connected.disconnect(pair.disconnect)
@@ -394,9 +398,13 @@ class Planner:
         loop the two differ (the μ → F loop stays closed on the straight θ path, and opens by
         2.7 mm on the cable path)."""
         where = f"step {index + 1}"
-        hit = collision.check_morph_path(config, dict(start), dict(goal), tree=tree,
-                                         samples=self.settings.collision_samples, path="cable",
-                                         ignore=[(c.module_a, c.module_b) for c in config.connections])
+        # every module's θ at both ends (the configuration's own, or range-checked by
+        # _check_range): check_morph_path's arrays without its input checks
+        order = tree.order
+        hit = collision.path_collision(tree, np.array([float(start[m]) for m in order]),
+                                       np.array([float(goal[m]) for m in order]),
+                                       samples=self.settings.collision_samples, path="cable",
+                                       ignore=[(c.module_a, c.module_b) for c in config.connections])
         if hit is not None:
             raise PlanningError(f"{where}: {phase}: M{hit.module_a} and M{hit.module_b} would "
                                 f"collide at {100.0 * hit.fraction:.0f}% of the morph",
@@ -404,7 +412,6 @@ class Planner:
         n = self.settings.collision_samples
         s = self.settings
         if tree.cut_connections:  # a latched loop: it must not tear open anywhere on the path
-            order = tree.order
             path = mechanics.cable_path(np.array([start[m] for m in order]),
                                         np.array([goal[m] for m in order]),
                                         np.arange(1, n + 1)[:, None] / n)

@@ -295,6 +295,36 @@ def _land(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int
     return out
 
 
+def _land_fast(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int,
+               sides: Mapping[tuple[int, int], int]) -> dict[int, tuple[tuple[int, int], int]]:
+    """`_land` with the free edges' cell sides looked up (`sides`: (module, edge) -> side) and
+    the quarter turns done in one step: the same integers, in the same order."""
+    if a in far:
+        a, ea, b, eb = b, eb, a, ea
+    sa, sb = sides[(a, ea)], sides[(b, eb)]
+    r = (sa + 2 - sb) % 4
+    mods = config.modules
+    ca, cb = mods[a].cell, mods[b].cell
+    assert ca is not None and cb is not None
+    step = _STEP[sa]
+    nx_, ny_ = ca[0] + step[0], ca[1] + step[1]
+    bx, by = cb
+    out = {}
+    for m in far:
+        spec = mods[m]
+        cell = spec.cell
+        assert cell is not None
+        dx, dy = cell[0] - bx, cell[1] - by
+        if r == 1:
+            dx, dy = -dy, dx
+        elif r == 2:
+            dx, dy = -dx, -dy
+        elif r == 3:
+            dx, dy = dy, -dx
+        out[m] = ((nx_ + dx, ny_ + dy), (spec.orientation + r) % 4)
+    return out
+
+
 @dataclass
 class MoveGenerator:
     """Legal moves of a configuration, each proven by the dry run (see the module docstring)."""
@@ -377,6 +407,17 @@ class MoveGenerator:
                                             list[tuple[Connection, int]]]] = {}
         subtrees: dict[int, set[int]] = {}
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
+        # per free edge, once (not per edge pair): its cell side and that side's midpoint, the
+        # numbers `_could_meet` and `_land` compute from the module's cell and orientation
+        sides: dict[tuple[int, int], int] = {}
+        mids: dict[tuple[int, int], tuple[float, float]] = {}
+        if on_lattice:
+            for m, e in free:
+                spec = config.modules[m]
+                assert spec.cell is not None
+                side = sides[(m, e)] = (e + spec.orientation) % 4  # lattice.side_of
+                mids[(m, e)] = _side_mid(spec.cell, side)
+        half_pi = math.pi / 2.0
         for (a, ea), (b, eb) in self._edge_pairs(config, free, on_lattice):
             self.stats.edge_pairs += 1
             route = routes.get((a, b))
@@ -394,8 +435,23 @@ class MoveGenerator:
                 route = routes[(a, b)] = (path, ins, outs, bridges)
             path, ins, outs, bridges = route
             sig: Signature = tuple(zip([ea, *ins], [*outs, eb]))  # chain_signature(tree, path, ea, eb)
-            if on_lattice and not self._could_meet(config, sig, a, ea, b, eb):
-                continue
+            if on_lattice:
+                # _could_meet(config, sig, a, ea, b, eb), the same operations on the same numbers
+                side_a, side_b = sides[(a, ea)], sides[(b, eb)]
+                quarter = (side_a - side_b - 2) % 4
+                turn = min(quarter, 4 - quarter) * half_pi
+                bends, reach = 0, 0.0
+                for e1, e2 in sig:
+                    if (e1 - e2) % 2 == 1:
+                        bends += 1
+                        reach += _ADJ_REACH
+                    else:
+                        reach += 1.0
+                if turn > bends * _BEND_MAX + _EPS:
+                    continue
+                ma, mb = mids[(a, ea)], mids[(b, eb)]
+                if not math.hypot(ma[0] - mb[0], ma[1] - mb[1]) <= reach + _EPS:
+                    continue
             self.stats.after_lattice_filter += 1
             # a < b and both ends free edges of this checked configuration (`free` is sorted)
             connect = Connection.trusted(a, ea, b, eb)
@@ -405,11 +461,11 @@ class MoveGenerator:
                 landed = None
                 if on_lattice:
                     assert cells is not None
-                    if child not in subtrees:
-                        subtrees[child] = _subtree(tree, child)
-                    landed = _land(config, subtrees[child], a, ea, b, eb)
-                    if any(occupied.get(cell) not in (None, *subtrees[child])
-                           for cell, _ in landed.values()):
+                    far = subtrees.get(child)
+                    if far is None:
+                        far = subtrees[child] = _subtree(tree, child)
+                    landed = _land_fast(config, far, a, ea, b, eb, sides)
+                    if any(occupied.get(cell) not in (None, *far) for cell, _ in landed.values()):
                         continue
                     if landing is not None and not landing(_landed_cells(cells, landed)):
                         continue

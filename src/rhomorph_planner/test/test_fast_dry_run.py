@@ -32,7 +32,7 @@ from rhomorph_kinematics.tree import KinematicTree
 from rhomorph_planner.algorithm import (LATTICE_THETA, Pair, Planner, PlannerSettings, describe,
                                         loop_openings, tree_parents)
 from rhomorph_planner.errors import ErrorCode, PlanningError
-from rhomorph_planner.moves import MoveGenerator, _land, _subtree, chain_signature
+from rhomorph_planner.moves import MoveGenerator, _land, _land_fast, _subtree, chain_signature
 from rhomorph_planner.search import state_key
 
 from planner_fleets import bench_module
@@ -361,6 +361,32 @@ def test_candidates_one_at_a_time_are_the_candidates() -> None:
         assert list(lazy) == every and list(lazy) == every
         compared += 1
     assert compared >= 16
+
+
+def test_fast_landing_is_land_for_every_edge_pair_and_far_side() -> None:
+    """`_land_fast` (the generator's landing, cell sides looked up, quarter turns in one step)
+    gives `_land`'s cells and orientations for every free edge pair × every subtree as the far
+    side (either end in it), on walked states with modules of every orientation; the rotation and
+    reach filter inlined in `iter_candidates` is covered by the reference generator test above."""
+    rng = random.Random(37)
+    compared = 0
+    turns = set()
+    for gen, config, tree in walked_states(rng, (3, 9), (0, 3), MoveGenerator):
+        latched = {end for c in config.connections for end in c.ends()}
+        free = [(m, e) for m in sorted(config.modules) for e in range(4) if (m, e) not in latched]
+        sides = {(m, e): lattice.side_of(e, config.modules[m].orientation) for m, e in free}
+        for (a, ea), (b, eb) in itertools.combinations(free, 2):
+            if a == b:
+                continue
+            for top in tree.order[1:]:
+                far = _subtree(tree, top)
+                if (a in far) == (b in far):
+                    continue
+                want = _land(config, far, a, ea, b, eb)
+                assert _land_fast(config, far, a, ea, b, eb, sides) == want
+                turns.update(o for _, o in want.values())
+                compared += 1
+    assert compared >= 500 and turns == {0, 1, 2, 3}
 
 
 def test_morph_path_collisions_of_few_tested_pairs_equal_the_per_sample_check() -> None:
