@@ -275,7 +275,10 @@ class Configuration:
         """Return a copy with the given θ [rad] per module id (others unchanged)."""
         mods = dict(self.modules)
         for mid, th in thetas.items():
-            mods[mid] = self.require_module(mid).with_theta(th)
+            spec = self.require_module(mid)
+            # the same θ (a float equal to the one checked before): the spec itself, which is
+            # what with_theta would copy field for field
+            mods[mid] = spec if type(th) is float and th == spec.theta else spec.with_theta(th)
         return self._same_structure(mods, self.connections)
 
     def with_cells(self, cells: Mapping[int, tuple[tuple[int, int], int]]) -> Configuration:

@@ -23,6 +23,7 @@ import cmath
 import math
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 import numpy.typing as npt
@@ -63,19 +64,58 @@ class _Problem:
             ka.append(tree.tree_edge_of(c.module_a, c.edge_a))
             ib.append(tree.index_of(c.module_b))
             kb.append(tree.tree_edge_of(c.module_b, c.edge_b))
-        self.ia, self.ib = np.array(ia, dtype=np.intp), np.array(ib, dtype=np.intp)
-        ka_, kb_ = np.array(ka), np.array(kb)
-        self.c0a, self.c1a, self.da, self.oa = _C0[ka_], _C1[ka_], _DIR[ka_], ka_ % 2 == 1
-        self.c0b, self.c1b, self.db, self.ob = _C0[kb_], _C1[kb_], _DIR[kb_], kb_ % 2 == 1
         self.odd = tree._odd_e0
-        # both ends of every constraint in one array (errors_at: one pass instead of two), the
-        # same numbers: c1·a·w is (c1·a)·w as written, u·dir·(w or 1) in that order
+        # both ends of every constraint in one array (errors_at: one pass instead of two), made
+        # from the index lists directly: the same numbers as the per-end arrays concatenated
+        # (c1·a·w is (c1·a)·w as written, u·dir·(w or 1) in that order); the per-end arrays
+        # (`edges`, the numeric solver) are views or lookups made on first use
         self._n = len(constraints)
-        self._i2 = np.concatenate([self.ia, self.ib])
-        self._c02 = np.concatenate([self.c0a, self.c0b])
-        self._c1a2 = np.concatenate([self.c1a, self.c1b]) * A_MM
-        self._d2 = np.concatenate([self.da, self.db])
-        self._o2 = np.concatenate([self.oa, self.ob])
+        self._i2 = np.array(ia + ib, dtype=np.intp)
+        self._k2 = k2 = np.array(ka + kb)
+        self._c02 = _C0[k2]
+        self._c1a2 = _C1[k2] * A_MM
+        self._d2 = _DIR[k2]
+        self._o2 = k2 % 2 == 1
+
+    @cached_property
+    def ia(self) -> npt.NDArray[np.intp]:
+        return self._i2[: self._n]
+
+    @cached_property
+    def ib(self) -> npt.NDArray[np.intp]:
+        return self._i2[self._n:]
+
+    @cached_property
+    def c0a(self) -> npt.NDArray[np.float64]:
+        return self._c02[: self._n]
+
+    @cached_property
+    def c0b(self) -> npt.NDArray[np.float64]:
+        return self._c02[self._n:]
+
+    @cached_property
+    def c1a(self) -> npt.NDArray[np.float64]:
+        return _C1[self._k2[: self._n]]
+
+    @cached_property
+    def c1b(self) -> npt.NDArray[np.float64]:
+        return _C1[self._k2[self._n:]]
+
+    @cached_property
+    def da(self) -> npt.NDArray[np.float64]:
+        return self._d2[: self._n]
+
+    @cached_property
+    def db(self) -> npt.NDArray[np.float64]:
+        return self._d2[self._n:]
+
+    @cached_property
+    def oa(self) -> npt.NDArray[np.bool_]:
+        return self._o2[: self._n]
+
+    @cached_property
+    def ob(self) -> npt.NDArray[np.bool_]:
+        return self._o2[self._n:]
 
     def edges(self, theta_all: npt.NDArray[np.float64]) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Return (mid_a, dir_a, mid_b, dir_b) as complex numbers in the base frame; θ (N,) or (batch, N)."""

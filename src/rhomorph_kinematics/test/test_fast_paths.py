@@ -365,3 +365,25 @@ def test_sigmas_of_a_mapping_in_plain_floats_are_the_numpy_formula() -> None:
         with pytest.raises(ThetaOutOfRangeError):
             tree.sigmas({**th, tree.order[-1]: float("nan")})
     assert checked >= 10
+
+
+def test_with_thetas_of_every_module_some_unchanged_equals_the_checked_configuration() -> None:
+    """`with_thetas` of a map naming every module (the dry run's goal and back θ: most of them
+    unchanged) keeps the unchanged modules' specs and re-checks the others: equal to the
+    configuration built and checked from scratch, the changed θ still range-checked."""
+    from rhomorph_kinematics.configuration import Configuration, ModuleSpec
+    from rhomorph_kinematics.errors import ThetaOutOfRangeError
+    kept = 0
+    for rng, config in _fleets(56, 30, (2, 8)):
+        th = config.thetas()
+        for m in rng.sample(sorted(th), rng.randint(0, len(th) - 1)):
+            th[m] = rng.uniform(THETA_MIN, THETA_MAX)
+        fast = config.with_thetas(th)
+        mods = {m: ModuleSpec(m, th[m], s.cell, s.orientation) for m, s in config.modules.items()}
+        full = Configuration(mods, config.connections, config.root, config.root_edge)
+        assert fast == full and hash(fast) == hash(full) and list(fast.modules) == list(full.modules)
+        assert all(fast.modules[m].theta == th[m] for m in th)
+        kept += sum(fast.modules[m] is config.modules[m] for m in th)
+        with pytest.raises(ThetaOutOfRangeError):
+            config.with_thetas({**config.thetas(), config.root: THETA_MAX + 0.1})
+    assert kept >= 30

@@ -295,6 +295,14 @@ def _land(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int
     return out
 
 
+def _pair(connect: Connection, disconnect: Connection) -> Pair:
+    """Pair(connect, disconnect) without the frozen dataclass's per-field __setattr__ calls:
+    the same fields, in the same order (the generator makes one per candidate)."""
+    p = object.__new__(Pair)
+    p.__dict__.update(connect=connect, disconnect=disconnect)
+    return p
+
+
 def _land_fast(config: Configuration, far: set[int], a: int, ea: int, b: int, eb: int,
                sides: Mapping[tuple[int, int], int]) -> dict[int, tuple[tuple[int, int], int]]:
     """`_land` with the free edges' cell sides looked up (`sides`: (module, edge) -> side) and
@@ -457,7 +465,7 @@ class MoveGenerator:
             connect = Connection.trusted(a, ea, b, eb)
             mine: list[tuple[Pair, dict[int, tuple[Cell, int]] | None]] = []
             for link, child in bridges:
-                pair = Pair(connect, link)
+                pair = _pair(connect, link)
                 landed = None
                 if on_lattice:
                     assert cells is not None

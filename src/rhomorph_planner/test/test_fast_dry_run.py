@@ -32,7 +32,7 @@ from rhomorph_kinematics.tree import KinematicTree
 from rhomorph_planner.algorithm import (LATTICE_THETA, Pair, Planner, PlannerSettings, describe,
                                         loop_openings, tree_parents)
 from rhomorph_planner.errors import ErrorCode, PlanningError
-from rhomorph_planner.moves import MoveGenerator, _land, _land_fast, _subtree, chain_signature
+from rhomorph_planner.moves import MoveGenerator, _land, _land_fast, _pair, _subtree, chain_signature
 from rhomorph_planner.search import state_key
 
 from planner_fleets import bench_module
@@ -366,7 +366,8 @@ def test_candidates_one_at_a_time_are_the_candidates() -> None:
 def test_fast_landing_is_land_for_every_edge_pair_and_far_side() -> None:
     """`_land_fast` (the generator's landing, cell sides looked up, quarter turns in one step)
     gives `_land`'s cells and orientations for every free edge pair × every subtree as the far
-    side (either end in it), on walked states with modules of every orientation; the rotation and
+    side (either end in it), on walked states with modules of every orientation, and `_pair` is
+    the Pair the constructor makes (equal, same hash and fields); the rotation and
     reach filter inlined in `iter_candidates` is covered by the reference generator test above."""
     rng = random.Random(37)
     compared = 0
@@ -386,6 +387,10 @@ def test_fast_landing_is_land_for_every_edge_pair_and_far_side() -> None:
                 assert _land_fast(config, far, a, ea, b, eb, sides) == want
                 turns.update(o for _, o in want.values())
                 compared += 1
+            c = Connection(a, ea, b, eb)
+            d = rng.choice(sorted(config.connections))
+            fast, full = _pair(c, d), Pair(c, d)
+            assert fast == full and hash(fast) == hash(full) and fast.__dict__ == full.__dict__
     assert compared >= 500 and turns == {0, 1, 2, 3}
 
 
