@@ -294,6 +294,14 @@ def _first_colliding_few(verts: npt.NDArray[np.float64], pairs: list[tuple[int, 
     if every is None:
         every = _SAMPLE_INDEX[samples] = np.arange(samples + 1)
         every.setflags(write=False)
+    if len(pairs) == 1:
+        # one pair (the dry run's usual case at 3 modules): its outlines gathered in one step,
+        # the arrays the loop below concatenates, and whether either moves in one comparison
+        pq = verts[:, list(pairs[0])].reshape(len(verts), 8, 2)
+        if not (pq != pq[:1]).any():
+            pq, every = pq[:1], every[:1]
+        hit = every[_sat_depths(pq, 4, 4) > tol_mm]
+        return int(hit.min()) if len(hit) else None
     blocks, index = [], []
     for a, b in pairs:
         pa, pb = verts[:, a], verts[:, b]

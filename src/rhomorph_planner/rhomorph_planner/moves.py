@@ -412,7 +412,7 @@ class MoveGenerator:
         # per module pair: the tree path, the physical edges its links enter and leave each
         # module by, and its bridges (link, the module below it) in path order
         routes: dict[tuple[int, int], tuple[list[int], list[int], list[int],
-                                            list[tuple[Connection, int]]]] = {}
+                                            list[tuple[Connection, int]], list[bool], int]] = {}
         subtrees: dict[int, set[int]] = {}
         occupied = {s.cell: m for m, s in config.modules.items()} if on_lattice else {}
         # per free edge, once (not per edge pair): its cell side and that side's midpoint, the
@@ -440,26 +440,30 @@ class MoveGenerator:
                     ins.append(link.edge_of(v))
                     if frozenset((u, v)) not in on_loop:
                         bridges.append((link, v if down else u))
-                route = routes[(a, b)] = (path, ins, outs, bridges)
-            path, ins, outs, bridges = route
-            sig: Signature = tuple(zip([ea, *ins], [*outs, eb]))  # chain_signature(tree, path, ea, eb)
+                # the chain signature's middle (entry, exit) pairs, ins[i - 1] and outs[i], do not
+                # depend on the end edges: whether each is a bending (adjacent-edge) module
+                bend = [(ins[i - 1] - outs[i]) % 2 == 1 for i in range(1, len(outs))]
+                route = routes[(a, b)] = (path, ins, outs, bridges, bend, sum(bend))
+            path, ins, outs, bridges, bend, mid_bends = route
             if on_lattice:
                 # _could_meet(config, sig, a, ea, b, eb), the same operations on the same numbers
+                # (the bends counted, then the reach summed module by module in path order), the
+                # signature made only for the pairs it keeps
                 side_a, side_b = sides[(a, ea)], sides[(b, eb)]
                 quarter = (side_a - side_b - 2) % 4
                 turn = min(quarter, 4 - quarter) * half_pi
-                bends, reach = 0, 0.0
-                for e1, e2 in sig:
-                    if (e1 - e2) % 2 == 1:
-                        bends += 1
-                        reach += _ADJ_REACH
-                    else:
-                        reach += 1.0
-                if turn > bends * _BEND_MAX + _EPS:
+                first, last = (ea - outs[0]) % 2 == 1, (ins[-1] - eb) % 2 == 1
+                if turn > (first + mid_bends + last) * _BEND_MAX + _EPS:
                     continue
+                reach = 0.0
+                reach += _ADJ_REACH if first else 1.0
+                for odd in bend:
+                    reach += _ADJ_REACH if odd else 1.0
+                reach += _ADJ_REACH if last else 1.0
                 ma, mb = mids[(a, ea)], mids[(b, eb)]
                 if not math.hypot(ma[0] - mb[0], ma[1] - mb[1]) <= reach + _EPS:
                     continue
+            sig: Signature = tuple(zip([ea, *ins], [*outs, eb]))  # chain_signature(tree, path, ea, eb)
             self.stats.after_lattice_filter += 1
             # a < b and both ends free edges of this checked configuration (`free` is sorted)
             connect = Connection.trusted(a, ea, b, eb)

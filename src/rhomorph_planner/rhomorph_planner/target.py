@@ -171,12 +171,20 @@ class TargetShape:
             if frozenset(cells.values()) != self.cells or len(cells) != len(self.cells):
                 return False
             return all(cells.get(m) == c for m, c in self.pins.items())
-        shape, off = _normalise(cells.values())
+        # _normalise inlined (the search asks this of every candidate move's landing)
+        vals = list(cells.values())
+        mx, my = min([c[0] for c in vals]), min([c[1] for c in vals])
+        shape = frozenset([(x - mx, y - my) for x, y in vals])
         if len(shape) != len(cells):
+            return False
+        if not self.pins:
+            for vshape, _ in self._variants:
+                if vshape == shape:
+                    return True
             return False
         for vshape, vpins in self._variants:
             if vshape == shape and all(
-                    m in cells and (cells[m][0] - off[0], cells[m][1] - off[1]) == c for m, c in vpins):
+                    m in cells and (cells[m][0] - mx, cells[m][1] - my) == c for m, c in vpins):
                 return True
         return False
 

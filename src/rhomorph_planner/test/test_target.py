@@ -5,7 +5,7 @@ import pytest
 import yaml
 
 from rhomorph_planner.errors import ErrorCode
-from rhomorph_planner.target import (EXACT, RIGID, TRANSLATE, TargetError, from_fields,
+from rhomorph_planner.target import (EXACT, RIGID, TRANSLATE, TargetError, TargetShape, from_fields,
                                      load_target, parse_target)
 
 from planner_fleets import CONFIG_DIR, demo
@@ -118,3 +118,66 @@ def test_load_target_names_the_file(tmp_path) -> None:
     p.write_text(yaml.safe_dump({"cells": [[0, 0], [3, 3]]}), encoding="utf-8")
     with pytest.raises(TargetError, match=r"bad.yaml: the target is not connected"):
         load_target(p)
+
+
+def _plain_matches(target: TargetShape, cells: dict) -> bool:
+    """The goal test written the plain way: every placement's cells and pins compared."""
+    occupied = list(cells.values())
+    if len(set(occupied)) != len(occupied):
+        return False
+    if target.placement == EXACT:
+        return set(occupied) == set(target.cells) and len(cells) == len(target.cells) and all(
+            cells.get(m) == c for m, c in target.pins.items())
+    for k in (range(4) if target.placement == RIGID else range(1)):
+        def turn(c, k=k):
+            x, y = c
+            for _ in range(k):
+                x, y = -y, x
+            return x, y
+        shape = [turn(c) for c in target.cells]
+        ox = min(x for x, _ in occupied) - min(x for x, _ in shape)
+        oy = min(y for _, y in occupied) - min(y for _, y in shape)
+        if {(x + ox, y + oy) for x, y in shape} == set(occupied) and all(
+                m in cells and cells[m] == (turn(c)[0] + ox, turn(c)[1] + oy)
+                for m, c in target.pins.items()):
+            return True
+    return False
+
+
+def test_goal_test_equals_the_plain_comparison_of_every_placement() -> None:
+    """`TargetShape.matches` (normalising inlined, no pin loop without pins) says what comparing
+    the cells with every placement of the shape says: random shapes, every placement, pins or
+    none, the shape itself moved and turned, one cell moved, two modules on one cell."""
+    import random
+    rng = random.Random(57)
+    answers = {True: 0, False: 0}
+    for _ in range(300):
+        n = rng.randint(1, 7)
+        cells = [(0, 0)]
+        while len(cells) < n:
+            x, y = rng.choice(cells)
+            dx, dy = rng.choice(((1, 0), (-1, 0), (0, 1), (0, -1)))
+            if (x + dx, y + dy) not in cells:
+                cells.append((x + dx, y + dy))
+        placement = rng.choice((EXACT, TRANSLATE, RIGID))
+        pins = {m + 1: c for m, c in enumerate(cells) if rng.random() < 0.3}
+        target = TargetShape(frozenset(cells), placement, pins)
+        k, ox, oy = rng.randrange(4), rng.randint(-3, 3), rng.randint(-3, 3)
+        ids = list(range(1, n + 1))
+        if rng.random() < 0.5:
+            rng.shuffle(ids)
+        for variant in range(4):
+            turned = [(x, y) for x, y in cells]
+            for _ in range(k if variant else 0):
+                turned = [(-y, x) for x, y in turned]
+            fleet = {m: (x + ox * (variant > 0), y + oy * (variant > 0)) for m, (x, y) in zip(ids, turned)}
+            if variant == 2:
+                m = rng.choice(ids)
+                fleet[m] = (fleet[m][0] + rng.choice((-1, 1)), fleet[m][1])
+            if variant == 3 and n > 1:
+                a, b = rng.sample(ids, 2)
+                fleet[a] = fleet[b]
+            want = _plain_matches(target, fleet)
+            assert target.matches(fleet) == want, (cells, placement, pins, fleet)
+            answers[want] += 1
+    assert answers[True] >= 100 and answers[False] >= 300
