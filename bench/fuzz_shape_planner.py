@@ -437,6 +437,7 @@ class Tally:
     states_checked: int = 0
     moves_checked: int = 0
     skipped_fleets: int = 0
+    not_started: int = 0  # fleets left out by run's time budget
     invalid_targets: int = 0
     mismatches: list[str] = field(default_factory=list)
 
@@ -781,7 +782,8 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
         deadline_s: float, verbose: bool = True, max_states: int = 400,
         off_lattice: float = 0.0, either_end: float = 0.0, special: bool = False,
         greedy: bool = False, stops: int = 0, settings_share: float = 0.0,
-        cellless: float = 0.0, variants: list[str] | None = None) -> Tally:
+        cellless: float = 0.0, variants: list[str] | None = None,
+        time_budget_s: float | None = None) -> Tally:
     """Draw `fleets` fleets (sizes in turn) and check each (module docstring).
 
     The new dimensions draw from a random stream of their own (`seed`-extra), so the fleets
@@ -789,7 +791,9 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
     `settings_share` of the fleets under one of `variants` (default all SETTINGS_VARIANTS), a
     share `cellless` of the fleets on the lattice given to the planner without their cells
     (half of them keeping the root's: those must be planned as the fleet with its cells; the
-    other half none: refused)."""
+    other half none: refused). `time_budget_s`: no new fleet is started after this long (the
+    fleets not started are counted in `tally.not_started`)."""
+    t_start = time.perf_counter()
     rng = random.Random(seed)
     more = random.Random(f"{seed}-extra")
     extra = Extra(greedy, stops, more) if greedy or stops else None
@@ -797,6 +801,9 @@ def run(seed: int, fleets: int, sizes: list[int], targets_per_fleet: int, ref_bu
     tally = Tally()
     drawn = [None] * fleets + (special_fleets() if special else [])
     for i, fixed in enumerate(drawn):
+        if time_budget_s is not None and time.perf_counter() - t_start > time_budget_s:
+            tally.not_started = len(drawn) - i
+            break
         n = sizes[i % len(sizes)] if fixed is None else len(fixed[1].modules)
         if fixed is None:
             config, parents, kind = make_fleet(n, rng, off_lattice)
@@ -886,6 +893,8 @@ def main() -> int:
                     help="comma-separated names of SETTINGS_VARIANTS to draw from (default all)")
     ap.add_argument("--cellless", type=float, default=0.0,
                     help="share of lattice fleets given to the planner without cells")
+    ap.add_argument("--time-budget-s", type=float, default=None,
+                    help="start no new fleet after this long (the report says how many were left)")
     args = ap.parse_args()
     t0 = time.perf_counter()
     if args.walks:
@@ -900,10 +909,12 @@ def main() -> int:
                 args.ref_budget_s, args.deadline_s, max_states=args.max_states,
                 off_lattice=args.off_lattice, either_end=args.either_end, special=args.special,
                 greedy=args.greedy, stops=args.stops, settings_share=args.settings,
-                cellless=args.cellless, variants=[v for v in args.variants.split(",") if v] or None)
+                cellless=args.cellless, variants=[v for v in args.variants.split(",") if v] or None,
+                time_budget_s=args.time_budget_s)
     print(f"fuzz_shape_planner: seed {args.seed}, {sum(tally.targets.values())} targets on "
-          f"{args.fleets + (5 if args.special else 0) - tally.skipped_fleets} fleets ({tally.skipped_fleets} over the reference's "
-          f"budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "
+          f"{args.fleets + (5 if args.special else 0) - tally.skipped_fleets - tally.not_started} fleets "
+          f"({tally.skipped_fleets} over the reference's budget, {tally.not_started} not started "
+          f"within the time budget), {tally.states_checked} states / {tally.moves_checked} accepted moves checked "
           f"against the generator, {tally.invalid_targets} invalid targets, "
           f"{time.perf_counter() - t0:.0f} s")
     for name, counter in (("fleets", tally.fleets), ("targets", tally.targets), ("outcomes", tally.outcomes)):
