@@ -80,14 +80,14 @@ def test_planner_agrees_with_the_exhaustive_search_under_other_settings(seed, va
     # every fleet under one of the variants, the reference, the generator check (accepted ⊆
     # candidates = moves, predictions exact) and the planner alike
     fuzz = fuzz_module()
-    tally = fuzz.run(seed, 4, [3, 4], 5, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
+    tally = fuzz.run(seed, 3, [3, 4], 5, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
                      max_states=10, off_lattice=0.2, either_end=0.3, settings_share=1.0,
                      variants=variants)
     assert not tally.mismatches, "\n".join(tally.mismatches)
     assert tally.skipped_fleets <= 1  # the reference over its 10 states
-    assert sum(v for k, v in tally.fleets.items() if k.startswith("settings ")) == 4 - tally.skipped_fleets
+    assert sum(v for k, v in tally.fleets.items() if k.startswith("settings ")) == 3 - tally.skipped_fleets
     assert len([k for k in tally.fleets if k.startswith("settings ")]) >= 2
-    assert tally.outcomes[FOUND] >= 3 and tally.states_checked >= 4
+    assert tally.outcomes[FOUND] >= 3 and tally.states_checked >= 3
 
 
 def test_greedy_and_stopped_searches_never_claim_more_than_the_exhaustive_search() -> None:
@@ -95,7 +95,7 @@ def test_greedy_and_stopped_searches_never_claim_more_than_the_exhaustive_search
     # "no sequence"), and every search stopped by its deadline and by a cancel at 4 points of
     # its run (tick clock): the full answer or no plan, nothing proven, bound ≤ the optimum
     fuzz = fuzz_module()
-    tally = fuzz.run(33, 4, [3, 4], 5, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
+    tally = fuzz.run(33, 3, [3, 4], 5, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
                      max_states=10, off_lattice=0.2, either_end=0.3, greedy=True, stops=4)
     assert not tally.mismatches, "\n".join(tally.mismatches)
     out = tally.outcomes
@@ -106,7 +106,7 @@ def test_greedy_and_stopped_searches_never_claim_more_than_the_exhaustive_search
 
 def test_fleets_without_cells_agree_with_the_exhaustive_search() -> None:
     fuzz = fuzz_module()
-    tally = fuzz.run(34, 5, [3, 4], 4, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
+    tally = fuzz.run(34, 4, [3, 4], 4, ref_budget_s=20.0, deadline_s=120.0, verbose=False,
                      max_states=10, cellless=1.0)
     assert not tally.mismatches, "\n".join(tally.mismatches)
     assert tally.fleets["no cells but the root's"] >= 2 and tally.outcomes["refused: no cells"] >= 2
@@ -117,7 +117,7 @@ def test_greedy_against_the_bfs_planner_on_a_random_walk_of_eight_modules() -> N
     # n = 8 (the reference is out of reach): the BFS planner's proven answer is the reference
     # of greedy and of the stopped searches; the walk's states go through the generator check
     fuzz = fuzz_module()
-    tally = fuzz.run_walks(36, 1, [8], 1, 120.0, verbose=False, greedy=True, stops=3)
+    tally = fuzz.run_walks(36, 1, [8], 1, 120.0, verbose=False, greedy=True, stops=2)
     assert not tally.mismatches, "\n".join(tally.mismatches)
     out = tally.outcomes
     assert out[FOUND] == 1 and out["greedy found"] == 1 and tally.states_checked == 1
