@@ -14,12 +14,13 @@ planner when step 2's first command to M6 goes out (the first after step 1's mor
 sent it to 90°; M6's 135° until 2026-12-17, now its take-up step: it is commanded with the
 morph's first commands) and continues it `pause_s` later.
 
-Two more faults were found with it (2026-12-17): M6, outside the loop, was commanded its
+Three more faults were found with it (2026-12-17): M6, outside the loop, was commanded its
 target at once while the loop waited for its take-up, so a starved planner let it swing its
 45° alone, off the path the dry run proved (now every moving module waits: M6 moves its
-0.5° step and no more while the planner is stopped); and a planner stopped longer than the
+0.5° step and no more while the planner is stopped); a planner stopped longer than the
 silent timeout (1.5 s) aborted MODULE_SILENT on its return although every module had kept
-talking: it judged the telemetry it had not yet had the CPU to read.
+talking: it judged the telemetry it had not yet had the CPU to read; and one stopped longer
+than the phase's deadline (~4 s here) aborted TIMEOUT on its return for the same reason.
 """
 from __future__ import annotations
 
@@ -40,9 +41,9 @@ from test_e2e_support import CONFIG_DIR, Probe, start_hardware, start_planner
 MU = CONFIG_DIR / "mu_seven.yaml"
 B_START = {(1, 1, 2, 3), (2, 1, 3, 3), (3, 0, 5, 2), (3, 1, 4, 3), (5, 0, 6, 2), (6, 1, 7, 3)}
 PAUSE_S = 0.3  # the found fault's; 0.15 s tore it once in two
-LONG_PAUSE_S = 2.5  # longer than the planner's silent timeout (1.5 s) and than the whole morph
+LONG_PAUSE_S = 5.0  # longer than the silent timeout (1.5 s), the whole morph and its deadline (~4 s)
 # M6 while the planner is stopped: its 0.5° take-up step (the driver's correction within its
-# 0.5° tolerance and the encoder's counts on top); before, it moved ~9° in 0.3 s
+# 0.5° tolerance and the encoder's counts on top); before, it swung its whole 45° in a long pause
 M6_ALONE_LIMIT_DEG = 1.5
 # the simulator tears a latched loop whose edges are pulled more than 15 mm apart
 # (World.tear_tol_mm); a quiet machine stays near 3-4 mm, this starve pulled it 10.8 mm and more

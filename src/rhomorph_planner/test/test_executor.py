@@ -223,20 +223,29 @@ class StallFleet(SimFleet):
     """The planner process stalls (a SIGSTOP, a swapped-out or starved PC) right after its
     first command to `module`: its clock jumps `stall_s` while the modules go on, and their
     telemetry of that time is not read yet when it runs again (its subscriptions were stopped
-    too): the stamps stay those of before the stall until the planner's next wait."""
+    too): θ and stamps read as before the stall until the planner's next wait."""
 
     def __init__(self, thetas: dict[int, float], module: int, stall_s: float) -> None:
         super().__init__(thetas)
         self.stall_module, self.stall_s = module, stall_s
         self.stalled_at: float | None = None
+        self._unread: dict[int, ThetaReading] | None = None  # what the planner still reads
 
     def send_servo(self, module: int, target_theta: float, max_speed: float) -> None:
         super().send_servo(module, target_theta, max_speed)
         if self.stalled_at is None and module == self.stall_module:
             self.stalled_at = self.t
-            before = dict(self.stamp)
+            self._unread = {m: ThetaReading(self.th[m], self.stamp[m]) for m in self.th}
             self.sleep(self.stall_s)
-            self.stamp = before
+
+    def wait_update(self, seconds: float) -> None:
+        self._unread = None  # the backlog is read
+        super().wait_update(seconds)
+
+    def theta(self, module: int) -> ThetaReading | None:
+        if self._unread is not None:
+            return self._unread[module]
+        return super().theta(module)
 
 
 def test_a_planner_stalled_longer_than_the_silent_timeout_goes_on_when_the_modules_talk() -> None:
@@ -248,6 +257,31 @@ def test_a_planner_stalled_longer_than_the_silent_timeout_goes_on_when_the_modul
     result = _run(fleet, plan)
     assert fleet.stalled_at is not None
     assert result.success, result.message
+
+
+def test_a_planner_stalled_longer_than_a_deadline_finds_it_not_expired() -> None:
+    """A stall longer than the morph's deadline (its 1.5 × duration + 2 s): on its return the
+    planner read θ of before the stall and found the deadline passed (TIMEOUT, while every
+    module had arrived). The deadlines now leave the planner's own stalls out."""
+    plan = Planner().plan(three(), [PAIR_A])
+    fleet = StallFleet(three().thetas(), module=1, stall_s=5.0)
+    result = _run(fleet, plan)
+    assert fleet.stalled_at is not None
+    assert result.success, result.message
+
+
+def test_a_module_stuck_across_a_planner_stall_still_times_out() -> None:
+    """The deadline that leaves the stall out still fires for a module that does not arrive:
+    M3 stuck from the start, TIMEOUT naming it, the stall's 5 s later than without it."""
+    plan = Planner().plan(three(), [PAIR_A])
+    times = []
+    for stall in (0.0, 5.0):
+        fleet = StallFleet(three().thetas(), module=1, stall_s=stall)
+        fleet.stuck.add(3)
+        result = _run(fleet, plan)
+        assert result.code == ErrorCode.TIMEOUT and "M3" in result.message, result.message
+        times.append(min(t for t, kind, _, _ in fleet.log if kind == "hold"))
+    assert times[1] - times[0] == pytest.approx(5.0, abs=0.05), times
 
 
 def test_a_module_silent_after_a_planner_stall_is_still_found() -> None:
