@@ -55,6 +55,7 @@ class Executor:
         self.reread_note = ""  # why the configuration after a stop is not fully re-read
         self._last_tick: float | None = None  # see _tick
         self._awake_since = -math.inf
+        self._stalled_s = 0.0
 
     # ---------------------------------------------------------------- entry point
     def _begin(self, initial: Configuration, parents: Mapping[int, Connection | None],
@@ -73,6 +74,7 @@ class Executor:
         self.reread_note = ""
         self._last_tick = None
         self._awake_since = -math.inf
+        self._stalled_s = 0.0
         self._timings: list[tuple[int, str, float]] = []
         self._t_mark = self.io.now()
         self._current = initial
@@ -231,7 +233,7 @@ class Executor:
         for m in sorted(speeds):
             self.io.send_servo(m, targets[m], speeds[m])
         waiting = bool(take_up)  # the loop's targets wait for the take-up
-        deadline = t0 + duration * s.deadline_factor + s.deadline_margin_s
+        deadline = self._run_now() + duration * s.deadline_factor + s.deadline_margin_s
         while True:
             measured = {m: self._read(where(m)[1], m).theta for m in targets}
             if waiting and all(slack_taken_up(start[m], measured[m], th, s.theta_tol)
@@ -243,7 +245,7 @@ class Executor:
                     g_speeds, g_duration = loop_speeds({m: measured[m] for m in g}, g, speed, g_time)
                     for m in sorted(g):
                         self.io.send_servo(m, g[m], g_speeds[m])
-                    deadline = max(deadline, self.io.now() + g_duration * s.deadline_factor
+                    deadline = max(deadline, self._run_now() + g_duration * s.deadline_factor
                                    + s.deadline_margin_s)
             if not waiting and all(abs(measured[m] - targets[m]) <= s.theta_tol for m in targets):
                 break
@@ -251,7 +253,7 @@ class Executor:
             for t in groups:
                 if t:
                     self._check_alive(where(next(iter(t)))[1], sorted(t))
-            if self.io.now() > deadline:
+            if self._run_now() > deadline:
                 late = [m for m in sorted(targets) if abs(measured[m] - targets[m]) > s.theta_tol]
                 text, idx = where(late[0] if late else min(targets))
                 what = ", ".join(f"M{m} at {math.degrees(measured[m]):.1f}° (target "
@@ -272,12 +274,12 @@ class Executor:
     def _wait_latch(self, index: int, c: Connection, present: bool, what: str) -> None:
         """Wait for the latch confirmation to show `c` latched (present) or gone."""
         s = self.settings
-        deadline = self.io.now() + s.latch_timeout_s
+        deadline = self._run_now() + s.latch_timeout_s
         while True:
             if self.latches.shows(c, present):
                 return
             self._check_cancel(index, Phase.CONNECT if present else Phase.MORPH_BACK)
-            if self.io.now() > deadline:
+            if self._run_now() > deadline:
                 code = ErrorCode.LATCH_NOT_CONFIRMED if present else ErrorCode.SEPARATION_FAILED
                 raise ExecutionError(f"step {index + 1}: {what} not confirmed within "
                                      f"{s.latch_timeout_s:.1f} s", index, code)
@@ -295,7 +297,7 @@ class Executor:
         if self.io.magnets(module) is None:
             self._sleep(s.magnet_switch_s)
             return
-        deadline = self.io.now() + s.latch_timeout_s
+        deadline = self._run_now() + s.latch_timeout_s
         while True:
             state = self.io.magnets(module)
             if state is not None and not state[edge]:
@@ -303,7 +305,7 @@ class Executor:
                 return
             self._check_cancel(index, Phase.DISCONNECT)
             self._check_alive(index, [module])
-            if self.io.now() > deadline:
+            if self._run_now() > deadline:
                 raise ExecutionError(f"step {index + 1}: M{module} did not report connector P{edge} "
                                      f"released within {s.latch_timeout_s:.1f} s", index,
                                      ErrorCode.SEPARATION_FAILED)
@@ -312,12 +314,12 @@ class Executor:
     def _wait_connections(self, index: int, expected: frozenset[Connection]) -> None:
         """Wait until the latch source shows exactly the planned connections (auto-latches too)."""
         s = self.settings
-        deadline = self.io.now() + s.latch_timeout_s
+        deadline = self._run_now() + s.latch_timeout_s
         while True:
             diff = self.latches.mismatch(expected)
             if diff is None:
                 return
-            if self.io.now() > deadline:
+            if self._run_now() > deadline:
                 missing = ", ".join(describe(c) for c in sorted(diff[0])) or "none"
                 extra = ", ".join(describe(c) for c in sorted(diff[1])) or "none"
                 raise ExecutionError(f"step {index + 1}: latched connections differ from the plan "
@@ -413,13 +415,13 @@ class Executor:
     def _await_alive(self, index: int, modules: Sequence[int]) -> None:
         """Before a step: give the modules one silent timeout to show a fresh reading (a goal
         right after the planner started may precede its first telemetry)."""
-        deadline = self.io.now() + self.settings.silent_timeout_s
+        deadline = self._run_now() + self.settings.silent_timeout_s
         while True:
             try:
                 self._check_alive(index, modules)
                 return
             except ExecutionError:
-                if self.io.now() > deadline:
+                if self._run_now() > deadline:
                     raise
             self._check_cancel(index, Phase.MORPH)
             self._wait(self.settings.poll_s)
@@ -448,11 +450,24 @@ class Executor:
         """The executor is running now; if it was not for more than half a silent timeout
         beyond what it asked to wait (`asked`) since the last tick, the planner itself was
         stalled (SIGSTOP, swapped out, starved on a loaded machine): it counts silence from now
-        (`_silent`). Called after every wait and in every liveness check."""
+        (`_silent`) and leaves the stall out of its deadlines (`_run_now`). Called after every
+        wait, in every liveness check and with every deadline."""
         now = self.io.now()
         last, self._last_tick = self._last_tick, now
         if last is not None and now - last > asked + 0.5 * self.settings.silent_timeout_s:
             self._awake_since = now
+            self._stalled_s += now - last - asked
+
+    def _run_now(self) -> float:
+        """The clock of the executor's deadlines: io.now() less the planner's own stalls.
+
+        A deadline is how long the modules may take; a stalled planner that comes back to
+        readings it has not yet read (its subscriptions stalled with it) would otherwise find
+        every deadline that the stall outlasted expired (stopped 5 s during μ → F step 2's
+        take-up: a TIMEOUT, with every module where the plan wanted it). A module that is
+        really stuck is found late by the stall's length, not never."""
+        self._tick(0.0)
+        return self.io.now() - self._stalled_s
 
     def _silent(self, r: ThetaReading | None, now: float) -> bool:
         """No reading, or no fresh one for `silent_timeout_s` of the planner's own running time.
