@@ -443,14 +443,14 @@ class SlackFleet(SimFleet):
     """Modules as the drivers and the fake hardware make them: the cable L(θ) winds at a
     constant speed (the θ speed limit at the θ of the command), after a reversal the servo
     first runs `slack_mm` of cable travel with θ still (half of it when it never moved).
-    `starve_on` (module, θ target) or `starve_when(module, θ target)`: right after the first
-    such command the planner gets no CPU for `starve_s` while the modules go on (a SIGSTOP:
-    its clock jumps); `starved_at`: when. `history`: (t, θ of every module) per tick."""
+    `starve_when(module, θ target)`: right after the first command it accepts, the planner
+    gets no CPU for `starve_s` while the modules go on (a SIGSTOP: its clock jumps);
+    `starved_at`: when. `history`: (t, θ of every module) per tick."""
 
-    def __init__(self, thetas: dict[int, float], slack_mm: float, starve_on: tuple[int, float] | None = None,
-                 starve_s: float = 0.0, starve_when: Callable[[int, float], bool] | None = None) -> None:
+    def __init__(self, thetas: dict[int, float], slack_mm: float, starve_s: float = 0.0,
+                 starve_when: Callable[[int, float], bool] | None = None) -> None:
         super().__init__(thetas)
-        self.slack_mm, self.starve_on, self.starve_s = slack_mm, starve_on, starve_s
+        self.slack_mm, self.starve_s = slack_mm, starve_s
         self.starve_when = starve_when
         self.starved_at: float | None = None
         self.last_dir = {m: 0 for m in thetas}
@@ -485,9 +485,7 @@ class SlackFleet(SimFleet):
         self.last_dir[module] = d
         self.cable_speed[module] = max_speed * 2.0 * 140.0 * math.sin(self.th[module] / 2.0)
         super().send_servo(module, target_theta, max_speed)
-        if self.starved_at is None and (
-                (self.starve_on and module == self.starve_on[0] and abs(target_theta - self.starve_on[1]) < 1e-9)
-                or (self.starve_when is not None and self.starve_when(module, target_theta))):
+        if self.starved_at is None and self.starve_when is not None and self.starve_when(module, target_theta):
             self.starved_at = self.t
             self.sleep(self.starve_s)
 
